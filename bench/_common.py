@@ -1,0 +1,29 @@
+"""Helpers for the bench scripts: find the dataset, time a call robustly."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+
+def dataset_root() -> Path:
+    env = os.environ.get("LHLINK_DATASET")
+    path = Path(env) if env else ROOT.parent / "shared" / "dataset"
+    if not path.is_dir():
+        sys.exit(f"no dataset at {path}: set LHLINK_DATASET")
+    return path
+
+
+def best_time(fn, repeat: int = 7) -> float:
+    """Fastest of ``repeat`` runs: the least disturbed by other load on the machine."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)

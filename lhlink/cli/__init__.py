@@ -1,0 +1,1 @@
+"""The ``lhlink`` command: one module per subcommand, parsing and printing only."""

@@ -1,0 +1,44 @@
+"""Entry point: ``lhlink <subcommand> ...``; errors are one line on stderr, exit 2."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from protocol.errors import FormatError
+
+from .. import __version__
+from . import decode
+from .common import CliError
+
+SUBCOMMANDS = (decode,)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lhlink",
+        description="Record Crazyflie Lighthouse experiments and measure positioning accuracy.")
+    parser.add_argument("--version", action="version", version=f"lhlink {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in SUBCOMMANDS:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args) or 0
+    except (CliError, FormatError) as e:
+        print(f"lhlink {args.command}: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"lhlink {args.command}: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"lhlink {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,38 @@
+"""The protocol layer's own errors.
+
+Every malformed input raises a subclass of :class:`FormatError` whose message
+names what is wrong and where (a byte offset, a line, a key), so the CLI can
+print one line and exit without a traceback.
+"""
+
+
+class FormatError(ValueError):
+    """Base class: a file or record does not follow its format."""
+
+
+class LogFormatError(FormatError):
+    """A uSD-card log is malformed; ``offset`` is the byte where it went wrong."""
+
+    def __init__(self, message: str, offset: int):
+        super().__init__(f"{message} at byte {offset}")
+        self.offset = offset
+
+
+class ConfigFormatError(FormatError):
+    """A uSD-deck ``config.txt`` is malformed; ``line`` is 1-based."""
+
+    def __init__(self, message: str, line: int):
+        super().__init__(f"line {line}: {message}")
+        self.line = line
+
+
+class SystemConfigError(FormatError):
+    """A ``system-config.yaml`` is malformed; ``key`` is the path to the bad value."""
+
+    def __init__(self, message: str, key: str = ""):
+        super().__init__(f"{key}: {message}" if key else message)
+        self.key = key
+
+
+class LighthouseMemError(FormatError):
+    """A Lighthouse memory record has the wrong size or an address is out of range."""

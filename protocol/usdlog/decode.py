@@ -1,0 +1,72 @@
+"""Decode a uSD log, vectorised per event type."""
+from __future__ import annotations
+
+import os
+import zlib
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from ..errors import LogFormatError
+from .log import Event, UsdLog
+from .schema import parse_header
+from .walk import BAD_ID, find_records
+
+CRC_BYTES = 4
+
+
+def decode(source: bytes | bytearray | memoryview | str | os.PathLike) -> UsdLog:
+    """Decode a log from bytes or a path.
+
+    A log cut short (no CRC, or a last record incomplete) yields every complete
+    record with ``truncated`` set; a CRC mismatch sets ``crc_ok`` False. A bad
+    header or an unknown event id in the record stream raises
+    :class:`~protocol.errors.LogFormatError` naming the byte offset.
+    """
+    if isinstance(source, (str, os.PathLike)):
+        with open(source, "rb") as f:
+            data = f.read()
+    else:
+        data = bytes(source)
+    version, event_types, first_record = parse_header(data)
+    buf = np.frombuffer(data, np.uint8)
+
+    size_by_id = np.zeros(65536, np.int64)
+    index_by_id = np.zeros(65536, np.int64)
+    for i, et in enumerate(event_types):
+        size_by_id[et.id] = et.record_size(version)
+        index_by_id[et.id] = i
+    walk = find_records(buf, first_record, size_by_id)
+
+    crc_at = len(data) - CRC_BYTES
+    if walk.stop == crc_at and crc_at >= first_record:
+        crc_ok = zlib.crc32(memoryview(data)[:crc_at]) == int.from_bytes(data[crc_at:], "little")
+        truncated = False
+    elif walk.reason == BAD_ID:
+        event_id = int(buf[walk.stop]) | int(buf[walk.stop + 1]) << 8
+        raise LogFormatError(f"unknown event id {event_id}", walk.stop)
+    else:
+        crc_ok, truncated = None, True
+
+    pos = walk.positions
+    ids = buf[pos].astype(np.int64) | buf[pos + 1].astype(np.int64) << 8
+    record_event = index_by_id[ids].astype(np.uint16)
+    events = {}
+    for i, et in enumerate(event_types):
+        events[et.name] = _decode_event(buf, pos[record_event == i], et, version)
+    return UsdLog(version, event_types, events, record_event, crc_ok, truncated,
+                  walk.stop, len(data))
+
+
+def _decode_event(buf: np.ndarray, pos: np.ndarray, et, version: int) -> Event:
+    dtype = et.record_dtype(version)
+    if len(pos):
+        rows = sliding_window_view(buf, dtype.itemsize)[pos]
+        records = np.ascontiguousarray(rows).view(dtype).reshape(-1)
+    else:
+        records = np.zeros(0, dtype)
+    # fields stay strided views into the record array: copying them costs more than it saves
+    raw = records["timestamp"]
+    ms = raw / 1000.0 if version == 2 else raw.astype(np.float64)
+    fields = {f.name: records[f"f{i}"] for i, f in enumerate(et.fields)}
+    return Event(et, raw, ms, fields)

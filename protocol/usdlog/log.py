@@ -1,0 +1,76 @@
+"""A decoded uSD log: one numpy array per event field, and the record order."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .schema import EventType
+
+
+@dataclass
+class Event:
+    """All records of one event type, in file order.
+
+    ``timestamp_raw`` is what the file holds (v1: u32 ms, v2: u64 us);
+    ``timestamp_ms`` is the published decoder's unit (v2: us / 1000).
+    """
+
+    type: EventType
+    timestamp_raw: np.ndarray
+    timestamp_ms: np.ndarray
+    fields: dict[str, np.ndarray]
+
+    @property
+    def name(self) -> str:
+        return self.type.name
+
+    def __len__(self) -> int:
+        return len(self.timestamp_raw)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """A field by name; ``"timestamp"`` gives milliseconds, as the published decoder."""
+        return self.timestamp_ms if name == "timestamp" else self.fields[name]
+
+
+@dataclass
+class UsdLog:
+    """A whole log file.
+
+    ``record_event[k]`` is the index in ``event_types`` of the k-th record of
+    the file, so records can be put back in file order or merged by time.
+    ``crc_ok`` is None when the file has no CRC (logging was cut); then
+    ``truncated`` is True. ``bytes_decoded`` is the offset just past the last
+    complete record.
+    """
+
+    version: int
+    event_types: tuple[EventType, ...]
+    events: dict[str, Event]
+    record_event: np.ndarray
+    crc_ok: bool | None
+    truncated: bool
+    bytes_decoded: int
+    size: int = field(default=0)
+
+    def __getitem__(self, name: str) -> Event:
+        return self.events[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.events and len(self.events[name]) > 0
+
+    @property
+    def record_count(self) -> int:
+        return len(self.record_event)
+
+    def slice_records(self, start: int, stop: int) -> "UsdLog":
+        """Records ``start:stop`` in file order, as a complete log of their own."""
+        keep = self.record_event[start:stop]
+        events = {}
+        for i, et in enumerate(self.event_types):
+            before = int((self.record_event[:start] == i).sum())
+            sel = slice(before, before + int((keep == i).sum()))
+            e = self.events[et.name]
+            events[et.name] = Event(et, e.timestamp_raw[sel], e.timestamp_ms[sel],
+                                    {k: v[sel] for k, v in e.fields.items()})
+        return UsdLog(self.version, self.event_types, events, keep.copy(), None, False, 0)

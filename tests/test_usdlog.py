@@ -1,0 +1,180 @@
+"""uSD log codec: property tests on random schemas, and the real logs as an oracle."""
+from __future__ import annotations
+
+import struct
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import FIXTURES, dataset_logs, log_id, needs_dataset
+from protocol.errors import LogFormatError
+from protocol.usdlog import (FIXED_FREQUENCY_ID, TYPE_DTYPES, EventType, Field, LogWriter,
+                             decode, encode, encode_header)
+import usdlog_oracle
+
+VALUES = {
+    "B": st.integers(0, 255), "b": st.integers(-128, 127),
+    "H": st.integers(0, 2**16 - 1), "h": st.integers(-2**15, 2**15 - 1),
+    "I": st.integers(0, 2**32 - 1), "i": st.integers(-2**31, 2**31 - 1),
+    "f": st.floats(width=32), "e": st.floats(width=16),
+}
+NAMES = st.text("abcdefghijklmnopqrstuvwxyz.ABCXYZ_0123456789", min_size=1, max_size=12)
+
+
+@st.composite
+def schemas(draw):
+    n_types = draw(st.integers(1, 5))
+    ids = draw(st.lists(st.sampled_from([0, 1, 2, 3, 7, 255, 256, 0x1234, FIXED_FREQUENCY_ID]),
+                        min_size=n_types, max_size=n_types, unique=True))
+    names = draw(st.lists(NAMES, min_size=n_types, max_size=n_types, unique=True))
+    types = []
+    for event_id, name in zip(ids, names):
+        field_names = draw(st.lists(NAMES, max_size=6, unique=True))
+        letters = [draw(st.sampled_from(sorted(TYPE_DTYPES))) for _ in field_names]
+        types.append(EventType(event_id, name, tuple(map(Field, field_names, letters))))
+    return draw(st.sampled_from([1, 2])), tuple(types)
+
+
+@st.composite
+def logs(draw):
+    version, types = draw(schemas())
+    stamp = st.integers(0, 2**32 - 1 if version == 1 else 2**64 - 1)
+    records = []
+    for _ in range(draw(st.integers(0, 40))):
+        et = draw(st.sampled_from(types))
+        records.append((et, draw(stamp), [draw(VALUES[f.type]) for f in et.fields]))
+    return version, types, records
+
+
+def write(version, types, records) -> bytes:
+    writer = LogWriter(version, types)
+    for et, ts, values in records:
+        writer.add(et.name, ts, values)
+    return writer.finish()
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+@settings(max_examples=300, deadline=None)
+@given(logs())
+def test_encode_then_decode_is_identity(case):
+    version, types, records = case
+    data = write(version, types, records)
+    log = decode(data)
+    assert (log.version, log.event_types, log.crc_ok, log.truncated) == (version, types, True, False)
+    assert [log.event_types[i] for i in log.record_event] == [r[0] for r in records]
+    for et in types:
+        mine = [r for r in records if r[0] is et]
+        event = log[et.name]
+        assert event.timestamp_raw.tolist() == [r[1] for r in mine]
+        for j, f in enumerate(et.fields):
+            expected = np.array([r[2][j] for r in mine], dtype=f.dtype)
+            assert same_bits(event.fields[f.name], expected)
+    assert encode(log) == data
+
+
+@settings(max_examples=100, deadline=None)
+@given(logs(), st.data())
+def test_every_prefix_yields_its_complete_records(case, data):
+    version, types, records = case
+    full = write(version, types, records)
+    header = len(encode_header(version, types))
+    cut = data.draw(st.integers(header, len(full) - 1))
+    log = decode(full[:cut])
+    sizes = [r[0].record_size(version) for r in records]
+    complete = int(np.searchsorted(np.cumsum(sizes) + header, cut, side="right"))
+    assert log.record_count == complete
+    # cut 4 bytes after a record boundary looks like a CRC that does not match
+    assert log.truncated or log.crc_ok is False
+
+
+def test_crc_mismatch_is_reported_not_hidden():
+    data = bytearray((FIXTURES / "sample_log").read_bytes())
+    data[-1] ^= 0xFF
+    log = decode(bytes(data))
+    assert log.crc_ok is False and not log.truncated
+    assert log.record_count == decode(FIXTURES / "sample_log").record_count
+
+
+@pytest.mark.parametrize("mutate, offset, words", [
+    (lambda d: b"\xbd" + d[1:], 0, "bad magic"),
+    (lambda d: d[:1] + struct.pack("<H", 3) + d[3:], 1, "unknown log version 3"),
+    (lambda d: d[:4], 4, "too short"),
+])
+def test_bad_header_names_offset(mutate, offset, words):
+    data = (FIXTURES / "sample_log").read_bytes()
+    with pytest.raises(LogFormatError) as e:
+        decode(mutate(data))
+    assert e.value.offset == offset and words in str(e.value)
+
+
+def test_impossible_variable_type_names_offset():
+    et = EventType(1, "ev", (Field("x", "f"),))
+    data = bytearray(encode_header(2, (et,)))
+    at = data.index(b"x(f)")
+    data[at + 2] = ord("q")
+    with pytest.raises(LogFormatError, match="bad variable spec") as e:
+        decode(bytes(data))
+    assert e.value.offset == at
+
+
+def test_unknown_event_id_in_stream_names_offset():
+    et = EventType(1, "ev", (Field("x", "f"),))
+    writer = LogWriter(2, (et,))
+    first = len(writer.body())
+    writer.add("ev", 10, [1.0])
+    writer.add("ev", 20, [2.0])
+    data = bytearray(writer.finish())
+    second = first + et.record_size(2)
+    data[second:second + 2] = struct.pack("<H", 9)
+    with pytest.raises(LogFormatError, match="unknown event id 9") as e:
+        decode(bytes(data))
+    assert e.value.offset == second
+
+
+def test_version_1_stamps_are_milliseconds():
+    et = EventType(5, "tick", (Field("n", "H"),))
+    writer = LogWriter(1, (et,))
+    writer.add("tick", 1234, [7])
+    log = decode(writer.finish())
+    assert log["tick"].timestamp_raw.dtype == np.uint32
+    assert log["tick"]["timestamp"].tolist() == [1234.0]
+
+
+@needs_dataset
+@pytest.mark.parametrize("path", dataset_logs(), ids=log_id)
+def test_dataset_log_matches_oracle_and_reencodes(path):
+    data = path.read_bytes()
+    log = decode(data)
+    ref = usdlog_oracle.read(data)
+    assert log.crc_ok is True and not log.truncated and log.bytes_decoded == len(data) - 4
+    assert [log.event_types[i].name for i in log.record_event] == ref["order"]
+    for name, columns in ref["events"].items():
+        event = log[name]
+        assert event.timestamp_raw.tolist() == columns["timestamp_raw"].tolist()
+        assert np.array_equal(event["timestamp"], columns["timestamp"])
+        for field, values in columns.items():
+            if field.startswith("timestamp"):
+                continue
+            assert np.array_equal(event[field], values, equal_nan=True), (name, field)
+    assert encode(log) == data
+
+
+@needs_dataset
+def test_dataset_log_prefixes_keep_every_complete_record():
+    path = dataset_logs()[0]
+    data = path.read_bytes()
+    rng = np.random.default_rng(1)
+    full = decode(data)
+    sizes = np.array([et.record_size(2) for et in full.event_types])[full.record_event]
+    ends = len(data) - 4 - sizes[::-1].cumsum()[::-1] + sizes
+    for cut in rng.integers(len(data) // 2, len(data) - 4, 20):
+        log = decode(data[:cut])
+        assert log.record_count == int((ends <= cut).sum())
+        assert zlib.crc32(data[:log.bytes_decoded]) == zlib.crc32(encode(log, with_crc=False))
