@@ -6,11 +6,13 @@ import sys
 
 from protocol.errors import FormatError
 
+from ..errors import LhlinkError
+
 from .. import __version__
-from . import decode
+from . import decode, replay
 from .common import CliError
 
-SUBCOMMANDS = (decode,)
+SUBCOMMANDS = (decode, replay)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args) or 0
-    except (CliError, FormatError) as e:
+    except (CliError, FormatError, LhlinkError) as e:
         print(f"lhlink {args.command}: {e}", file=sys.stderr)
         return 2
     except OSError as e:

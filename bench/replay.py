@@ -1,0 +1,27 @@
+"""Crossing-beam replay of the largest shared crossing-beam log, against the log's real duration.
+
+The replay (calibration correction of every raw angle, free-running and
+oracle estimates) is timed alone, best of several runs; decoding is not
+included. Target: at least 1000x faster than real time.
+"""
+from _common import best_time, dataset_root
+
+from lhlink.estimate.replay import replay
+from lhlink.estimate.system import LighthouseSystem
+from protocol import system_config, usdlog
+
+
+def main() -> None:
+    path = max(dataset_root().glob("*crossingBeam*/log[0-9][0-9]"), key=lambda p: p.stat().st_size)
+    log = usdlog.decode(path)
+    system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
+    t = log["lhAngle"].timestamp_ms
+    duration_s = (t[-1] - t[0]) / 1000
+    elapsed = best_time(lambda: replay(log, system), repeat=5)
+    print(f"{path.parent.name}/{path.name}: {len(t)} raw angles over {duration_s:.1f} s")
+    print(f"replay        {elapsed * 1e3:8.1f} ms")
+    print(f"speed         {duration_s / elapsed:8.0f}x real time  (target 1000x)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""``lhlink replay LOG --config SYSTEM_CONFIG``: the onboard pipeline, offline, against what it logged."""
+from __future__ import annotations
+
+import io
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from protocol import system_config, usdlog
+from protocol.errors import FormatError
+
+from ..estimate.replay import Estimates, compare, replay
+from ..estimate.system import LighthouseSystem
+from .common import CliError, print_json, refuse_overwrite, write_atomic
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("replay", help="replay the onboard estimator from raw sweep angles",
+                       description="Replay the Crazyflie's Lighthouse pipeline from a log's raw "
+                                   "lhAngle events and compare it with the onboard results.")
+    p.add_argument("log", type=Path, help="binary uSD log (logNN)")
+    p.add_argument("--config", type=Path, required=True, metavar="SYSTEM_CONFIG",
+                   help="cfclient system-config.yaml of the recording")
+    p.add_argument("--estimator", choices=["crossing-beam"], default="crossing-beam",
+                   help="estimator to replay (default: crossing-beam)")
+    p.add_argument("--float64", action="store_true",
+                   help="compute in float64 instead of the firmware's float32")
+    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    p.add_argument("--out", type=Path, metavar="FILE",
+                   help="write the replayed estimates (.npz or .csv by suffix)")
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    p.set_defaults(run=run)
+
+
+def load_inputs(log_path: Path, config_path: Path):
+    try:
+        log = usdlog.decode(log_path)
+    except FormatError as e:
+        raise CliError(f"{log_path}: {e}") from None
+    return log, LighthouseSystem.from_config(system_config.load(config_path))
+
+
+def run(args) -> int:
+    if args.out and args.out.suffix not in (".npz", ".csv"):
+        raise CliError(f"--out {args.out}: the suffix must be .npz or .csv")
+    if args.out:
+        refuse_overwrite(args.out, args.force)
+    log, system = load_inputs(args.log, args.config)
+    result = replay(log, system, np.float64 if args.float64 else np.float32)
+    report = compare(result, log)
+    agreement = report.get("corrected_angle", {}).get("frac_within_1e-6", 1.0)
+    if agreement < 0.5:
+        print(f"lhlink replay: warning: {args.config}'s calibration reproduces only "
+              f"{agreement:.1%} of the logged corrected angles; is it this recording's config?",
+              file=sys.stderr)
+    if args.json:
+        print_json(report)
+    else:
+        _print_report(args.log, report)
+    if args.out:
+        write_atomic(args.out, _encode(result.estimates, args.out.suffix), force=True)
+    return 0
+
+
+def _print_report(path: Path, report: dict) -> None:
+    print(f"{path}: replay of the onboard crossing-beam pipeline")
+    ca = report.get("corrected_angle")
+    if ca:
+        print(f"  corrected angles  {ca['n']} events, {ca['frac_within_1e-6']:.4%} within 1e-6 rad "
+              f"of the logged value, max error {ca['max_abs_err_rad']:.2e} rad")
+    cb = report["crossing_beam"]
+    print(f"  crossing beam     {cb['replayed_count']} replayed estimates, "
+          f"{cb['onboard_count']} computed onboard")
+    oracle = cb.get("oracle")
+    if oracle:
+        print(f"  at onboard events {oracle['frac_within_1e-5']:.2%} within 1e-5 m, median error "
+              f"{oracle['median_err_m']:.2e} m, max {oracle['max_err_m']:.2e} m")
+
+
+def _encode(est: Estimates, suffix: str) -> bytes:
+    columns = {"t_ms": est.t_ms, "x": est.position[:, 0], "y": est.position[:, 1],
+               "z": est.position[:, 2], "delta": est.delta}
+    buffer = io.BytesIO()
+    if suffix == ".npz":
+        np.savez(buffer, **columns)
+        return buffer.getvalue()
+    lines = [",".join(columns)]
+    lines += [",".join(map(str, row)) for row in zip(*(c.tolist() for c in columns.values()))]
+    return ("\n".join(lines) + "\n").encode()

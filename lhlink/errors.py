@@ -1,0 +1,9 @@
+"""lhlink's own errors: library code raises them, only ``lhlink.cli`` prints them."""
+
+
+class LhlinkError(Exception):
+    """A failure the user can act on; its message names what and where, in one line."""
+
+
+class EstimatorInputError(LhlinkError):
+    """A log or configuration cannot feed the estimator asked for."""

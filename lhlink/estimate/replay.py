@@ -1,0 +1,234 @@
+"""Replay the onboard crossing-beam pipeline over a recorded log's raw ``lhAngle`` stream.
+
+In the dataset's firmware a processing cycle writes its ``lhAngle`` events
+within about a millisecond, sensor by sensor, each station's two sweeps, and
+a cycle holding both stations for all four sensors is followed by its
+``lhCrossingBeam`` event. The replay groups the stream into those cycles,
+corrects every raw angle pair with the stations' calibration, and estimates
+where the firmware could. An oracle mode recomputes an estimate at each
+logged ``lhCrossingBeam`` event from the latest corrected angles instead, so
+the two can be compared estimate for estimate.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from protocol.usdlog import UsdLog
+
+from ..errors import EstimatorInputError
+from . import crossing_beam
+from .calibration import correct
+from .constants import LH1, LH2, N_SENSORS, N_SWEEPS
+from .system import LighthouseSystem
+
+CYCLE_GAP_US = 1000
+"""A gap longer than this between two ``lhAngle`` events starts a new processing cycle."""
+
+
+@dataclass
+class Estimates:
+    t_ms: np.ndarray
+    position: np.ndarray  # (n, 3) m, Lighthouse frame
+    delta: np.ndarray  # (n,) m, mean closest-approach distance of the rays
+
+
+@dataclass
+class Replay:
+    corrected: np.ndarray  # per lhAngle event, the replayed correctedAngle
+    estimates: Estimates  # free-running: one per complete processing cycle
+    oracle: Estimates | None  # one per logged lhCrossingBeam event
+
+
+def angle_events(log: UsdLog):
+    if "lhAngle" not in log:
+        raise EstimatorInputError("the log has no lhAngle events (raw Lighthouse angles)")
+    return log["lhAngle"]
+
+
+def correct_angles(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> np.ndarray:
+    """The calibrated angle of every ``lhAngle`` event, paired with its other sweep.
+
+    A sweep's partner is the other sweep of the same sensor and station next to
+    it in the stream (the firmware writes a corrected pair together); a lone
+    sweep is paired with the latest earlier other sweep.
+    """
+    a = angle_events(log)
+    sensor = a["sensor"].astype(np.int64)
+    station = a["basestation"].astype(np.int64)
+    sweep = a["sweep"].astype(np.int64)
+    raw = np.asarray(a["angle"], dtype)
+    n = len(raw)
+    idx = np.arange(n)
+    same = (sensor[1:] == sensor[:-1]) & (station[1:] == station[:-1])
+    partner = np.full(n, -1)
+    # sweep 0 then sweep 1 of the same sensor and station: a written pair
+    pair = same & (sweep[:-1] == 0) & (sweep[1:] == 1)
+    partner[:-1][pair] = idx[1:][pair]
+    partner[1:][pair] = idx[:-1][pair]
+    lone = np.flatnonzero(partner < 0)
+    if len(lone):
+        key = (sensor * 16 + station) * N_SWEEPS + sweep
+        other = (sensor * 16 + station) * N_SWEEPS + (1 - sweep)
+        for k in np.unique(other[lone]):
+            latest = np.maximum.accumulate(np.where(key == k, idx, -1))
+            mine = lone[other[lone] == k]
+            partner[mine] = latest[mine]
+    has = partner >= 0
+    pairs = np.empty((n, 2), dtype)
+    pairs[idx, sweep] = raw
+    pairs[idx[has], 1 - sweep[has]] = raw[partner[has]]
+    pairs[~has, 1 - sweep[~has]] = raw[~has]  # no partner yet: correct against itself
+    corrected = correct(pairs, system.calibrations[station], system.system_type, dtype)
+    return corrected[idx, sweep]
+
+
+def infer_system_type(log: UsdLog, system: LighthouseSystem) -> int | None:
+    """The log's own Lighthouse version, where it tells: None when it does not.
+
+    The deck's raw FPGA frames (``lhUartFrame``) carry a non-zero beam-word
+    offset only from LH2 stations. Without them, the calibration model that
+    reproduces the logged ``correctedAngle`` far better than the other one wins.
+    """
+    if "lhUartFrame" in log and len(log["lhUartFrame"]) >= UART_FRAMES_TO_TELL:
+        return LH2 if np.any(log["lhUartFrame"]["offset"] != 0) else LH1
+    a = angle_events(log)
+    if "correctedAngle" not in a.fields or len(a) == 0:
+        return None
+    logged = a["correctedAngle"].astype(np.float64)
+    error = {}
+    for st in (LH1, LH2):
+        probe = LighthouseSystem(st, system.origins, system.rotations, system.calibrations,
+                                 system.valid)
+        error[st] = np.median(np.abs(correct_angles(log, probe) - logged))
+    if error[LH1] < error[LH2] / 10:
+        return LH1
+    if error[LH2] < error[LH1] / 10:
+        return LH2
+    return None
+
+
+UART_FRAMES_TO_TELL = 100
+
+
+def check_system_type(log: UsdLog, system: LighthouseSystem) -> None:
+    """Refuse a config whose system type contradicts the log."""
+    found = infer_system_type(log, system)
+    if found is not None and found != system.system_type:
+        raise EstimatorInputError(f"the config is for LH{system.system_type} but the log was "
+                                  f"recorded with LH{found} base stations")
+
+
+def _cycles(t_raw: np.ndarray) -> np.ndarray:
+    t = t_raw.astype(np.int64)
+    start = np.concatenate([[True], np.diff(t) > CYCLE_GAP_US])
+    return np.cumsum(start) - 1
+
+
+def _latest(values: np.ndarray, group: np.ndarray, n_groups: int, slot: np.ndarray,
+            n_slots: int, dtype) -> tuple[np.ndarray, np.ndarray]:
+    """Per group, the last value written to each slot, and which slots were written."""
+    flat = group * n_slots + slot
+    last = np.full(n_groups * n_slots, -1)
+    np.maximum.at(last, flat, np.arange(len(flat)))
+    seen = last >= 0
+    out = np.full(n_groups * n_slots, np.nan, dtype)
+    out[seen] = values[last[seen]]
+    return out.reshape(n_groups, n_slots), seen.reshape(n_groups, n_slots)
+
+
+def _slots(log: UsdLog, pair: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Slot ``(sensor, station of pair, sweep)`` of every angle event; -1 off the pair."""
+    a = log["lhAngle"]
+    station = a["basestation"].astype(np.int64)
+    which = np.where(station == pair[0], 0, np.where(station == pair[1], 1, -1))
+    slot = (a["sensor"].astype(np.int64) * 2 + which) * N_SWEEPS + a["sweep"].astype(np.int64)
+    return np.where(which >= 0, slot, -1), which >= 0
+
+
+N_SLOTS = N_SENSORS * 2 * N_SWEEPS
+
+
+def free_running(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
+                 dtype=np.float32) -> Estimates:
+    """An estimate for every processing cycle with all sensors' sweeps from two stations."""
+    a = log["lhAngle"]
+    cycle = _cycles(a.timestamp_raw)
+    n_cycles = int(cycle[-1]) + 1 if len(cycle) else 0
+    t_end = np.full(n_cycles, -np.inf)
+    np.maximum.at(t_end, cycle, a.timestamp_ms)
+    chosen = np.full(n_cycles, -1)
+    results = []
+    for k, pair in enumerate(combinations(system.stations, 2)):
+        slot, on = _slots(log, pair)
+        values, seen = _latest(corrected[on], cycle[on], n_cycles, slot[on], N_SLOTS, dtype)
+        use = seen.all(axis=1) & (chosen < 0)
+        chosen[use] = k
+        if use.any():
+            state = values[use].reshape(-1, N_SENSORS, 2, N_SWEEPS)
+            pos, delta, ok = crossing_beam.estimate(state, system, pair, dtype)
+            rows = np.flatnonzero(use)[ok]
+            results.append((rows, pos[ok], delta[ok]))
+    if not results:
+        return Estimates(np.zeros(0), np.zeros((0, 3), dtype), np.zeros(0, dtype))
+    rows = np.concatenate([r[0] for r in results])
+    order = np.argsort(rows, kind="stable")
+    return Estimates(t_end[rows[order]], np.concatenate([r[1] for r in results])[order],
+                     np.concatenate([r[2] for r in results])[order])
+
+
+def oracle(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
+           dtype=np.float32) -> Estimates | None:
+    """At each logged ``lhCrossingBeam`` event, the estimate from the latest corrected angles."""
+    if "lhCrossingBeam" not in log or len(system.stations) < 2:
+        return None
+    names = [et.name for et in log.event_types]
+    is_angle = log.record_event == names.index("lhAngle")
+    at_beam = log.record_event == names.index("lhCrossingBeam")
+    n_before = np.cumsum(is_angle)[at_beam]  # angle events written before each estimate
+    pair = tuple(system.stations[:2])
+    slot, on = _slots(log, pair)
+    idx = np.arange(len(slot))
+    state = np.full((len(n_before), N_SLOTS), np.nan, dtype)
+    for s in range(N_SLOTS):
+        latest = np.maximum.accumulate(np.where(slot == s, idx, -1))
+        pick = latest[np.maximum(n_before - 1, 0)]
+        pick = np.where(n_before > 0, pick, -1)
+        state[pick >= 0, s] = corrected[pick[pick >= 0]]
+    pos, delta, _ = crossing_beam.estimate(state.reshape(-1, N_SENSORS, 2, N_SWEEPS),
+                                           system, pair, dtype)
+    return Estimates(log["lhCrossingBeam"].timestamp_ms, pos, delta)
+
+
+def replay(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> Replay:
+    """Corrected angles, free-running estimates and oracle estimates for a whole log."""
+    check_system_type(log, system)
+    corrected = correct_angles(log, system, dtype)
+    return Replay(corrected, free_running(log, corrected, system, dtype),
+                  oracle(log, corrected, system, dtype))
+
+
+def compare(result: Replay, log: UsdLog) -> dict:
+    """How the replay matches what the Crazyflie computed onboard (the CLI's --json)."""
+    a = log["lhAngle"]
+    out = {}
+    if "correctedAngle" in a.fields:
+        err = np.abs(result.corrected.astype(np.float64) - a["correctedAngle"])
+        out["corrected_angle"] = {"n": int(len(err)), "max_abs_err_rad": float(err.max()),
+                                  "frac_within_1e-6": float((err <= 1e-6).mean())}
+    beam = {"onboard_count": len(log["lhCrossingBeam"]) if "lhCrossingBeam" in log.events else 0,
+            "replayed_count": int(len(result.estimates.t_ms))}
+    if result.oracle is not None:
+        cb = log["lhCrossingBeam"]
+        ref = np.stack([cb["x"], cb["y"], cb["z"]], axis=-1).astype(np.float64)
+        err = np.linalg.norm(result.oracle.position - ref, axis=1)
+        err = np.where(np.isnan(err), np.inf, err)
+        delta_err = np.abs(result.oracle.delta - cb["delta"])
+        beam["oracle"] = {"n": int(len(err)), "max_err_m": float(err.max()),
+                          "median_err_m": float(np.median(err)),
+                          "frac_within_1e-5": float((err <= 1e-5).mean()),
+                          "delta_frac_within_1e-5": float((delta_err <= 1e-5).mean())}
+    out["crossing_beam"] = beam
+    return out

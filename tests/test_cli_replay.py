@@ -1,0 +1,56 @@
+"""``lhlink replay``: the JSON report, estimate exports, and clear refusals."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import DATASET, FIXTURES, needs_dataset
+from lhlink.cli.main import main
+
+FOLDER = "lh2_crossingBeam_jitter"
+
+
+@needs_dataset
+def test_json_report_and_exports(tmp_path, capsys):
+    log, config = DATASET / FOLDER / "log00", DATASET / FOLDER / "system-config.yaml"
+    out = tmp_path / "est.npz"
+    assert main(["replay", str(log), "--config", str(config), "--json", "--out", str(out)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report) == {"corrected_angle", "crossing_beam"}
+    assert set(report["corrected_angle"]) == {"n", "max_abs_err_rad", "frac_within_1e-6"}
+    beam = report["crossing_beam"]
+    assert beam["onboard_count"] == 214 and beam["replayed_count"] == 214
+    assert {"n", "max_err_m", "median_err_m", "frac_within_1e-5"} <= set(beam["oracle"])
+    assert beam["oracle"]["max_err_m"] < 1e-5
+    arrays = np.load(out)
+    assert len(arrays["t_ms"]) == 214 and set(arrays) == {"t_ms", "x", "y", "z", "delta"}
+    csv = tmp_path / "est.csv"
+    assert main(["replay", str(log), "--config", str(config), "--out", str(csv)]) == 0
+    rows = csv.read_text().splitlines()
+    assert rows[0] == "t_ms,x,y,z,delta" and len(rows) == 215
+    assert np.isclose(float(rows[1].split(",")[1]), arrays["x"][0])
+
+
+@needs_dataset
+def test_wrong_system_type_is_one_line(capsys):
+    code = main(["replay", str(DATASET / "lh2_crossingBeam_flight" / "log01"), "--config",
+                 str(DATASET / "lh1_crossingBeam_flight" / "system-config.yaml")])
+    assert code == 2
+    assert capsys.readouterr().err.strip() == (
+        "lhlink replay: the config is for LH1 but the log was recorded with LH2 base stations")
+
+
+def test_bad_config_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("type: lighthouse_system_configuration\nversion: '1'\nsystemType: 7\n")
+    assert main(["replay", str(FIXTURES / "sample_log"), "--config", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "systemType" in err[0] and str(bad) in err[0]
+
+
+def test_out_suffix_is_checked(tmp_path, capsys):
+    assert main(["replay", str(FIXTURES / "sample_log"), "--config", "x.yaml",
+                 "--out", str(tmp_path / "est.txt")]) == 2
+    assert "suffix must be .npz or .csv" in capsys.readouterr().err
