@@ -21,6 +21,7 @@ FILE_TYPE = "lighthouse_system_configuration"
 FILE_VERSION = "1"
 SYSTEM_TYPES = {1: "LH1", 2: "LH2"}
 ORTHONORMAL_TOLERANCE = 1e-3
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when PyYAML has it
 
 
 @dataclass
@@ -50,7 +51,7 @@ def load(path: str | os.PathLike) -> SystemConfig:
 
 def loads(text: str) -> SystemConfig:
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else ""

@@ -34,3 +34,10 @@ def write_atomic(path: Path, data: bytes, force: bool = False) -> None:
 def print_json(obj) -> None:
     json.dump(obj, sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
+
+
+def progress(items, description: str, unit: str = "item"):
+    """A progress bar on stderr for loops that take more than a moment (silent when not a tty)."""
+    from tqdm import tqdm
+    return tqdm(items, desc=description, unit=unit, leave=False,
+                disable=not sys.stderr.isatty())

@@ -9,10 +9,10 @@ from protocol.errors import FormatError
 from ..errors import LhlinkError
 
 from .. import __version__
-from . import decode, replay
+from . import analyze, decode, replay
 from .common import CliError
 
-SUBCOMMANDS = (decode, replay)
+SUBCOMMANDS = (decode, replay, analyze)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,125 @@
+"""``lhlink analyze DIR [DIR ...]``: the paper's tables (and figures) for dataset folders."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from protocol import tum
+
+from ..analysis.dataset import ESTIMATORS, FolderResult, analyze_folder, to_json
+from .common import CliError, progress, refuse_overwrite, write_atomic
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("analyze", help="accuracy and precision of dataset folders",
+                       description="Align Lighthouse estimates with motion capture and print "
+                                   "the paper's Tables II and III and accuracy per file and "
+                                   "folder. Exit status 1 when some file could not be analysed.")
+    p.add_argument("folders", nargs="+", type=Path, metavar="DIR",
+                   help="folder with logNN, mocapNN.npy and system-config.yaml")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="onboard",
+                   help="the logged onboard estimates (default) or an offline crossing-beam replay")
+    p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures into DIR")
+    p.add_argument("--export-tum", type=Path, metavar="DIR",
+                   help="write aligned estimate and ground-truth trajectories (TUM format)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    if args.json:
+        refuse_overwrite(args.json, args.force)
+    results = [analyze_folder(folder, args.estimator)
+               for folder in progress(args.folders, "analysing", unit="folder")]
+    if not any(r.files for r in results):
+        for r in results:
+            for problem in r.problems:
+                print(f"lhlink analyze: {problem}", file=sys.stderr)
+        raise CliError("nothing could be analysed")
+    _print_tables(results)
+    if args.json:
+        text = json.dumps(to_json(results), indent=2, default=_nan_to_none)
+        write_atomic(args.json, text.replace("NaN", "null").encode(), force=True)
+    if args.plots:
+        _write_plots(results, args.plots, args.force)
+    if args.export_tum:
+        _export_tum(results, args.export_tum, args.force)
+    problems = [p for r in results for p in r.problems]
+    for problem in problems:
+        print(f"lhlink analyze: {problem}", file=sys.stderr)
+    return 1 if problems else 0
+
+
+def _nan_to_none(value):
+    return None
+
+
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
+
+
+def _print_tables(results: list[FolderResult]) -> None:
+    print("Table II: recordings")
+    print(f"  {'folder':<28}{'files':>6}{'duration [s]':>14}")
+    for r in results:
+        print(f"  {r.name:<28}{len(r.files):>6}{r.duration_s:>14.1f}")
+    print("\nTable III: sample frequency and precision (jitter), every estimate of each whole log")
+    print(f"  {'folder':<28}{'freq [Hz]':>16}{'jitter [mm]':>13}{'samples':>9}{'mocap [mm]':>12}")
+    for r in results:
+        p, m = r.precision, r.mocap_precision
+        if p is None:
+            continue
+        mark = "" if r.stationary else "   (moving: jitter not meaningful)"
+        print(f"  {r.name:<28}{_fmt(p.freq_mean_hz, '.2f'):>8} ± {_fmt(p.freq_std_hz, '<5.2f')}"
+              f"{_fmt(p.jitter_mm, '.3f'):>13}{p.samples:>9}"
+              f"{_fmt(m.jitter_mm if m else None, '.3f'):>12}{mark}")
+    print("\nAccuracy after spatiotemporal alignment")
+    print(f"  {'file':<34}{'points':>7}{'mean [m]':>10}{'median':>9}{'p95':>9}{'max':>9}"
+          f"{'offsets start/end [ms]':>25}")
+    for r in results:
+        if r.stationary:
+            print(f"  {r.name:<34}  stationary: the frame transform is not identifiable, "
+                  "see the jitter in Table III")
+            continue
+        for f in r.files:
+            if f.accuracy is None:
+                continue
+            a = f.accuracy
+            o = f.alignment.offsets_ms
+            print(f"  {r.name + '/' + f.name:<34}{a.n:>7}{a.mean_m:>10.4f}{a.median_m:>9.4f}"
+                  f"{a.p95_m:>9.4f}{a.max_m:>9.4f}{o[0]:>13.2f} / {o[1]:.2f}")
+        if r.accuracy is not None and len([f for f in r.files if f.accuracy]) > 1:
+            a = r.accuracy
+            print(f"  {r.name + ' (all)':<34}{a.n:>7}{a.mean_m:>10.4f}{a.median_m:>9.4f}"
+                  f"{a.p95_m:>9.4f}{a.max_m:>9.4f}")
+
+
+def _write_plots(results: list[FolderResult], folder: Path, force: bool) -> None:
+    from ..analysis import figures
+    folder.mkdir(parents=True, exist_ok=True)
+    jobs = [(folder / "accuracy_boxplot.png", lambda p: figures.accuracy_boxplot(results, p))]
+    for r in results:
+        for f in r.files:
+            if f.alignment is not None:
+                jobs.append((folder / f"{r.name}_{f.name}_aligned.png",
+                             lambda p, r=r, f=f: figures.aligned_track(r, f, p)))
+    for path, _ in jobs:
+        refuse_overwrite(path, force)
+    for path, make in progress(jobs, "plotting", unit="figure"):
+        make(path)
+
+
+def _export_tum(results: list[FolderResult], folder: Path, force: bool) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    for r in results:
+        for f in r.files:
+            a = f.alignment
+            if a is None:
+                continue
+            v = a.valid
+            for kind, positions in (("estimate", a.estimate), ("groundtruth", a.truth)):
+                write_atomic(folder / f"{r.name}_{f.name}_{kind}.tum",
+                             tum.dumps(a.t_s[v], positions[v]).encode(), force=force)
