@@ -176,3 +176,12 @@ def test_log_without_sync_events_is_reported(tmp_path):
     r = analyze_folder(folder)
     assert any("no activeMarkerModeChanged" in p for p in r.problems)
     assert r.files and r.files[0].alignment is None and r.precision.samples > 0
+
+
+@needs_dataset
+def test_replayed_crossing_beam_is_as_accurate_as_onboard():
+    onboard_result = analyze_folder(DATASET / "lh2_crossingBeam_flight")
+    replayed = analyze_folder(DATASET / "lh2_crossingBeam_flight", estimator="replay-cb")
+    a, b = onboard_result.files[0].accuracy, replayed.files[0].accuracy
+    assert abs(a.mean_m - b.mean_m) < 1e-4 and abs(a.n - b.n) <= 0.02 * a.n
+    assert replayed.precision.samples == pytest.approx(onboard_result.precision.samples, rel=0.02)
