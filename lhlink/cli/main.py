@@ -9,10 +9,10 @@ from protocol.errors import FormatError
 from ..errors import LhlinkError
 
 from .. import __version__
-from . import analyze, decode, replay
+from . import analyze, decode, mock, replay
 from .common import CliError
 
-SUBCOMMANDS = (decode, replay, analyze)
+SUBCOMMANDS = (decode, replay, analyze, mock)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,1 @@
+"""The decks the paper's Crazyflie carries: Lighthouse, uSD card, active marker."""

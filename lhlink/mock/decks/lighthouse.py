@@ -1,0 +1,138 @@
+"""The Lighthouse deck: raw sweep angles from the true stations, and the onboard pipeline on them.
+
+The scene's stations (true geometry and calibration) sweep the deck's four
+sensors at their rates: LH1 stations take turns at 30 frames/s each, LH2
+stations spin at slightly different rates near 50/s. Each frame's raw angles
+come from the calibration measurement model at the true pose, with noise and
+occlusion. The onboard side only knows what the Lighthouse memory holds:
+it corrects the raw angles with that calibration and estimates with that
+geometry, exactly as ``lhlink.estimate`` replays it offline.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol.system_config import SystemConfig
+
+from ...estimate import crossing_beam, measurement
+from ...estimate.calibration import correct
+from ...estimate.constants import LH1, N_SENSORS, SENSOR_POSITIONS_M
+from ...estimate.live import LiveCrossingBeam
+from ...estimate.system import LighthouseSystem
+from ..memories import LighthouseMemory
+
+LH1_FRAME_HZ = 30.0
+LH2_FRAME_HZ = (50.03, 49.97, 50.09, 49.91)  # channel-dependent rotor rates
+RECEIVING_TIMEOUT_S = 0.5
+
+
+@dataclass
+class Noise:
+    angle_std_rad: float = 0.0
+    occlusion_prob: float = 0.0  # chance a sensor misses a sweep
+
+
+class LighthouseDeck:
+    def __init__(self, truth: SystemConfig, memory: LighthouseMemory, noise: Noise,
+                 rng: np.random.Generator, emit, on_estimate):
+        self.truth = LighthouseSystem.from_config(truth)
+        self.memory = memory
+        self.noise = noise
+        self.rng = rng
+        self.emit = emit  # emit(event name, t_us, payload)
+        self.on_estimate = on_estimate  # on_estimate(position, delta)
+        self.system_type = truth.system_type
+        self.method = 0
+        self.status = 0
+        self.last_frame_s = -np.inf
+        self._memory_seen = -1
+        self._onboard = None
+        self._live = None
+        stations = self.truth.stations
+        if self.truth.system_type == LH1:
+            self._period = {s: 1 / LH1_FRAME_HZ for s in stations}
+            self._next = {s: 0.1 + k / (2 * LH1_FRAME_HZ) for k, s in enumerate(stations)}
+        else:
+            self._period = {s: 1 / LH2_FRAME_HZ[k % 4] for k, s in enumerate(stations)}
+            self._next = {s: 0.1 + 0.0037 * k for k, s in enumerate(stations)}
+
+    def onboard(self) -> LighthouseSystem:
+        """What the Crazyflie knows: the Lighthouse memory, reloaded when it changes."""
+        if self._memory_seen != self.memory.changed or self._onboard is None:
+            geos = {i: g for i, g in enumerate(self.memory.geometries) if g.valid}
+            cals = {i: c for i, c in enumerate(self.memory.calibrations) if c.valid}
+            self._onboard = LighthouseSystem.from_config(SystemConfig(self.system_type, geos, cals))
+            self._live = LiveCrossingBeam(self._onboard, rng=self.rng)
+            self._memory_seen = self.memory.changed
+        return self._onboard
+
+    def valid_bitmaps(self) -> tuple[int, int]:
+        geo = sum(1 << i for i, g in enumerate(self.memory.geometries) if g.valid)
+        cal = sum(1 << i for i, c in enumerate(self.memory.calibrations) if c.valid)
+        return geo, cal
+
+    def next_time(self) -> float:
+        return min(self._next.values(), default=np.inf)
+
+    def fire(self, t_s: float, cf_us, pose) -> None:
+        """The next due station frame: raw angles at the true pose, then the onboard pipeline."""
+        station = min(self._next, key=self._next.get)
+        self._next[station] += self._period[station]
+        position = pose(t_s)
+        raw = np.full((N_SENSORS, 2), np.nan, np.float32)
+        for sweep in (0, 1):
+            angle, _, _ = measurement.predict(position + SENSOR_POSITIONS_M.astype(float),
+                                              np.zeros(3), self.truth, station, sweep,
+                                              dtype=np.float64)
+            angle = angle + self.rng.normal(0, self.noise.angle_std_rad, N_SENSORS) \
+                if self.noise.angle_std_rad else angle
+            raw[:, sweep] = angle
+        if self.noise.occlusion_prob:
+            raw[self.rng.random((N_SENSORS, 2)) < self.noise.occlusion_prob] = np.nan
+        if self.system_type != self.truth.system_type:
+            return  # the deck cannot decode the other system's light
+        self.last_frame_s = t_s
+        self.feed(cf_us(t_s), station, raw)
+
+    def feed(self, t_us: int, station: int, raw: np.ndarray, live: bool = True) -> np.ndarray | None:
+        """Onboard processing of one station frame; returns its corrected angles (NaN where missed).
+
+        With ``live`` the crossing beam follows the firmware's arrival rule;
+        replay sources estimate per recorded cycle instead (``feed_cycle``).
+        """
+        onboard = self.onboard()
+        if not onboard.valid[station]:
+            self.status = 1
+            return None
+        self.status = 2
+        corrected = np.full_like(raw, np.nan)
+        both = ~np.isnan(raw).any(axis=1)
+        if both.any():
+            calib = np.broadcast_to(onboard.calibrations[station], (int(both.sum()), 2, 7))
+            corrected[both] = correct(raw[both], calib, self.system_type)
+            for sensor in np.flatnonzero(both):
+                for sweep in (0, 1):
+                    self.emit("lhAngle", t_us, (int(sensor), station, sweep,
+                                                float(raw[sensor, sweep]), float(corrected[sensor, sweep])))
+        if live and self.method == 0:  # method 1 (sweep angles into the EKF) is not simulated yet
+            est = self._live.feed(t_us / 1000, station, raw)
+            if est is not None:
+                self._estimate(t_us, est.position, est.delta)
+        return corrected
+
+    def feed_cycle(self, t_us: int, stations: list[int], state: np.ndarray) -> None:
+        """A whole processing cycle of corrected angles ``(sensor, 2 stations, 2 sweeps)``."""
+        pos, delta, ok = crossing_beam.estimate(state[None], self.onboard(), tuple(stations))
+        if ok[0]:
+            self._estimate(t_us, pos[0], float(delta[0]))
+
+    def _estimate(self, t_us: int, position, delta: float) -> None:
+        self.emit("lhCrossingBeam", t_us, (*[float(v) for v in position], float(delta)))
+        self.on_estimate(np.asarray(position, float), delta)
+
+    def update_status(self, t_s: float) -> None:
+        if t_s - self.last_frame_s > RECEIVING_TIMEOUT_S:
+            self.status = 0
+

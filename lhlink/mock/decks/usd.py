@@ -1,0 +1,153 @@
+"""The uSD-card deck: config.txt on a simulated card, event logging through a ring buffer.
+
+``usd.logging`` 1 opens the first free ``<stem>NN``, writes the header and
+then every configured event into a ring buffer of the configured size, which
+drains to the card at the card's write rate: an event that does not fit is
+dropped, as onboard. ``usd.logging`` 0 flushes the buffer and writes the CRC.
+"""
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+
+from protocol import usdconfig
+from protocol.errors import ConfigFormatError
+from protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, encode_header, encode_record
+
+from ..variables import USD_LETTER, Registry
+
+# event triggers of the dataset's firmware (id, payload fields), and a few of today's
+EVENTS = {
+    "activeMarkerModeChanged": (0, (("mode", "B"),)),
+    "lhAngle": (1, (("sensor", "B"), ("basestation", "B"), ("sweep", "B"), ("angle", "f"),
+                    ("correctedAngle", "f"))),
+    "lhUartFrame": (2, (("sensor", "B"), ("basestation", "B"), ("offset", "I"),
+                        ("timestampFPGA", "I"), ("timestamp2FPGA", "I"))),
+    "lhCrossingBeam": (3, (("x", "f"), ("y", "f"), ("z", "f"), ("delta", "f"))),
+    "estSweepAngle": (4, (("sensorId", "B"), ("baseStationId", "B"), ("sweepId", "B"), ("t", "f"),
+                          ("sweepAngle", "f"))),
+}
+CARD_WRITE_BYTES_PER_S = 150_000
+VERSION = 2
+
+
+class UsdDeck:
+    def __init__(self, card: Path, logvars: Registry, console, write_rate=CARD_WRITE_BYTES_PER_S):
+        self.card = Path(card)
+        self.logvars = logvars
+        self.console = console
+        self.write_rate = write_rate
+        self.logging = False
+        self.last_closed = b""
+        self.last_name: str | None = None
+        self.dropped = 0
+        self._types: dict[str, tuple[EventType, list]] = {}
+        self.config = self._read_config()
+
+    @property
+    def can_log(self) -> bool:
+        return self.config is not None
+
+    def _read_config(self):
+        path = self.card / "config.txt"
+        if not path.exists():
+            return None
+        try:
+            config = usdconfig.parse(path.read_text())
+        except ConfigFormatError as e:
+            self.console(f"uSD: config.txt {e}\n")
+            return None
+        for problem in usdconfig.validate(config):
+            self.console(f"uSD: config.txt {problem}\n")
+        return config if config.version == usdconfig.VERSION else None
+
+    def set_logging(self, value: int, now_us: int) -> None:
+        if value and not self.logging and self.can_log:
+            self._start(now_us)
+        elif not value and self.logging:
+            self._stop()
+
+    def _next_name(self) -> str:
+        stem = self.config.file_stem
+        n = 0
+        while (self.card / f"{stem}{n:02d}").exists():
+            n += 1
+        return f"{stem}{n:02d}"
+
+    def _start(self, now_us: int) -> None:
+        self.config = self._read_config()
+        if self.config is None:
+            return
+        types = []
+        self._types = {}
+        for block in self.config.blocks:
+            extra = [(v, self.logvars.by_name(v)) for v in block.variables]
+            for name, var in extra:
+                if var is None or var.ctype not in USD_LETTER:
+                    self.console(f"uSD: unknown log variable {name}, skipped\n")
+            extra = [(n, v) for n, v in extra if v is not None and v.ctype in USD_LETTER]
+            if block.event == usdconfig.FIXED_FREQUENCY:
+                if block.mode == 0:
+                    continue
+                event_id, payload = FIXED_FREQUENCY_ID, ()
+                self.period_us = int(1e6 / max(block.frequency_hz, 1))
+                self.next_sample_us = now_us
+            elif block.event in EVENTS:
+                event_id, payload = EVENTS[block.event]
+            else:
+                self.console(f"uSD: unknown event {block.event}, skipped\n")
+                continue
+            fields = tuple(Field(n, t) for n, t in payload)
+            fields += tuple(Field(n, USD_LETTER[v.ctype]) for n, v in extra)
+            et = EventType(event_id, block.event, fields)
+            types.append(et)
+            self._types[block.event] = (et, [v for _, v in extra])
+        self.name = self._next_name()
+        self.file = open(self.card / self.name, "wb")
+        header = encode_header(VERSION, types)
+        self.file.write(header)
+        self._crc = zlib.crc32(header)
+        self._ring = bytearray()
+        self._written = bytearray(header)
+        self.dropped = 0
+        self.logging = True
+        self.console(f"uSD: logging to {self.name}\n")
+
+    def _stop(self) -> None:
+        self._drain(len(self._ring))
+        trailer = self._crc.to_bytes(4, "little")
+        self.file.write(trailer)
+        self.file.close()
+        self.last_closed = bytes(self._written + trailer)
+        self.last_name = self.name
+        self.logging = False
+        self.console(f"uSD: closed {self.name}, {len(self.last_closed)} bytes, "
+                     f"{self.dropped} events dropped\n")
+
+    def event(self, name: str, now_us: int, payload=()) -> None:
+        """Log an event if it is configured, with its extra variables' current values."""
+        if not self.logging or name not in self._types:
+            return
+        et, extra = self._types[name]
+        record = encode_record(et, VERSION, now_us, list(payload) + [v.get() for v in extra])
+        if len(self._ring) + len(record) > self.config.buffer_size:
+            self.dropped += 1  # ring buffer full: the firmware drops the event
+            return
+        self._ring += record
+
+    def advance(self, now_us: int, dt_s: float) -> None:
+        if not self.logging:
+            return
+        if usdconfig.FIXED_FREQUENCY in self._types:
+            while self.next_sample_us <= now_us:
+                self.event(usdconfig.FIXED_FREQUENCY, self.next_sample_us)
+                self.next_sample_us += self.period_us
+        self._drain(int(self.write_rate * dt_s))
+
+    def _drain(self, n: int) -> None:
+        chunk = bytes(self._ring[:n])
+        del self._ring[:n]
+        if chunk:
+            self.file.write(chunk)
+            self._crc = zlib.crc32(chunk, self._crc)
+            self._written += chunk

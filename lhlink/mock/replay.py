@@ -1,0 +1,85 @@
+"""Replay source: the mock plays a recorded log's raw Lighthouse angles (and IMU) instead of simulating.
+
+The recorded experiment is re-run against the mock: each processing cycle of
+the log's ``lhAngle`` stream reaches the onboard pipeline at its recorded
+time (relative to the log's start), its stations are corrected with the
+recording's calibration and a cycle with all four sensors from two stations
+gives a crossing-beam estimate, as the recording's firmware did.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from protocol import system_config, usdlog
+
+from ..estimate.constants import N_SENSORS
+from ..estimate.replay import _cycles, angle_events
+from .crazyflie import SimCrazyflie
+from .decks.lighthouse import LighthouseDeck
+
+START_S = 0.5  # simulated time of the log's first angle
+
+
+class ReplayLighthouseDeck(LighthouseDeck):
+    def __init__(self, base: LighthouseDeck, log: usdlog.UsdLog):
+        self.__dict__.update(base.__dict__)
+        a = angle_events(log)
+        cycle = _cycles(a.timestamp_raw)
+        t = a.timestamp_ms
+        self._frames = []  # (sim time, [(station, raw (4, 2))])
+        starts = np.flatnonzero(np.diff(cycle, prepend=-1))
+        ends = np.append(starts[1:], len(cycle))
+        for s, e in zip(starts, ends):
+            stations = []
+            for station in np.unique(a["basestation"][s:e]):
+                sel = np.arange(s, e)[a["basestation"][s:e] == station]
+                raw = np.full((N_SENSORS, 2), np.nan, np.float32)
+                raw[a["sensor"][sel], a["sweep"][sel]] = a["angle"][sel]
+                stations.append((int(station), raw))
+            self._frames.append((START_S + (t[e - 1] - t[0]) / 1000, stations))
+        self._k = 0
+
+    def next_time(self) -> float:
+        return self._frames[self._k][0] if self._k < len(self._frames) else np.inf
+
+    def fire(self, t_s: float, cf_us, pose) -> None:
+        _, stations = self._frames[self._k]
+        self._k += 1
+        self.last_frame_s = t_s
+        corrected = {}
+        for station, raw in stations:
+            c = self.feed(cf_us(t_s), station, raw, live=False)
+            if c is not None:
+                corrected[station] = c
+        full = [s for s in sorted(corrected) if not np.isnan(corrected[s]).any()]
+        if self.method == 0 and len(full) >= 2:
+            pair = full[:2]
+            state = np.stack([corrected[s] for s in pair], axis=1)  # (sensor, station, sweep)
+            self.feed_cycle(cf_us(t_s), pair, state)
+
+    @property
+    def finished(self) -> bool:
+        return self._k >= len(self._frames)
+
+
+def attach_replay(cf: SimCrazyflie, log_path: Path, config_path: Path) -> ReplayLighthouseDeck:
+    """Make ``cf`` play ``log_path``: its Lighthouse memory takes the recording's configuration."""
+    log = usdlog.decode(log_path)
+    config = system_config.load(config_path)
+    cf.lighthouse_memory.clear()
+    cf.lighthouse_memory.load(config.geometries, config.calibrations)
+    cf.lighthouse.system_type = config.system_type
+    deck = ReplayLighthouseDeck(cf.lighthouse, log)
+    cf.lighthouse = deck
+    if "fixedFrequency" in log and "gyro.x" in log["fixedFrequency"].fields:
+        ff = log["fixedFrequency"]
+        t0 = log["lhAngle"].timestamp_ms[0]
+        t_s = START_S + (ff.timestamp_ms - t0) / 1000
+        for group in ("gyro", "acc"):
+            for axis in "xyz":
+                var = cf.logvars.by_name(f"{group}.{axis}")
+                values = np.asarray(ff[f"{group}.{axis}"], float)
+                var.get = lambda v=values: float(np.interp(cf.t, t_s, v))
+    return deck

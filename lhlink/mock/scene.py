@@ -1,0 +1,147 @@
+"""A scene: the stations, how the Crazyflie moves, its clock, and the motion-capture room.
+
+Scenes are small YAML files (``lhlink/mock/scenes/default.yaml`` ships);
+every key is optional. Paths are relative to the scene file.
+
+```yaml
+system_config: default-system-config.yaml   # the true stations
+preload_geometry: true      # the Crazyflie starts knowing them (else: upload first)
+motion: {kind: stationary, position: [0, 0, 0]}   # or sweep / flight
+noise: {angle_std_rad: 2.0e-5, occlusion_prob: 0.0}
+clock_drift_ppm: 150        # Crazyflie clock against true time
+mocap: {rate_hz: 300, latency_ms: 15, dropout_prob: 0.002, clock_drift_ppm: -40,
+        rotation_deg: [0, 0, 30], translation_m: [0.5, -0.2, 0.0]}
+imu: {gyro_std_dps: 0.05, acc_std_g: 0.002}
+battery_v: 4.1
+seed: 1
+```
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.spatial.transform import Rotation
+
+from protocol import system_config
+from protocol.mocap import Mocap
+from protocol.system_config import SystemConfig
+
+from ..errors import LhlinkError
+from .decks.lighthouse import Noise
+from .motion import Flight, Stationary, Sweep
+
+SCENES = Path(__file__).resolve().parent / "scenes"
+DEFAULT_SCENE = SCENES / "default.yaml"
+
+
+class SceneError(LhlinkError):
+    pass
+
+
+@dataclass
+class MocapSettings:
+    rate_hz: float = 300.0
+    latency_ms: float = 15.0
+    dropout_prob: float = 0.002
+    clock_drift_ppm: float = -40.0
+    rotation_deg: tuple = (0.0, 0.0, 30.0)  # xyz Euler angles, Lighthouse -> mocap frame
+    translation_m: tuple = (0.5, -0.2, 0.0)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return Rotation.from_euler("xyz", self.rotation_deg, degrees=True).as_matrix()
+
+
+@dataclass
+class Scene:
+    system: SystemConfig
+    motion: object
+    preload_geometry: bool = True
+    noise: Noise = field(default_factory=Noise)
+    clock_drift_ppm: float = 150.0
+    mocap: MocapSettings = field(default_factory=MocapSettings)
+    gyro_std_dps: float = 0.05
+    acc_std_g: float = 0.002
+    battery_v: float = 4.1
+    seed: int = 1
+
+
+def load(path: str | Path = DEFAULT_SCENE) -> Scene:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as e:
+        raise SceneError(f"{path}: {getattr(e, 'strerror', None) or e}") from None
+    if not isinstance(data, dict):
+        raise SceneError(f"{path}: a scene is a mapping of settings")
+    try:
+        system = system_config.load(path.parent / data.get("system_config",
+                                                           "default-system-config.yaml"))
+        return Scene(system=system, motion=_motion(data.get("motion", {})),
+                     preload_geometry=bool(data.get("preload_geometry", True)),
+                     noise=Noise(**data.get("noise", {})),
+                     clock_drift_ppm=float(data.get("clock_drift_ppm", 150.0)),
+                     mocap=MocapSettings(**data.get("mocap", {})),
+                     gyro_std_dps=float(data.get("imu", {}).get("gyro_std_dps", 0.05)),
+                     acc_std_g=float(data.get("imu", {}).get("acc_std_g", 0.002)),
+                     battery_v=float(data.get("battery_v", 4.1)), seed=int(data.get("seed", 1)))
+    except (TypeError, ValueError, KeyError) as e:
+        raise SceneError(f"{path}: {e}") from None
+
+
+def _motion(spec: dict):
+    kind = spec.get("kind", "stationary")
+    if kind == "stationary":
+        return Stationary(spec.get("position", [0.0, 0.0, 0.0]))
+    if kind == "sweep":
+        return Sweep(spec.get("center", [0.0, 0.0, 1.0]), spec.get("amplitude", [0.8, 0.8, 0.4]),
+                     spec.get("period_s", (6.0, 8.5, 4.0)))
+    if kind == "flight":
+        return Flight(np.asarray(spec.get("start", [0.0, 0.0, 0.0]), float))
+    raise ValueError(f"unknown motion kind {kind!r} (stationary, sweep or flight)")
+
+
+class MocapRecorder:
+    """The motion-capture room: 300 Hz frames of the marker centroid while the LEDs are lit.
+
+    Its own clock (offset and drift), its own frame (a rigid transform from the
+    Lighthouse frame), a latency (each frame shows the truth that long ago) and
+    dropouts (NaN rows, as when not all four markers are seen).
+    """
+
+    def __init__(self, settings: MocapSettings, rng: np.random.Generator):
+        self.s = settings
+        self.rng = rng
+        self.rows: list[tuple[float, np.ndarray]] = []
+        self.lit = False
+        self._next = np.inf
+        self.clock_offset_ms = 7.0e6
+
+    def leds(self, on: bool, t_s: float) -> None:
+        if on and not self.lit:
+            self.rows = []
+            self._next = t_s
+        self.lit = on
+        if not on:
+            self._next = np.inf
+
+    def next_time(self) -> float:
+        return self._next
+
+    def fire(self, t_s: float, pose) -> None:
+        truth = pose(t_s - self.s.latency_ms / 1000)
+        p = self.s.rotation @ truth + np.asarray(self.s.translation_m)
+        if self.rng.random() < self.s.dropout_prob:
+            p = np.full(3, np.nan)
+        t_ms = self.clock_offset_ms + t_s * 1000 * (1 + self.s.clock_drift_ppm * 1e-6)
+        self.rows.append((t_ms, p))
+        self._next = t_s + 1 / self.s.rate_hz
+
+    def recording(self) -> Mocap | None:
+        if len(self.rows) < 2:
+            return None
+        t = np.array([r[0] for r in self.rows])
+        return Mocap(t, np.array([r[1] for r in self.rows]))

@@ -1,0 +1,132 @@
+"""CRTP, the Crazyflie's packet protocol: header layout, ports, channels, service commands.
+
+One packet is a header byte ``port << 4 | link bits | channel`` and up to 30
+payload bytes. Over cflib's UDP driver each datagram carries one packet.
+Values are those cflib's client code sends and expects (read from its source).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+MAX_PAYLOAD = 30
+
+
+class Port:
+    CONSOLE = 0x0
+    PARAM = 0x2
+    COMMANDER = 0x3
+    MEM = 0x4
+    LOGGING = 0x5
+    LOCALIZATION = 0x6
+    COMMANDER_GENERIC = 0x7
+    SETPOINT_HL = 0x8
+    SUPERVISOR = 0x9
+    PLATFORM = 0xD
+    LINKCTRL = 0xF
+
+
+class LinkCtrl:
+    ECHO = 0
+    SOURCE = 1  # answered with the platform name
+    NULL = 3  # header 0xFF: the scan probe and keep-alive
+    SOURCE_NAME = b"Bitcraze Crazyflie"
+
+
+class Platform:
+    COMMAND = 0
+    VERSION = 1
+    APP = 2
+    VERSION_GET_PROTOCOL = 0
+    VERSION_GET_FIRMWARE = 1
+    VERSION_GET_DEVICE_TYPE = 2
+
+
+class Toc:
+    CHANNEL = 0
+    ITEM_V1 = 0
+    INFO_V1 = 1
+    ITEM_V2 = 2
+    INFO_V2 = 3
+
+
+class Param:
+    TOC = 0
+    READ = 1
+    WRITE = 2
+    MISC = 3
+    MISC_SET_BY_NAME = 0
+    MISC_VALUE_UPDATED = 1
+    MISC_GET_EXTENDED_TYPE = 2
+    MISC_GET_DEFAULT_VALUE = 6
+    # TOC type byte: low nibble type, 0x40 read-only, 0x10 extended
+    TYPES = {"uint8_t": 0x08, "uint16_t": 0x09, "uint32_t": 0x0A, "uint64_t": 0x0B,
+             "int8_t": 0x00, "int16_t": 0x01, "int32_t": 0x02, "int64_t": 0x03,
+             "FP16": 0x05, "float": 0x06, "double": 0x07}
+    READ_ONLY = 0x40
+
+
+class Log:
+    TOC = 0
+    SETTINGS = 1
+    DATA = 2
+    CREATE_BLOCK = 0
+    APPEND_BLOCK = 1
+    DELETE_BLOCK = 2
+    START = 3
+    STOP = 4
+    RESET = 5
+    CREATE_BLOCK_V2 = 6
+    APPEND_BLOCK_V2 = 7
+    TYPES = {"uint8_t": 0x01, "uint16_t": 0x02, "uint32_t": 0x03, "int8_t": 0x04,
+             "int16_t": 0x05, "int32_t": 0x06, "float": 0x07, "FP16": 0x08}
+
+
+class Mem:
+    INFO = 0
+    READ = 1
+    WRITE = 2
+    INFO_VERSION = 0
+    INFO_COUNT = 1
+    INFO_DETAILS = 2
+    MAX_READ = 24  # data bytes one read reply carries
+    TYPE_LIGHTHOUSE = 0x14
+    TYPE_USD = 0x16
+
+
+class Localization:
+    POSITION = 0
+    GENERIC = 1
+    LH_PERSIST_DATA = 11
+
+
+class HighLevel:
+    SET_GROUP_MASK = 0
+    STOP = 3
+    GO_TO = 4
+    START_TRAJECTORY = 5
+    DEFINE_TRAJECTORY = 6
+    TAKEOFF_2 = 7
+    LAND_2 = 8
+    GO_TO_2 = 12
+
+
+@dataclass(frozen=True)
+class Packet:
+    port: int
+    channel: int
+    data: bytes = b""
+
+    @property
+    def header(self) -> int:
+        return (self.port & 0x0F) << 4 | 0x3 << 2 | (self.channel & 0x03)
+
+    def to_bytes(self) -> bytes:
+        if len(self.data) > MAX_PAYLOAD:
+            raise ValueError(f"CRTP payload of {len(self.data)} bytes exceeds {MAX_PAYLOAD}")
+        return bytes([self.header]) + bytes(self.data)
+
+    @classmethod
+    def from_bytes(cls, raw: bytes) -> "Packet":
+        if not raw:
+            raise ValueError("empty CRTP packet")
+        return cls(raw[0] >> 4, raw[0] & 0x03, bytes(raw[1:]))

@@ -1,0 +1,261 @@
+"""The mock Crazyflie through cflib's public API only, and its simulation against known truth."""
+from __future__ import annotations
+
+import socket
+import struct
+import threading
+
+import cflib.crtp
+import numpy as np
+import pytest
+from cflib.crazyflie import Crazyflie
+from cflib.crazyflie.log import LogConfig
+from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, LighthouseMemHelper
+from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+from cflib.crazyflie.syncLogger import SyncLogger
+
+from conftest import DATASET, needs_dataset
+from lhlink.mock.crazyflie import SimCrazyflie
+from lhlink.mock.scene import DEFAULT_SCENE, load
+from lhlink.mock.server import BASE_PORT, MockServer
+from mock_helpers import connected, read_memory, refresh_memories, set_param
+from protocol import usdlog
+from protocol.crtp import Mem, Packet, Port
+
+
+def test_scan_finds_the_mock(tmp_path):
+    for port in range(BASE_PORT, BASE_PORT + 10):
+        try:
+            mock = MockServer(port=port, card=tmp_path).start()
+            break
+        except OSError:
+            continue
+    else:
+        pytest.skip("no free port in 19850-19859")
+    try:
+        assert [mock.uri, ""] in cflib.crtp.scan_interfaces()
+    finally:
+        mock.stop()
+
+
+def test_connects_and_reconnects_from_the_toc_cache(tmp_path):
+    with MockServer(port=0, card=tmp_path / "card") as mock:
+        for _ in range(2):
+            with SyncCrazyflie(mock.uri, cf=Crazyflie(rw_cache=str(tmp_path / "cache"))) as scf:
+                scf.wait_for_params()
+                assert scf.cf.param.get_value("deck.bcLighthouse4") == "1"
+        assert len(list((tmp_path / "cache").glob("*.json"))) == 2  # log and param TOCs cached
+
+
+def test_parameters_round_trip_for_every_type(tmp_path):
+    with connected(tmp_path) as (mock, scf):
+        cf = scf.cf
+        model = mock.cf.params
+        seen = set()
+        for var in model.items:
+            assert float(cf.param.get_value(var.full_name)) == pytest.approx(var.get()), var.full_name
+            seen.add(var.ctype)
+        writes = {"activeMarker.front": 42, "kalman.initialX": 1.25, "lighthouse.method": 1}
+        for name, value in writes.items():
+            assert float(set_param(cf, name, value)) == value
+            assert mock.cf.params.by_name(name).get() == value
+        assert seen >= {"uint8_t", "uint16_t", "uint32_t", "float"}
+
+
+def test_sync_logger_streams_state_at_100_hz(tmp_path):
+    with connected(tmp_path, speed=5.0) as (mock, scf):
+        config = LogConfig("state", period_in_ms=10)
+        for axis in "xyz":
+            config.add_variable(f"stateEstimate.{axis}", "float")
+        stamps = []
+        with SyncLogger(scf, config) as logger:
+            for timestamp, values, _ in logger:
+                stamps.append(timestamp)
+                assert np.isfinite(values["stateEstimate.x"])
+                if timestamp - stamps[0] >= 10_000:  # 10 s of Crazyflie time
+                    break
+        expected = (stamps[-1] - stamps[0]) // 10 + 1
+        assert len(stamps) >= 0.99 * expected and expected >= 1000
+
+
+def test_lighthouse_memory_helper_round_trip_and_persist(tmp_path):
+    with connected(tmp_path) as (mock, scf):
+        helper = LighthouseMemHelper(scf.cf)
+        geos, cals = {}, {}
+        for sid in (0, 1):
+            g = LighthouseBsGeometry()
+            g.origin = [1.0 + sid, -2.0, 2.5]
+            g.rotation_matrix = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+            g.valid = True
+            c = LighthouseBsCalibration()
+            c.sweeps[0].phase, c.sweeps[1].tilt, c.uid, c.valid = 0.01 * sid, -0.05, 77 + sid, True
+            geos[sid], cals[sid] = g, c
+        done = threading.Event()
+        result = {}
+        helper.write_geos(geos, lambda ok: (result.setdefault("geo", ok), done.set()))
+        assert done.wait(10) and result["geo"]
+        done.clear()
+        helper.write_calibs(cals, lambda ok: (result.setdefault("cal", ok), done.set()))
+        assert done.wait(10) and result["cal"]
+        done.clear()
+        helper.read_all_geos(lambda got: (result.setdefault("geos", got), done.set()))
+        assert done.wait(10)
+        done.clear()
+        helper.read_all_calibs(lambda got: (result.setdefault("cals", got), done.set()))
+        assert done.wait(10)
+        for sid in (0, 1):
+            assert result["geos"][sid].origin == pytest.approx(geos[sid].origin)
+            assert result["geos"][sid].valid
+            assert result["cals"][sid].uid == 77 + sid
+            assert result["cals"][sid].sweeps[0].phase == pytest.approx(0.01 * sid)
+        answered = threading.Event()
+        scf.cf.loc.receivedLocationPacket.add_callback(
+            lambda pk: answered.set() if pk.type == scf.cf.loc.LH_PERSIST_DATA else None)
+        scf.cf.loc.send_lh_persist_data_packet([0, 1], [0, 1])
+        assert answered.wait(5)
+        assert mock.cf.persisted[-1] == (0b11, 0b11)
+
+
+def test_usd_log_read_over_memory_holds_the_configured_events(tmp_path):
+    with connected(tmp_path, speed=4.0) as (mock, scf):
+        cf = scf.cf
+        assert cf.param.get_value("usd.canLog") == "1"
+        assert set_param(cf, "usd.logging", 1) == "1"
+        set_param(cf, "activeMarker.mode", 1)
+        config = LogConfig("wait", period_in_ms=10)
+        config.add_variable("stateEstimate.x", "float")
+        with SyncLogger(scf, config) as logger:  # let 2 s of Crazyflie time pass
+            first = next(iter(logger))[0]
+            for timestamp, _, _ in logger:
+                if timestamp - first > 2000:
+                    break
+        set_param(cf, "activeMarker.mode", 0)
+        assert set_param(cf, "usd.logging", 0) == "0"
+        refresh_memories(cf)
+        (mem,) = cf.mem.get_mems(Mem.TYPE_USD)
+        data = read_memory(cf, mem)
+    log = usdlog.decode(data)
+    assert log.crc_ok and not log.truncated
+    for event in ("lhAngle", "lhCrossingBeam", "fixedFrequency", "activeMarkerModeChanged"):
+        assert event in log, event
+    assert log["activeMarkerModeChanged"]["mode"].tolist() == [1, 0]
+    assert log["fixedFrequency"].type.fields[0].name == "lighthouse.delta"
+    assert (tmp_path / "card" / "log00").read_bytes() == data
+
+
+def test_bad_packets_get_error_replies_and_the_mock_goes_on(tmp_path):
+    with MockServer(port=0, card=tmp_path) as mock:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.settimeout(5)
+        s.connect((mock.host, mock.port))
+        lh_size = mock.cf.memories.memories[0].size
+        s.send(Packet(Port.MEM, Mem.READ, struct.pack("<BIB", 0, lh_size - 4, 20)).to_bytes())
+        reply = Packet.from_bytes(s.recv(64))
+        assert reply.data[5] != 0  # read past the end: an error status, no data
+        s.send(Packet(Port.MEM, Mem.READ, struct.pack("<BIB", 9, 0, 4)).to_bytes())
+        assert Packet.from_bytes(s.recv(64)).data[5] != 0  # no such memory
+        for junk in (b"\x4d", b"\x2d\x01", b"\xe3\x00\x01", bytes([0x52, 0xFF, 0xFF])):
+            s.send(junk)  # short and unknown requests are ignored
+        s.send(Packet(Port.LINKCTRL, 0, b"still there?").to_bytes())
+        assert Packet.from_bytes(s.recv(64)).data == b"still there?"
+        s.close()
+
+
+def _run(cf: SimCrazyflie, seconds: float) -> None:
+    cf.advance(cf.t + seconds)
+
+
+def test_crossing_beam_matches_truth_without_noise(tmp_path):
+    scene = load(DEFAULT_SCENE)
+    scene.noise.angle_std_rad = 0.0
+    scene.noise.occlusion_prob = 0.0
+    cf = SimCrazyflie(scene, tmp_path)
+    truth, estimates = [], []
+    cf.lighthouse.on_estimate = lambda p, d: (estimates.append(p), truth.append(cf.pose(cf.t)))
+    cf.motion.takeoff(0.5, 1.0, 2.0)
+    cf.motion.go_to(3.0, [0.6, 0.4, 1.2], 3.0)
+    _run(cf, 7.0)
+    err = np.linalg.norm(np.array(estimates) - np.array(truth), axis=1)
+    assert len(err) > 200 and np.median(err) < 1e-3
+
+
+def test_same_seed_same_log(tmp_path):
+    logs = []
+    for k in range(2):
+        cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path / str(k))
+        (tmp_path / str(k)).mkdir()
+        import shutil
+        shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path / str(k))
+        cf.usd.config = cf.usd._read_config()
+        cf.usd.set_logging(1, cf.cf_us(0))
+        _run(cf, 2.0)
+        cf.usd.set_logging(0, cf.cf_us(cf.t))
+        logs.append(cf.usd.last_closed)
+    assert logs[0] == logs[1] and len(logs[0]) > 10_000
+
+
+def _simulated_session(folder, latency_ms: float):
+    """A flight between set points with the LEDs on, logged to the card and seen by the mocap."""
+    import shutil
+    from lhlink.analysis.alignment import Problem, align, search_offsets
+    from lhlink.analysis.series import onboard, sync_events
+    scene = load(DEFAULT_SCENE)
+    scene.mocap.latency_ms = latency_ms
+    scene.clock_drift_ppm, scene.mocap.clock_drift_ppm = 2000.0, -500.0  # drift worth finding
+    folder.mkdir()
+    shutil.copy(DEFAULT_SCENE.parent / "config.txt", folder)
+    cf = SimCrazyflie(scene, folder)
+    cf.usd.set_logging(1, cf.cf_us(0))
+    _run(cf, 0.5)
+    cf._set_led_mode(1)
+    cf.motion.takeoff(cf.t, 1.0, 2.0)
+    for k, target in enumerate([[0.5, 0.3, 1.3], [-0.4, 0.5, 0.8], [0.2, -0.5, 1.1], [0.0, 0.0, 1.0]]):
+        cf.motion.go_to(3.0 + 2.5 * k, target, 2.5)
+    _run(cf, 13.0)
+    cf._set_led_mode(0)
+    _run(cf, 0.5)
+    cf.usd.set_logging(0, cf.cf_us(cf.t))
+    log = usdlog.decode(cf.usd.last_closed)
+    mocap = cf.mocap_recordings["log00"]
+    problem = Problem(onboard(log), mocap, *sync_events(log))
+    offsets, _ = search_offsets(problem)
+    return scene, log, mocap, offsets, align(problem, offsets)
+
+
+def test_analysis_recovers_the_scene(tmp_path):
+    from scipy.spatial.transform import Rotation
+    from lhlink.analysis.series import sync_events
+    scene, log, mocap, offsets, result = _simulated_session(tmp_path / "a", 15.0)
+    angle = Rotation.from_matrix(result.rotation @ scene.mocap.rotation.T).magnitude()
+    assert np.degrees(angle) < 0.1
+    assert np.abs(result.translation - scene.mocap.translation_m).max() < 2e-3
+    assert result.mean_error_m < 2e-3
+    # the rescaling took out the two clocks' drift (2.5e-3), to the mocap's last-frame quantum
+    drift = 1 + scene.clock_drift_ppm * 1e-6
+    start, end = sync_events(log)
+    ratio = ((mocap.t_ms[-1] - mocap.t_ms[0]) / (end - start + offsets[1] - offsets[0])
+             / ((1 + scene.mocap.clock_drift_ppm * 1e-6) / drift))
+    assert ratio == pytest.approx(1.0, abs=4e-4)
+    # the offsets also hold the crossing beam's own delay (its two stations' frames are up to
+    # a rotation apart), so the latency shows as the difference of two otherwise equal runs
+    *_, later, _ = _simulated_session(tmp_path / "b", 45.0)
+    assert later[0] - offsets[0] == pytest.approx(-30.0 * drift, abs=1.0)
+    assert later[1] - offsets[1] == pytest.approx(-30.0 * drift, abs=1.0)
+
+
+@needs_dataset
+def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
+    import shutil
+    from lhlink.mock.replay import attach_replay
+    folder = DATASET / "lh2_crossingBeam_jitter"
+    shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
+    cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
+    deck = attach_replay(cf, folder / "log00", folder / "system-config.yaml")
+    cf.usd.set_logging(1, cf.cf_us(0))
+    while not deck.finished:
+        _run(cf, 1.0)
+    cf.usd.set_logging(0, cf.cf_us(cf.t))
+    mine, ref = usdlog.decode(cf.usd.last_closed)["lhCrossingBeam"], usdlog.decode(folder / "log00")["lhCrossingBeam"]
+    assert len(mine) == len(ref)
+    for axis in "xyz":
+        assert np.abs(mine[axis] - ref[axis]).max() < 1e-5
