@@ -91,6 +91,7 @@ class Mem:
     MAX_READ = 24  # data bytes one read reply carries
     TYPE_LIGHTHOUSE = 0x14
     TYPE_USD = 0x16
+    TYPE_SIM_MOCAP = 0xF0  # lhlink's mock only: its simulated motion capture (mocapNN.npy)
 
 
 class Localization:

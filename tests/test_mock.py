@@ -259,3 +259,80 @@ def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
     assert len(mine) == len(ref)
     for axis in "xyz":
         assert np.abs(mine[axis] - ref[axis]).max() < 1e-5
+
+
+def test_usd_memory_follows_the_firmware_rules(tmp_path):
+    import shutil
+    shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
+    cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
+    usd = cf.memories.memories[1]
+    assert usd.size == 0 and usd.read(0, 4) is None  # nothing closed since boot
+    cf.usd.set_logging(1, cf.cf_us(0))
+    _run(cf, 1.0)
+    assert usd.size == 0 and usd.read(0, 1) is None  # not while logging
+    cf.usd.set_logging(0, cf.cf_us(cf.t))
+    assert usd.size == (tmp_path / "log00").stat().st_size
+    assert usd.read(usd.size - 4, 4) == (tmp_path / "log00").read_bytes()[-4:]
+    assert usd.read(usd.size - 3, 4) is None  # past the end
+    cf.usd.set_logging(1, cf.cf_us(cf.t))
+    assert cf.usd.name == "log01"  # the first free name
+
+
+def test_ring_buffer_drops_events_when_the_card_is_slow(tmp_path):
+    import shutil
+    shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
+    cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
+    cf.usd.write_rate = 5_000  # bytes/s: far below what the events need
+    cf.usd.set_logging(1, cf.cf_us(0))
+    _run(cf, 2.0)
+    cf.usd.set_logging(0, cf.cf_us(cf.t))
+    log = usdlog.decode(cf.usd.last_closed)
+    assert cf.usd.dropped > 100 and log.crc_ok and log.record_count > 100
+
+
+def test_uploaded_geometry_takes_effect(tmp_path):
+    from protocol.lighthouse_mem import geometry_address
+    scene = load(DEFAULT_SCENE)
+    scene.noise.angle_std_rad = 0.0
+    cf = SimCrazyflie(scene, tmp_path)
+    est = []
+    cf.lighthouse.on_estimate = lambda p, d: est.append(p)
+    _run(cf, 1.0)
+    before = np.median(est, axis=0)
+    moved = scene.system.geometries[0]
+    shifted = type(moved)(moved.origin + [0.0, 0.0, 0.3], moved.rotation, True)
+    cf.lighthouse_memory.write(geometry_address(0), shifted.to_bytes())
+    est.clear()
+    _run(cf, 1.0)
+    after = np.median(est, axis=0)
+    assert np.abs(before - cf.pose(0)).max() < 1e-3
+    assert np.linalg.norm(after - before) > 0.05  # the Crazyflie believes the station moved
+
+
+def test_two_mocks_at_once_and_the_mocap_memory(tmp_path):
+    with MockServer(port=0, card=tmp_path / "a") as a, MockServer(port=0, card=tmp_path / "b") as b:
+        assert a.port != b.port
+        for mock in (a, b):
+            with SyncCrazyflie(mock.uri, cf=Crazyflie(rw_cache=str(tmp_path / "cache"))) as scf:
+                assert scf.cf.param.get_value("usd.canLog") == "1"
+                types = [m.type for m in scf.cf.mem.mems]
+                assert types == [Mem.TYPE_LIGHTHOUSE, Mem.TYPE_USD, Mem.TYPE_SIM_MOCAP]
+
+
+def test_mock_command_serves_until_interrupted(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "lhlink.cli.main", "mock", "--port", str(port),
+                             "--card", str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert f"udp://127.0.0.1:{port}" in line
+        with SyncCrazyflie(f"udp://127.0.0.1:{port}", cf=Crazyflie(rw_cache=str(tmp_path))) as scf:
+            assert scf.cf.param.get_value("deck.bcUSD") == "1"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == 130

@@ -16,7 +16,9 @@ from protocol.crtp import HighLevel, Localization, Packet, Port
 
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
-from .memories import LighthouseMemory, UsdMemory
+from protocol import mocap as mocap_format
+
+from .memories import LighthouseMemory, MocapMemory, UsdMemory
 from .motion import Flight, accelerometer_g
 from .scene import MocapRecorder, Scene
 from .services import link, param
@@ -53,7 +55,8 @@ class SimCrazyflie:
                                          self.rng, self._emit, self._on_estimate)
         self.mocap = MocapRecorder(scene.mocap, self.rng)
         self.mocap_recordings: dict[str, object] = {}
-        self.memories = MemoryService([self.lighthouse_memory, UsdMemory(self.usd)])
+        self.mocap_memory = MocapMemory()
+        self.memories = MemoryService([self.lighthouse_memory, UsdMemory(self.usd), self.mocap_memory])
         self.log = LogService(self.logvars)
         self._register()
         self._next_tick = 0.0
@@ -201,9 +204,14 @@ class SimCrazyflie:
             self.led["mode"] = value
             self._emit("activeMarkerModeChanged", self.cf_us(self.t), (value,))
             self.mocap.leds(value != 0, self.t)
-            if value == 0 and self.mocap.recording() is not None:
+            recording = self.mocap.recording() if value == 0 else None
+            if recording is not None:
+                # the room's file takes the number of the log recorded meanwhile
                 name = self.usd.name if self.usd.logging else (self.usd.last_name or "log00")
-                self.mocap_recordings[name] = self.mocap.recording()
+                self.mocap_recordings[name] = recording
+                self.mocap_memory.data = mocap_format.dumps(recording)
+                path = self.usd.card / f"mocap{name[-2:]}.npy"
+                path.write_bytes(self.mocap_memory.data)
 
     def _set_method(self, value) -> None:
         self.lighthouse.method = int(value)

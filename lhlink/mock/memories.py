@@ -94,3 +94,29 @@ class UsdMemory:
 
     def write(self, address: int, data: bytes) -> bool:
         return False
+
+
+class MocapMemory:
+    """The simulated motion capture of the last LED-lit stretch, as ``mocapNN.npy`` bytes.
+
+    Not a Crazyflie memory: the mock's window into its simulated room, so that
+    ``lhlink session --mocap auto`` can bring the ground truth home over the
+    same link as the log. A real Crazyflie has no memory of this type.
+    """
+
+    type = Mem.TYPE_SIM_MOCAP
+
+    def __init__(self):
+        self.data = b""
+
+    @property
+    def size(self) -> int:
+        return len(self.data)
+
+    def read(self, address: int, length: int) -> bytes | None:
+        if address + length > len(self.data):
+            return None
+        return self.data[address:address + length]
+
+    def write(self, address: int, data: bytes) -> bool:
+        return False
