@@ -25,10 +25,17 @@ def write_atomic(path: Path, data: bytes, force: bool = False) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, 0o666 & ~_umask())  # as an ordinary new file, not mkstemp's 0600
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def print_json(obj) -> None:
@@ -41,3 +48,29 @@ def progress(items, description: str, unit: str = "item"):
     from tqdm import tqdm
     return tqdm(items, desc=description, unit=unit, leave=False,
                 disable=not sys.stderr.isatty())
+
+
+def add_link_options(p) -> None:
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the Crazyflie to answer the connection (default 10)")
+    p.add_argument("--op-timeout", type=float, default=5.0, metavar="S",
+                   help="seconds to wait for each operation's answer (default 5)")
+
+
+def open_device(args):
+    """Connect as the link options say; DeviceError explains failures in one line."""
+    from ..device.link import connect
+    return connect(args.uri, timeout_s=args.timeout, op_timeout_s=args.op_timeout)
+
+
+def byte_progress(description: str):
+    """A factory of byte progress bars (with bytes/s) for downloads."""
+    def make(total: int, initial: int = 0):
+        from tqdm import tqdm
+        return tqdm(total=total, initial=initial, desc=description, unit="B", unit_scale=True,
+                    leave=False, disable=not sys.stderr.isatty())
+    return make
+
+
+def say(text: str) -> None:
+    print(f"lhlink: {text}", file=sys.stderr)

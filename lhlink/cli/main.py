@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from protocol.errors import FormatError
@@ -9,10 +10,10 @@ from protocol.errors import FormatError
 from ..errors import LhlinkError
 
 from .. import __version__
-from . import analyze, decode, mock, replay
+from . import analyze, decode, demo, download, geometry, mock, replay, session, status, usd
 from .common import CliError
 
-SUBCOMMANDS = (decode, replay, analyze, mock)
+SUBCOMMANDS = (demo, status, geometry, usd, download, session, decode, replay, analyze, mock)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # cflib logs its tracebacks itself; lhlink reports failures in one line instead
+    logging.getLogger("cflib").addHandler(logging.NullHandler())
+    logging.getLogger("cflib").propagate = False
     try:
         return args.run(args) or 0
     except (CliError, FormatError, LhlinkError) as e:

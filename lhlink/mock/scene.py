@@ -9,7 +9,7 @@ preload_geometry: true      # the Crazyflie starts knowing them (else: upload fi
 motion: {kind: stationary, position: [0, 0, 0]}   # or sweep / flight
 noise: {angle_std_rad: 2.0e-5, occlusion_prob: 0.0}
 clock_drift_ppm: 150        # Crazyflie clock against true time
-mocap: {rate_hz: 300, latency_ms: 15, dropout_prob: 0.002, clock_drift_ppm: -40,
+mocap: {rate_hz: 300, latency_ms: 15, dropout_prob: 0.002, noise_std_m: 4.0e-5, clock_drift_ppm: -40,
         rotation_deg: [0, 0, 30], translation_m: [0.5, -0.2, 0.0]}
 imu: {gyro_std_dps: 0.05, acc_std_g: 0.002}
 battery_v: 4.1
@@ -46,6 +46,7 @@ class MocapSettings:
     rate_hz: float = 300.0
     latency_ms: float = 15.0
     dropout_prob: float = 0.002
+    noise_std_m: float = 4e-5  # per axis, of the marker centroid
     clock_drift_ppm: float = -40.0
     rotation_deg: tuple = (0.0, 0.0, 30.0)  # xyz Euler angles, Lighthouse -> mocap frame
     translation_m: tuple = (0.5, -0.2, 0.0)
@@ -134,6 +135,7 @@ class MocapRecorder:
     def fire(self, t_s: float, pose) -> None:
         truth = pose(t_s - self.s.latency_ms / 1000)
         p = self.s.rotation @ truth + np.asarray(self.s.translation_m)
+        p = p + self.rng.normal(0, self.s.noise_std_m, 3) if self.s.noise_std_m else p
         if self.rng.random() < self.s.dropout_prob:
             p = np.full(3, np.nan)
         t_ms = self.clock_offset_ms + t_s * 1000 * (1 + self.s.clock_drift_ppm * 1e-6)

@@ -11,6 +11,7 @@ mocap:
   rate_hz: 300
   latency_ms: 15
   dropout_prob: 0.002
+  noise_std_m: 4.0e-5
   clock_drift_ppm: -40
   rotation_deg: [0.0, 0.0, 30.0]
   translation_m: [0.5, -0.2, 0.0]

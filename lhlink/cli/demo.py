@@ -1,0 +1,64 @@
+"""``lhlink demo``: the whole workflow against the packaged mock, no hardware, no network.
+
+Starts the mock scene in-process, uploads its geometry with ``geometry
+upload``, records a stationary and a flight session with ``session``, then
+runs ``analyze`` on them: the tables on screen, the figures as PNG files.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..mock.scene import DEFAULT_SCENE, SCENES
+from ..mock.server import MockServer
+from . import analyze, geometry, session
+from .common import CliError
+
+DEMO_SPEED = 3.0  # simulated seconds per wall second: the sessions wait on the Crazyflie's clock
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("demo", help="record and analyse two sessions against the mock",
+                       description="Run the whole workflow against the packaged mock Crazyflie: "
+                                   "upload geometry, record a stationary and a flight session, "
+                                   "analyse them and write the figures.")
+    p.add_argument("--out", type=Path, default=Path("lhlink-demo"), metavar="DIR",
+                   help="where the sessions and figures go (default ./lhlink-demo)")
+    p.add_argument("--force", action="store_true", help="reuse a non-empty DIR")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    out = args.out
+    if out.exists() and any(out.iterdir()) and not args.force:
+        raise CliError(f"{out} is not empty; pass --force to add to it, or choose --out")
+    with MockServer(port=0, speed=DEMO_SPEED) as mock:
+        link = ["--timeout", "10", "--op-timeout", "10"]
+        steps = [
+            ("uploading the mock's base-station geometry",
+             ["geometry", "upload", mock.uri, str(SCENES / "default-system-config.yaml"), *link]),
+            ("recording 10 s stationary",
+             ["session", mock.uri, "--out", str(out / "stationary"), "--duration", "10", *link]),
+            ("recording a flight over the paper's sweeping pattern at 0.5 m/s",
+             ["session", mock.uri, "--out", str(out / "flight"), "--fly", "sweep",
+              "--velocity", "0.5", *link]),
+        ]
+        for what, argv in steps:
+            print(f"== {what}", flush=True)
+            _sub(argv)
+    print("== analysing", flush=True)
+    return _sub(["analyze", str(out / "stationary"), str(out / "flight"), "--plots",
+                 str(out / "plots"), "--json", str(out / "results.json"), "--force"])
+
+
+def _sub(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="lhlink")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for module in (geometry, session, analyze):
+        module.add_parser(sub)
+    args = parser.parse_args(argv)
+    code = args.run(args) or 0
+    if code:
+        print(f"lhlink demo: step '{' '.join(argv[:2])}' exited {code}", file=sys.stderr)
+    return code

@@ -1,0 +1,57 @@
+"""``lhlink geometry upload|download``: base-station configuration to and from a Crazyflie."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from protocol import system_config
+
+from ..device import geometry
+from .common import add_link_options, open_device, print_json, refuse_overwrite, write_atomic
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("geometry", help="upload or download base-station geometry and calibration",
+                       description="Move a cfclient system-config.yaml to or from a Crazyflie's "
+                                   "Lighthouse memory.")
+    actions = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    up = actions.add_parser("upload", help="write a system-config.yaml to the Crazyflie",
+                            description="Validate the file, set the system type, write every "
+                                        "station's geometry and calibration, read them back "
+                                        "and compare, and persist to flash on request.")
+    up.add_argument("uri")
+    up.add_argument("config", type=Path, metavar="SYSTEM_CONFIG")
+    up.add_argument("--persist", action="store_true", help="also store it in the Crazyflie's flash")
+    up.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_link_options(up)
+    up.set_defaults(run=run_upload)
+    down = actions.add_parser("download", help="save the Crazyflie's configuration to a file",
+                              description="Save the Crazyflie's system type, geometries and "
+                                          "calibrations as a system-config.yaml that cfclient "
+                                          "and cflib load.")
+    down.add_argument("uri")
+    down.add_argument("-o", "--output", type=Path, required=True, metavar="FILE")
+    down.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    add_link_options(down)
+    down.set_defaults(run=run_download)
+
+
+def run_upload(args) -> int:
+    config = system_config.load(args.config)
+    with open_device(args) as device:
+        result = geometry.upload(device, config, persist=args.persist)
+    if args.json:
+        print_json(result)
+    else:
+        persisted = " and persisted to flash" if result["persisted"] else ""
+        print(f"{args.uri}: LH{result['system_type']}, geometry of stations {result['geometries']}, "
+              f"calibration of {result['calibrations']} written, read back equal{persisted}")
+    return 0
+
+
+def run_download(args) -> int:
+    refuse_overwrite(args.output, args.force)
+    with open_device(args) as device:
+        config = geometry.read(device)
+    write_atomic(args.output, system_config.dumps(config).encode(), force=True)
+    print(f"{args.output}: LH{config.system_type}, stations {config.stations}")
+    return 0

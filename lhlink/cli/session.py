@@ -1,0 +1,49 @@
+"""``lhlink session URI --out DIR``: record one experiment the way the paper did."""
+from __future__ import annotations
+
+import signal
+import threading
+from pathlib import Path
+
+from ..device.session import METHODS, SessionOptions, run_session
+from .common import add_link_options, byte_progress, open_device, say
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("session", help="record an experiment: LEDs, logging, flight, download",
+                       description="Check the Crazyflie, start uSD logging, switch the "
+                                   "active-marker LEDs on, record or fly, switch them off, stop "
+                                   "logging and download the log (and the mock's motion "
+                                   "capture) into DIR. Ctrl-C ends the recording cleanly.")
+    p.add_argument("uri")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="seconds to record (default 10, or the whole pattern when flying)")
+    p.add_argument("--method", choices=sorted(METHODS), default="crossing-beam")
+    p.add_argument("--fly", choices=["sweep", "random"], help="fly this pattern while recording")
+    p.add_argument("--velocity", type=float, default=0.25, metavar="V", help="m/s (default 0.25)")
+    p.add_argument("--mocap", choices=["auto", "none"], default="auto",
+                   help="auto: also save the mock's simulated motion capture")
+    p.add_argument("--box", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+                   default=(-0.6, -0.6, 0.5, 0.6, 0.6, 1.4), help="flight volume corners, m")
+    add_link_options(p)
+    p.set_defaults(run=run)
+
+
+def options_from(args) -> SessionOptions:
+    return SessionOptions(out=args.out, duration_s=args.duration, method=args.method, fly=args.fly,
+                          velocity_m_s=args.velocity, mocap=args.mocap,
+                          box=(tuple(args.box[:3]), tuple(args.box[3:])))
+
+
+def run(args) -> int:
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: (say("stopping..."), stop.set()))
+    try:
+        with open_device(args) as device:
+            record = run_session(device, options_from(args), stop, say, byte_progress("downloading"))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    files = ", ".join(f"{name} ({info['bytes']} bytes)" for name, info in record["files"].items())
+    print(f"{args.out}: {files}" + (" (interrupted)" if record.get("interrupted") else ""))
+    return 0

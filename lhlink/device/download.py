@@ -1,0 +1,172 @@
+"""Fast, verified download of the last closed uSD log over the link (memory type 0x16).
+
+cflib has no element for this memory and reads memories one request at a
+time, so each 24-byte reply costs a full round trip plus the card's seek.
+This keeps a window of requests in flight through cflib's packet interface,
+reissues the ones whose reply was lost, decodes the result and checks its
+CRC before anything is kept, and writes the file atomically. A broken
+download leaves ``FILE.part`` (the contiguous bytes so far, with a small
+``FILE.part.json`` saying what they belong to) for ``--resume``.
+"""
+from __future__ import annotations
+
+import json
+import struct
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
+
+from protocol import usdlog
+from protocol.crtp import Mem
+from protocol.errors import FormatError
+
+from .link import Device, DeviceError
+
+WINDOW = 48  # requests in flight
+RESEND_AFTER_S = 0.4  # a request unanswered this long is sent again
+STALL_S = 4.0  # no reply at all for this long: the link is gone
+
+
+@dataclass
+class Result:
+    path: Path
+    size: int
+    crc_ok: bool
+    seconds: float
+    resumed_from: int = 0
+
+    @property
+    def bytes_per_s(self) -> float:
+        return (self.size - self.resumed_from) / self.seconds if self.seconds else float("inf")
+
+
+def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None) -> None:
+    """Read bytes ``start:mem.size`` of a memory with many requests in flight.
+
+    ``sink(offset, data)`` receives each contiguous piece as soon as it is
+    complete, so a broken read keeps everything before the gap.
+    """
+    size, mem_id = mem.size, mem.id
+    chunks: dict[int, bytes] = {}
+    pending: dict[int, float] = {}  # address -> time sent
+    todo = list(range(start, size, Mem.MAX_READ))[::-1]
+    lock = threading.Condition()
+    failure = {}
+    contiguous = start
+
+    def request(address: int) -> None:
+        pk = CRTPPacket()
+        pk.set_header(CRTPPort.MEM, Mem.READ)
+        pk.data = struct.pack("<BIB", mem_id, address, min(Mem.MAX_READ, size - address))
+        pending[address] = time.monotonic()
+        device.cf.send_packet(pk)
+
+    def received(pk) -> None:
+        if pk.channel != Mem.READ or len(pk.data) < 6 or pk.data[0] != mem_id:
+            return
+        address, status = struct.unpack_from("<IB", pk.data, 1)
+        with lock:
+            if address not in pending:
+                return  # a duplicate of a reissued request
+            if status != 0:
+                failure["status"] = (address, status)
+            else:
+                chunks[address] = bytes(pk.data[6:])
+            del pending[address]
+            lock.notify_all()
+
+    device.cf.add_port_callback(CRTPPort.MEM, received)
+    last_reply = time.monotonic()
+    try:
+        with lock:
+            while contiguous < size:
+                now = time.monotonic()
+                if failure:
+                    address, status = failure["status"]
+                    raise DeviceError(f"{device.uri}: the Crazyflie refused reading byte {address} "
+                                      f"of the log (status {status}); is logging still on?")
+                for address, sent in list(pending.items()):
+                    if now - sent > RESEND_AFTER_S:
+                        request(address)  # lost on the way, or its reply was
+                while todo and len(pending) < WINDOW:
+                    request(todo.pop())
+                before = len(chunks)
+                lock.wait(0.05)
+                if len(chunks) != before:
+                    last_reply = time.monotonic()
+                elif time.monotonic() - last_reply > STALL_S:
+                    device.check_link()
+                    raise DeviceError(f"{device.uri}: the link went silent at byte {contiguous} of "
+                                      f"{size}")
+                piece = bytearray()
+                while contiguous in chunks:
+                    data = chunks.pop(contiguous)
+                    piece += data
+                    contiguous += len(data)
+                if piece:
+                    if sink:
+                        sink(contiguous - len(piece), bytes(piece))
+                    if on_progress:
+                        on_progress(len(piece))
+    finally:
+        device.cf.remove_port_callback(CRTPPort.MEM, received)
+
+
+def _partial(path: Path) -> tuple[Path, Path]:
+    return path.with_name(path.name + ".part"), path.with_name(path.name + ".part.json")
+
+
+def download_log(device: Device, path: Path, force: bool = False, resume: bool = False,
+                 progress=None, say=lambda text: None) -> Result:
+    """Download the last closed uSD log into ``path``, verified, never overwriting unasked."""
+    path = Path(path)
+    if path.exists() and not force:
+        raise DeviceError(f"{path} exists; pass --force to overwrite it")
+    device.require(params=["usd.logging"], memories=[Mem.TYPE_USD])
+    if int(device.get("usd.logging")):
+        say("logging was still on: stopping it so the file is closed and readable")
+        device.set("usd.logging", 0)
+    device.refresh_memories()
+    mem = device.memory(Mem.TYPE_USD)
+    if mem is None or mem.size == 0:
+        raise DeviceError(f"{device.uri}: no closed log on the card since boot (memory 0x16 is empty)")
+    part, meta_path = _partial(path)
+    start = 0
+    if resume and part.exists() and meta_path.exists():
+        meta = json.loads(meta_path.read_text())
+        if meta.get("size") == mem.size and meta.get("uri") == device.uri:
+            start = part.stat().st_size - part.stat().st_size % Mem.MAX_READ
+            with open(part, "r+b") as f:
+                f.truncate(start)
+        else:
+            say(f"{part} belongs to another file; starting over")
+    elif resume:
+        say(f"nothing to resume at {part}; starting from the beginning")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta_path.write_text(json.dumps({"uri": device.uri, "size": mem.size}))
+    t0 = time.monotonic()
+    with open(part, "ab" if start else "wb") as out:
+        def sink(offset, data):
+            out.write(data)
+            out.flush()
+        bar = progress(mem.size, start) if progress else None
+        try:
+            read_memory(device, mem, start, bar.update if bar else None, sink)
+        finally:
+            if bar:
+                bar.close()
+    seconds = time.monotonic() - t0
+    data = part.read_bytes()
+    try:
+        log = usdlog.decode(data)
+    except FormatError as e:
+        raise DeviceError(f"downloaded log does not decode ({e}); kept in {part}") from None
+    if not log.crc_ok:
+        raise DeviceError(f"downloaded log fails its CRC check; kept in {part}")
+    part.replace(path)  # verified: the partial file becomes the file, atomically
+
+    meta_path.unlink()
+    return Result(path, len(data), True, seconds, start)

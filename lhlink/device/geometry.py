@@ -1,0 +1,101 @@
+"""Base-station geometry and calibration to and from a Crazyflie's Lighthouse memory."""
+from __future__ import annotations
+
+import threading
+
+from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, LighthouseMemHelper
+
+from protocol.crtp import Mem
+from protocol.lighthouse_mem import Calibration, Geometry
+from protocol.system_config import SystemConfig
+
+from .link import Device, DeviceError
+
+SYSTEM_TYPE = "lighthouse.systemType"
+
+
+def _to_cflib(record):
+    """Our record as cflib's object, through the bytes both sides pack identically."""
+    obj = LighthouseBsGeometry() if isinstance(record, Geometry) else LighthouseBsCalibration()
+    obj.set_from_mem_data(record.to_bytes())
+    return obj
+
+
+def _from_cflib(obj):
+    data = bytearray()
+    obj.add_mem_data(data)
+    cls = Geometry if isinstance(obj, LighthouseBsGeometry) else Calibration
+    return cls.from_bytes(bytes(data))
+
+
+def _helper(device: Device) -> LighthouseMemHelper:
+    device.require(params=[SYSTEM_TYPE], memories=[Mem.TYPE_LIGHTHOUSE])
+    return LighthouseMemHelper(device.cf)
+
+
+def _call(device: Device, start, what: str, timeout_s: float = 20.0):
+    done, result = threading.Event(), {}
+
+    def finished(value):
+        result["value"] = value
+        done.set()
+
+    start(finished)
+    device.wait(done, what, timeout_s)
+    return result["value"]
+
+
+def read(device: Device) -> SystemConfig:
+    """The Crazyflie's current system type, and its valid geometries and calibrations."""
+    helper = _helper(device)
+    geos = _call(device, helper.read_all_geos, "reading geometries")
+    cals = _call(device, helper.read_all_calibs, "reading calibrations")
+    return SystemConfig(int(device.get(SYSTEM_TYPE)),
+                        {sid: _from_cflib(g) for sid, g in geos.items() if g.valid},
+                        {sid: _from_cflib(c) for sid, c in cals.items() if c.valid})
+
+
+def upload(device: Device, config: SystemConfig, persist: bool = False) -> dict:
+    """Set the system type, write every station, read back and compare, persist on request."""
+    helper = _helper(device)
+    if int(device.set(SYSTEM_TYPE, config.system_type)) != config.system_type:
+        raise DeviceError(f"{device.uri}: the Crazyflie did not take systemType {config.system_type}")
+    if not _call(device, lambda cb: helper.write_geos(
+            {sid: _to_cflib(g) for sid, g in config.geometries.items()}, cb), "writing geometries"):
+        raise DeviceError(f"{device.uri}: the Crazyflie refused a geometry write")
+    if not _call(device, lambda cb: helper.write_calibs(
+            {sid: _to_cflib(c) for sid, c in config.calibrations.items()}, cb), "writing calibrations"):
+        raise DeviceError(f"{device.uri}: the Crazyflie refused a calibration write")
+    back = read(device)
+    for sid, geo in config.geometries.items():
+        if back.geometries.get(sid) != geo:
+            raise DeviceError(f"{device.uri}: geometry of station {sid} reads back different")
+    for sid, cal in config.calibrations.items():
+        if back.calibrations.get(sid) != cal:
+            raise DeviceError(f"{device.uri}: calibration of station {sid} reads back different")
+    result = {"system_type": config.system_type, "geometries": sorted(config.geometries),
+              "calibrations": sorted(config.calibrations), "verified": True, "persisted": None}
+    if persist:
+        result["persisted"] = persist_to_flash(device, sorted(config.geometries),
+                                               sorted(config.calibrations))
+    return result
+
+
+def persist_to_flash(device: Device, geometries: list[int], calibrations: list[int]) -> bool:
+    answered, result = threading.Event(), {}
+    loc = device.cf.loc
+
+    def received(packet):
+        if packet.type == loc.LH_PERSIST_DATA:
+            result["ok"] = bool(packet.data)  # cflib decodes the success byte
+            answered.set()
+
+    loc.receivedLocationPacket.add_callback(received)
+    try:
+        loc.send_lh_persist_data_packet(list(geometries), list(calibrations))
+        device.wait(answered, "to the persist request")
+    finally:
+        loc.receivedLocationPacket.remove_callback(received)
+    if not result["ok"]:
+        raise DeviceError(f"{device.uri}: the Crazyflie could not persist the data to flash")
+    return True

@@ -1,0 +1,229 @@
+"""The paper's recording protocol, as one command.
+
+Check the decks, battery and Lighthouse; set the estimation method and reset
+the EKF; start uSD logging; switch the active-marker LEDs on (the clock-sync
+event); record for a while, or fly the sweeping pattern or random set points
+with the high-level commander; LEDs off; stop logging; download the log (and,
+from the mock, its motion capture) into the output folder as the next free
+``logNN``; write ``session.json``. Whatever happens, the Crazyflie is left
+with logging stopped and LEDs off when it can be reached, and what was
+recorded is kept. Waits follow the Crazyflie's own clock (from a log block),
+so a session behaves the same against a mock running faster than real time.
+"""
+from __future__ import annotations
+
+import datetime
+import json
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from protocol import system_config
+from protocol.crtp import Mem
+
+from . import download, geometry, usd
+from .link import Device, DeviceError
+from .status import DECKS, LIGHTHOUSE_STATUS
+from .telemetry import Stream
+
+METHODS = {"crossing-beam": 0, "ekf": 1}
+MIN_BATTERY_V = 3.6
+TAKEOFF_S = 2.0
+LAND_S = 2.5
+
+
+@dataclass
+class SessionOptions:
+    out: Path
+    duration_s: float | None = None  # record (or fly) this long; None: fly the pattern once
+    method: str = "crossing-beam"
+    fly: str | None = None  # None, "sweep" or "random"
+    velocity_m_s: float = 0.25
+    mocap: str = "auto"  # "auto": the mock's simulated motion capture, when it has one
+    box: tuple = ((-0.6, -0.6, 0.5), (0.6, 0.6, 1.4))
+    height_m: float = 1.0
+    min_battery_v: float = MIN_BATTERY_V
+    seed: int = 0
+
+
+@dataclass
+class SessionRecord:
+    values: dict = field(default_factory=dict)
+
+    def set(self, **kwargs):
+        self.values.update(kwargs)
+
+
+def next_free_number(folder: Path) -> int:
+    n = 0
+    while (folder / f"log{n:02d}").exists() or (folder / f"mocap{n:02d}.npy").exists():
+        n += 1
+    return n
+
+
+def pattern(kind: str, box, rng: np.random.Generator, count: int = 12) -> list[np.ndarray]:
+    """Set points: the paper's sweeping pattern (rows across the box at two heights) or random."""
+    lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
+    if kind == "random":
+        return [lo + rng.random(3) * (hi - lo) for _ in range(count)]
+    points = []
+    for k, z in enumerate(lo[2] + (hi[2] - lo[2]) * np.array([0.3, 0.8])):
+        for j, y in enumerate(np.linspace(lo[1], hi[1], 4)):
+            xs = (lo[0], hi[0]) if (j + k) % 2 == 0 else (hi[0], lo[0])
+            points += [np.array([xs[0], y, z]), np.array([xs[1], y, z])]
+    return points
+
+
+def preflight(device: Device) -> None:
+    """Refuse to record without the decks, the card, or the parameters a session sets."""
+    device.require(params=list(DECKS.values()) + ["usd.canLog", "usd.logging", "activeMarker.mode",
+                                                  "lighthouse.method"],
+                   logs=["pm.vbat", "lighthouse.status", "stateEstimate.x"],
+                   memories=[Mem.TYPE_USD])
+    missing = [name for name, p in DECKS.items() if int(device.get(p)) != 1]
+    if missing:
+        raise DeviceError(f"{device.uri}: deck missing: {', '.join(missing)}")
+    if not int(device.get("usd.canLog")):
+        raise DeviceError(f"{device.uri}: the uSD deck cannot log (usd.canLog is 0): check the "
+                          "card and its config.txt")
+
+
+def run_session(device: Device, options: SessionOptions, stop: threading.Event | None = None,
+                say=lambda text: None, progress=None) -> dict:
+    stop = stop or threading.Event()
+    out = Path(options.out)
+    out.mkdir(parents=True, exist_ok=True)
+    number = next_free_number(out)
+    record = SessionRecord({"uri": device.uri, "method": options.method, "fly": options.fly,
+                            "velocity_m_s": options.velocity_m_s if options.fly else None,
+                            "protocol_version": device.cf.platform.get_protocol_version(),
+                            "parameters_set": {}, "files": {}})
+    preflight(device)
+    params = record.values["parameters_set"]
+
+    def set_param(name, value):
+        params[name] = device.set(name, value)
+
+    logging_started = leds_on = flying = False
+    try:
+        with Stream(device, ["pm.vbat", "lighthouse.status", "stateEstimate.x",
+                             "stateEstimate.y", "stateEstimate.z"], period_ms=50) as tele:
+            vbat, lh = tele.values["pm.vbat"], int(tele.values["lighthouse.status"])
+            if vbat < options.min_battery_v:
+                raise DeviceError(f"{device.uri}: battery at {vbat:.2f} V, below "
+                                  f"{options.min_battery_v:.2f} V: charge it first")
+            if lh != 2:
+                raise DeviceError(f"{device.uri}: Lighthouse is {LIGHTHOUSE_STATUS.get(lh, lh)}: "
+                                  "check the base stations and the uploaded geometry")
+            record.set(system_type=int(device.get("lighthouse.systemType")), battery_start_v=vbat)
+            set_param("lighthouse.method", METHODS[options.method])
+            if device.has_param("kalman.resetEstimation"):
+                set_param("kalman.resetEstimation", 1)
+            record.set(start=_now())
+            usd.start_logging(device)
+            logging_started = True
+            set_param("activeMarker.mode", 1)
+            leds_on = True
+            say(f"recording ({'flying ' + options.fly if options.fly else 'stationary'}); "
+                "Ctrl-C to stop")
+            if options.fly:
+                flying = True
+                _fly(device, tele, options, stop, say)
+                flying = False
+            else:
+                _hold(tele, options, stop)
+            record.set(battery_end_v=tele.values.get("pm.vbat"))
+    finally:
+        _leave_safe(device, flying, leds_on, logging_started, say)
+        record.set(end=_now())
+    name = f"log{number:02d}"
+    result = download.download_log(device, out / name, progress=progress, say=say)
+    record.values["files"][name] = {"bytes": result.size, "crc": _crc_of(result.path), "crc_ok": True}
+    if options.mocap == "auto":
+        mocap_mem = device.memory(Mem.TYPE_SIM_MOCAP)
+        if mocap_mem is not None and mocap_mem.size:
+            chunks = bytearray()
+            download.read_memory(device, mocap_mem, sink=lambda offset, data: chunks.extend(data))
+            mocap_name = f"mocap{number:02d}.npy"
+            (out / mocap_name).write_bytes(bytes(chunks))
+            record.values["files"][mocap_name] = {"bytes": len(chunks)}
+    config_path = out / "system-config.yaml"
+    if not config_path.exists():  # what the Crazyflie estimated with: lets replay-cb analyse it
+        try:
+            config_path.write_text(system_config.dumps(geometry.read(device)))
+        except DeviceError as e:
+            say(f"could not save the Crazyflie's geometry: {e}")
+    if stop.is_set():
+        record.set(interrupted=True)
+    (out / "session.json").write_text(_append_session(out / "session.json", record.values))
+    return record.values
+
+
+def _hold(tele: Stream, options: SessionOptions, stop: threading.Event) -> None:
+    end = tele.t_ms + 1000 * (options.duration_s if options.duration_s is not None else 10.0)
+    tele.wait_until(end, stop)
+
+
+def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say) -> None:
+    hl = device.cf.high_level_commander
+    rng = np.random.default_rng(options.seed)
+    t_end = tele.t_ms + 1000 * options.duration_s if options.duration_s else None
+    hl.takeoff(options.height_m, TAKEOFF_S)
+    if not tele.wait_until(tele.t_ms + 1000 * TAKEOFF_S, stop):
+        return
+    position = np.array([tele.values[f"stateEstimate.{a}"] for a in "xyz"])
+    points = pattern(options.fly, options.box, rng)
+    k = 0
+    while not stop.is_set():
+        if k >= len(points):
+            if t_end is None:
+                break
+            points += pattern(options.fly, options.box, rng)
+        target = points[k]
+        k += 1
+        duration = max(float(np.linalg.norm(target - position)) / options.velocity_m_s, 1.0)
+        hl.go_to(*target, 0.0, duration)
+        if not tele.wait_until(tele.t_ms + 1000 * duration, stop):
+            break
+        position = target
+        if tele.values["pm.vbat"] < options.min_battery_v:
+            say(f"battery at {tele.values['pm.vbat']:.2f} V: landing")
+            break
+        if t_end is not None and tele.t_ms >= t_end:
+            break
+    hl.land(0.0, LAND_S)
+    tele.wait_until(tele.t_ms + 1000 * LAND_S)
+
+
+def _leave_safe(device: Device, flying: bool, leds_on: bool, logging_started: bool, say) -> None:
+    """Land, LEDs off, logging off: each step tried whatever failed before it."""
+    steps = []
+    if flying:
+        steps.append(("landing", lambda: device.cf.high_level_commander.land(0.0, LAND_S)))
+    if leds_on:
+        steps.append(("switching the LEDs off", lambda: device.set("activeMarker.mode", 0)))
+    if logging_started:
+        steps.append(("stopping logging", lambda: usd.stop_logging(device)))
+    for what, step in steps:
+        try:
+            step()
+        except Exception as e:  # keep going: the next step may still reach the Crazyflie
+            say(f"could not finish {what}: {e}")
+
+
+def _crc_of(path: Path) -> str:
+    return f"0x{int.from_bytes(path.read_bytes()[-4:], 'little'):08X}"
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _append_session(path: Path, values: dict) -> str:
+    """session.json lists every session recorded into the folder, newest last."""
+    sessions = json.loads(path.read_text())["sessions"] if path.exists() else []
+    sessions.append(values)
+    return json.dumps({"sessions": sessions}, indent=2) + "\n"
+

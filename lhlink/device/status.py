@@ -1,0 +1,43 @@
+"""What a researcher checks before recording: decks, card, battery, Lighthouse state."""
+from __future__ import annotations
+
+from protocol.crtp import Mem
+
+from .link import Device
+from .telemetry import sample
+
+DECKS = {"lighthouse": "deck.bcLighthouse4", "usd": "deck.bcUSD", "active_marker": "deck.bcActiveMarker"}
+LIGHTHOUSE_STATUS = {0: "not receiving", 1: "missing data", 2: "feeding the estimator"}
+METHODS = {0: "crossing-beam", 1: "ekf"}
+
+
+def bitmap_stations(bits: int) -> list[int]:
+    return [i for i in range(16) if int(bits) >> i & 1]
+
+
+def read_status(device: Device) -> dict:
+    cf = device.cf
+    decks = {name: device.has_param(p) and device.get(p) == 1 for name, p in DECKS.items()}
+    logs = [n for n in ("pm.vbat", "lighthouse.status", "lighthouse.bsGeoVal", "lighthouse.bsCalVal")
+            if device.has_log(n)]
+    values = sample(device, logs) if logs else {}
+    param = lambda n: int(device.get(n)) if device.has_param(n) else None  # noqa: E731
+    geo, cal = values.get("lighthouse.bsGeoVal"), values.get("lighthouse.bsCalVal")
+    status = values.get("lighthouse.status")
+    return {
+        "uri": device.uri,
+        "protocol_version": cf.platform.get_protocol_version(),
+        "decks": decks,
+        "usd": {"can_log": param("usd.canLog"), "logging": param("usd.logging")},
+        "battery_v": values.get("pm.vbat"),
+        "lighthouse": {
+            "status": None if status is None else int(status),
+            "status_text": LIGHTHOUSE_STATUS.get(None if status is None else int(status)),
+            "system_type": param("lighthouse.systemType"),
+            "method": METHODS.get(param("lighthouse.method")),
+            "stations_geometry": None if geo is None else bitmap_stations(geo),
+            "stations_calibration": None if cal is None else bitmap_stations(cal),
+        },
+        "memories": {"lighthouse": device.memory(Mem.TYPE_LIGHTHOUSE) is not None,
+                     "usd_log": device.memory(Mem.TYPE_USD) is not None},
+    }

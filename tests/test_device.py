@@ -1,0 +1,164 @@
+"""Device operations and the recording workflow, against the mock through real cflib."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lhlink.cli.main import main
+from lhlink.mock.scene import DEFAULT_SCENE, SCENES
+from lhlink.mock.server import LinkSettings, MockServer
+from protocol import system_config, usdlog
+from protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
+
+SCENE_CONFIG = SCENES / "default-system-config.yaml"
+
+
+@pytest.fixture
+def mock(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    with MockServer(port=0, card=tmp_path / "card", speed=4.0) as server:
+        yield server
+
+
+def run(capsys, *argv) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_status_json(mock, capsys):
+    code, out, _ = run(capsys, "status", mock.uri, "--json")
+    status = json.loads(out)
+    assert code == 0 and status["decks"] == {"lighthouse": True, "usd": True, "active_marker": True}
+    assert status["usd"] == {"can_log": 1, "logging": 0}
+    assert status["lighthouse"]["status"] == 2 and status["lighthouse"]["system_type"] == 2
+    assert status["lighthouse"]["stations_geometry"] == [0, 1]
+    assert status["battery_v"] == pytest.approx(4.1)
+
+
+def test_geometry_upload_then_download_is_the_same_file(mock, capsys, tmp_path):
+    mock.cf.lighthouse_memory.clear()  # a Crazyflie that knows nothing yet
+    code, out, _ = run(capsys, "geometry", "upload", mock.uri, SCENE_CONFIG, "--persist", "--json")
+    assert code == 0 and json.loads(out)["persisted"] is True
+    assert mock.cf.persisted[-1] == (0b11, 0b11)
+    saved = tmp_path / "down.yaml"
+    assert run(capsys, "geometry", "download", mock.uri, "-o", saved)[0] == 0
+    assert system_config.dumps(system_config.load(saved)) == system_config.dumps(
+        system_config.load(SCENE_CONFIG))
+    code, _, err = run(capsys, "geometry", "download", mock.uri, "-o", saved)
+    assert code == 2 and "exists" in err  # never overwritten unasked
+
+
+def test_invalid_geometry_file_is_refused_before_connecting(capsys, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SCENE_CONFIG.read_text().replace("systemType: 2", "systemType: 5"))
+    code, _, err = run(capsys, "geometry", "upload", "udp://127.0.0.1:9", bad)
+    assert code == 2 and err.count("\n") == 1 and "systemType" in err
+
+
+def test_usd_start_stop_and_refusal(mock, capsys):
+    assert run(capsys, "usd", "start", mock.uri)[0] == 0 and mock.cf.usd.logging
+    assert run(capsys, "usd", "stop", mock.uri)[0] == 0 and not mock.cf.usd.logging
+    (mock.card / "config.txt").write_text("2\n")  # unreadable config: the deck cannot log
+    mock.cf.usd.config = mock.cf.usd._read_config()
+    code, _, err = run(capsys, "usd", "start", mock.uri)
+    assert code == 2 and "usd.canLog is 0" in err
+
+
+def test_missing_firmware_features_are_named(mock, capsys):
+    items = mock.cf.params.items
+    items[:] = [v for v in items if v.full_name != "usd.canLog"]
+    code, _, err = run(capsys, "usd", "start", mock.uri)
+    assert code == 2 and "lacks usd.canLog" in err
+
+
+def test_no_answer_is_one_line(capsys):
+    code, _, err = run(capsys, "status", "udp://127.0.0.1:9", "--timeout", "1")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "udp://127.0.0.1:9" in err
+
+
+def big_log(size: int) -> bytes:
+    """A synthetic log of about ``size`` bytes, as the mock's last closed file."""
+    et = EventType(FIXED_FREQUENCY_ID, "fixedFrequency", (Field("stateEstimate.x", "f"),))
+    writer = LogWriter(2, (et,))
+    for k in range(size // et.record_size(2)):
+        writer.add("fixedFrequency", 1000 * k, [k * 1e-3])
+    return writer.finish()
+
+
+def test_download_with_lost_replies_is_verified(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    link = LinkSettings(read_loss=0.05, seed=3)
+    with MockServer(port=0, card=tmp_path / "card", link=link) as mock:
+        mock.cf.usd.last_closed = data = big_log(60_000)
+        out = tmp_path / "log00"
+        code, text, _ = run(capsys, "download", mock.uri, "-o", out)
+    assert code == 0 and "CRC ok" in text
+    assert out.read_bytes() == data and not (tmp_path / "log00.part").exists()
+
+
+def test_disconnect_halfway_then_resume(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    data = big_log(48_000)
+    chunks = -(-len(data) // 24)
+    with MockServer(port=0, card=tmp_path / "card") as mock:
+        mock.cf.usd.last_closed = data
+        mock.link.disconnect_after_reads = 30 + chunks // 2  # the ~30 reads of connecting, then half
+        out = tmp_path / "log00"
+        code, _, err = run(capsys, "download", mock.uri, "-o", out, "--op-timeout", "2")
+        assert code == 2 and "went silent" in err
+        assert not out.exists()
+        part = tmp_path / "log00.part"
+        assert 0 < part.stat().st_size < len(data) and data.startswith(part.read_bytes())
+        mock.link.disconnect_after_reads = None  # the link comes back
+        code, text, _ = run(capsys, "download", mock.uri, "-o", out, "--resume")
+    assert code == 0 and "resumed at byte" in text and out.read_bytes() == data
+
+
+def test_session_folder_is_analysable(mock, capsys, tmp_path):
+    out = tmp_path / "session"
+    code, text, _ = run(capsys, "session", mock.uri, "--out", out, "--duration", "4")
+    assert code == 0
+    assert not mock.cf.usd.logging and mock.cf.led["mode"] == 0
+    log = usdlog.decode(out / "log00")
+    assert log.crc_ok and log["activeMarkerModeChanged"]["mode"].tolist() == [1, 0]
+    meta = json.loads((out / "session.json").read_text())["sessions"][0]
+    assert meta["files"]["log00"]["crc_ok"] and meta["method"] == "crossing-beam"
+    assert (out / "mocap00.npy").exists() and (out / "system-config.yaml").exists()
+    code, text, _ = run(capsys, "analyze", out)
+    assert code == 0 and "stationary" in text
+    # a second session in the same folder takes the next number
+    assert run(capsys, "session", mock.uri, "--out", out, "--duration", "1")[0] == 0
+    assert (out / "log01").exists() and (out / "mocap01.npy").exists()
+
+
+def test_flight_session_is_accurate(mock, capsys, tmp_path):
+    out = tmp_path / "flight"
+    code, _, _ = run(capsys, "session", mock.uri, "--out", out, "--fly", "random",
+                     "--velocity", "0.5", "--duration", "12")
+    assert code == 0
+    from lhlink.analysis.dataset import analyze_folder
+    result = analyze_folder(out)
+    assert not result.stationary and result.files[0].accuracy.mean_m < 0.01
+    assert np.ptp(result.files[0].mocap.position[:, 2][~np.isnan(result.files[0].mocap.position[:, 2])]) > 0.5
+
+
+def test_ctrl_c_mid_session_leaves_the_crazyflie_safe(mock, tmp_path):
+    env = dict(os.environ)
+    proc = subprocess.Popen([sys.executable, "-m", "lhlink.cli.main", "session", mock.uri, "--out",
+                             str(tmp_path / "s"), "--duration", "600"],
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    for line in proc.stderr:
+        if "recording" in line:
+            break
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and "interrupted" in out
+    assert not mock.cf.usd.logging and mock.cf.led["mode"] == 0
+    assert usdlog.decode(tmp_path / "s" / "log00").crc_ok
