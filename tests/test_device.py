@@ -123,8 +123,8 @@ def test_disconnect_halfway_then_resume(tmp_path, capsys, monkeypatch):
 
 def test_session_folder_is_analysable(mock, capsys, tmp_path):
     out = tmp_path / "session"
-    code, text, _ = run(capsys, "session", mock.uri, "--out", out, "--duration", "4")
-    assert code == 0
+    code, text, err = run(capsys, "session", mock.uri, "--out", out, "--duration", "4")
+    assert code == 0, err
     assert not mock.cf.usd.logging and mock.cf.led["mode"] == 0
     log = usdlog.decode(out / "log00")
     assert log.crc_ok and log["activeMarkerModeChanged"]["mode"].tolist() == [1, 0]
@@ -140,9 +140,9 @@ def test_session_folder_is_analysable(mock, capsys, tmp_path):
 
 def test_flight_session_is_accurate(mock, capsys, tmp_path):
     out = tmp_path / "flight"
-    code, _, _ = run(capsys, "session", mock.uri, "--out", out, "--fly", "random",
-                     "--velocity", "0.5", "--duration", "12")
-    assert code == 0
+    code, _, err = run(capsys, "session", mock.uri, "--out", out, "--fly", "random",
+                       "--velocity", "0.5", "--duration", "12")
+    assert code == 0, err
     from lhlink.analysis.dataset import analyze_folder
     result = analyze_folder(out)
     assert not result.stationary and result.files[0].accuracy.mean_m < 0.01

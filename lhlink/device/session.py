@@ -32,6 +32,7 @@ METHODS = {"crossing-beam": 0, "ekf": 1}
 MIN_BATTERY_V = 3.6
 TAKEOFF_S = 2.0
 LAND_S = 2.5
+LIGHTHOUSE_SETTLE_MS = 3000
 
 
 @dataclass
@@ -110,7 +111,8 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     try:
         with Stream(device, ["pm.vbat", "lighthouse.status", "stateEstimate.x",
                              "stateEstimate.y", "stateEstimate.z"], period_ms=50) as tele:
-            vbat, lh = tele.values["pm.vbat"], int(tele.values["lighthouse.status"])
+            lh = _lighthouse_settled(tele)
+            vbat = tele.values["pm.vbat"]
             if vbat < options.min_battery_v:
                 raise DeviceError(f"{device.uri}: battery at {vbat:.2f} V, below "
                                   f"{options.min_battery_v:.2f} V: charge it first")
@@ -159,6 +161,14 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
         record.set(interrupted=True)
     (out / "session.json").write_text(_append_session(out / "session.json", record.values))
     return record.values
+
+
+def _lighthouse_settled(tele: Stream, within_ms: float = LIGHTHOUSE_SETTLE_MS) -> int:
+    """Lighthouse status, given a moment to start feeding the estimator (just after boot)."""
+    end = tele.t_ms + within_ms
+    while int(tele.values["lighthouse.status"]) != 2 and tele.t_ms < end:
+        tele.next()
+    return int(tele.values["lighthouse.status"])
 
 
 def _hold(tele: Stream, options: SessionOptions, stop: threading.Event) -> None:
