@@ -29,6 +29,7 @@ from .scene import DEFAULT_SCENE, SCENES, Scene, load
 
 BASE_PORT = 19850
 DEFAULT_CARD_CONFIG = SCENES / "config.txt"
+LINK_BURST = 4  # packets the rate-capped link may send back to back after a pause
 
 
 @dataclass
@@ -66,7 +67,8 @@ class MockServer:
         self._stop = threading.Event()
         self._thread = None
         self._sock = None
-        self._next_send = 0.0
+        self._tokens = 0.0  # the link's packet budget: a token bucket refilled at the rate cap
+        self._refilled = time.monotonic()
 
     @property
     def uri(self) -> str:
@@ -114,8 +116,11 @@ class MockServer:
         latency = self.link.latency_ms / 1000
         while not self._stop.is_set():
             timeout = 0.002
-            if self._queue:
-                timeout = max(0.0, min(timeout, self._queue[0][0] - time.monotonic()))
+            if self._queue:  # wake up when the next packet is due and the link may send it
+                due = self._queue[0][0] - time.monotonic()
+                if self.link.rate_pkts_s:
+                    due = max(due, (1 - self._tokens) / self.link.rate_pkts_s)
+                timeout = max(0.0, min(timeout, due))
             for _ in sel.select(timeout):
                 self._receive(latency)
             with self.lock:
@@ -156,11 +161,14 @@ class MockServer:
     def _send_due(self) -> None:
         now = time.monotonic()
         rate = self.link.rate_pkts_s
+        if rate:
+            self._tokens = min(LINK_BURST, self._tokens + (now - self._refilled) * rate)
+            self._refilled = now
         while self._queue and self._queue[0][0] <= now:
             if rate:
-                if now < self._next_send:
-                    return  # the link's packet budget is spent: the rest waits its turn
-                self._next_send = max(now, self._next_send) + 1 / rate
+                if self._tokens < 1:
+                    return  # the link's budget is spent: the rest waits its turn
+                self._tokens -= 1
             _, _, raw, address = heapq.heappop(self._queue)
             if self.disconnected:
                 continue
