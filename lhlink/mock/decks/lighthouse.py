@@ -53,10 +53,10 @@ class LighthouseDeck:
         stations = self.truth.stations
         if self.truth.system_type == LH1:
             self._period = {s: 1 / LH1_FRAME_HZ for s in stations}
-            self._next = {s: 0.1 + k / (2 * LH1_FRAME_HZ) for k, s in enumerate(stations)}
+            self._next = {s: k / (2 * LH1_FRAME_HZ) for k, s in enumerate(stations)}
         else:
             self._period = {s: 1 / LH2_FRAME_HZ[k % 4] for k, s in enumerate(stations)}
-            self._next = {s: 0.1 + 0.0037 * k for k, s in enumerate(stations)}
+            self._next = {s: 0.0037 * k for k, s in enumerate(stations)}
 
     def onboard(self) -> LighthouseSystem:
         """What the Crazyflie knows: the Lighthouse memory, reloaded when it changes."""
