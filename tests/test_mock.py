@@ -195,23 +195,22 @@ def test_same_seed_same_log(tmp_path):
 
 
 def _simulated_session(folder, latency_ms: float):
-    """A flight between set points with the LEDs on, logged to the card and seen by the mocap."""
+    """A hand-held sweep with the LEDs on from start to end, logged and seen by the mocap."""
     import shutil
     from lhlink.analysis.alignment import Problem, align, search_offsets
     from lhlink.analysis.series import onboard, sync_events
+    from lhlink.mock.motion import Sweep
     scene = load(DEFAULT_SCENE)
     scene.mocap.latency_ms = latency_ms
     scene.clock_drift_ppm, scene.mocap.clock_drift_ppm = 2000.0, -500.0  # drift worth finding
+    scene.motion = Sweep([0.0, 0.0, 1.0], [0.7, 0.6, 0.4], start_s=0.0)
     folder.mkdir()
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", folder)
     cf = SimCrazyflie(scene, folder)
     cf.usd.set_logging(1, cf.cf_us(0))
     _run(cf, 0.5)
     cf._set_led_mode(1)
-    cf.motion.takeoff(cf.t, 1.0, 2.0)
-    for k, target in enumerate([[0.5, 0.3, 1.3], [-0.4, 0.5, 0.8], [0.2, -0.5, 1.1], [0.0, 0.0, 1.0]]):
-        cf.motion.go_to(3.0 + 2.5 * k, target, 2.5)
-    _run(cf, 13.0)
+    _run(cf, 15.0)
     cf._set_led_mode(0)
     _run(cf, 0.5)
     cf.usd.set_logging(0, cf.cf_us(cf.t))
