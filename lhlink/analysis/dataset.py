@@ -17,13 +17,14 @@ from protocol.errors import FormatError
 
 from ..errors import LhlinkError
 from ..estimate import replay as cb_replay
+from ..estimate.ekf_replay import replay_ekf
 from ..estimate.system import LighthouseSystem
 from . import series as series_mod
 from .alignment import Alignment, Problem, align, search_offsets
 from .metrics import Accuracy, Precision, accuracy, is_stationary, precision
 
 LOG_NAME = re.compile(r"^log(\d\d)$")
-ESTIMATORS = ("onboard", "replay-cb")
+ESTIMATORS = ("onboard", "replay-cb", "replay-ekf")
 
 
 @dataclass
@@ -61,12 +62,16 @@ def find_logs(folder: Path) -> list[Path]:
 def estimates_for(log: usdlog.UsdLog, estimator: str, system: LighthouseSystem | None):
     if estimator == "onboard":
         return series_mod.onboard(log)
+    if system is None:
+        raise series_mod.AnalysisInputError(f"{estimator} needs the folder's system-config.yaml")
     if estimator == "replay-cb":
-        if system is None:
-            raise series_mod.AnalysisInputError("replay-cb needs the folder's system-config.yaml")
-        r = cb_replay.replay(log, system)
-        e = r.estimates
+        e = cb_replay.replay(log, system).estimates
         return series_mod.from_crossing_beam(log, e.t_ms, e.position, e.delta)
+    if estimator == "replay-ekf":
+        cb_replay.check_system_type(log, system)
+        e = replay_ekf(log, system)
+        return series_mod.EstimateSeries(series_mod.EKF, e.t_ms, e.position, None,
+                                         log["lhAngle"].timestamp_ms)
     raise ValueError(f"unknown estimator {estimator!r}")
 
 

@@ -10,7 +10,9 @@ import numpy as np
 from protocol import system_config, usdlog
 from protocol.errors import FormatError
 
-from ..estimate.replay import Estimates, compare, replay
+from ..analysis import series
+from ..estimate.ekf_replay import replay_ekf
+from ..estimate.replay import Estimates, check_system_type, compare, replay
 from ..estimate.system import LighthouseSystem
 from .common import CliError, print_json, refuse_overwrite, write_atomic
 
@@ -22,7 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument("log", type=Path, help="binary uSD log (logNN)")
     p.add_argument("--config", type=Path, required=True, metavar="SYSTEM_CONFIG",
                    help="cfclient system-config.yaml of the recording")
-    p.add_argument("--estimator", choices=["crossing-beam"], default="crossing-beam",
+    p.add_argument("--estimator", choices=["crossing-beam", "ekf"], default="crossing-beam",
                    help="estimator to replay (default: crossing-beam)")
     p.add_argument("--float64", action="store_true",
                    help="compute in float64 instead of the firmware's float32")
@@ -47,7 +49,10 @@ def run(args) -> int:
     if args.out:
         refuse_overwrite(args.out, args.force)
     log, system = load_inputs(args.log, args.config)
-    result = replay(log, system, np.float64 if args.float64 else np.float32)
+    dtype = np.float64 if args.float64 else np.float32
+    if args.estimator == "ekf":
+        return _run_ekf(args, log, system, dtype)
+    result = replay(log, system, dtype)
     report = compare(result, log)
     agreement = report.get("corrected_angle", {}).get("frac_within_1e-6", 1.0)
     if agreement < 0.5:
@@ -60,6 +65,29 @@ def run(args) -> int:
         _print_report(args.log, report)
     if args.out:
         write_atomic(args.out, _encode(result.estimates, args.out.suffix), force=True)
+    return 0
+
+
+def _run_ekf(args, log, system, dtype) -> int:
+    check_system_type(log, system)
+    est = replay_ekf(log, system, dtype=dtype)
+    onboard = series.onboard(log)
+    logged = np.stack([np.interp(est.t_ms, onboard.t_ms, onboard.position[:, k]) for k in range(3)], -1)
+    diff = np.linalg.norm(est.position - logged, axis=1)
+    report = {"ekf": {"n": int(len(est.t_ms)), "onboard_kind": onboard.kind,
+                      "median_diff_to_onboard_m": float(np.median(diff)),
+                      "max_diff_to_onboard_m": float(diff.max())}}
+    if args.json:
+        print_json(report)
+    else:
+        r = report["ekf"]
+        print(f"{args.log}: offline EKF, {r['n']} estimates at 100 Hz; against the logged "
+              f"stateEstimate ({r['onboard_kind']}): median {r['median_diff_to_onboard_m']:.2e} m, "
+              f"max {r['max_diff_to_onboard_m']:.2e} m")
+    if args.out:
+        zero = np.zeros(len(est.t_ms))
+        write_atomic(args.out, _encode(Estimates(est.t_ms, est.position, zero), args.out.suffix),
+                     force=True)
     return 0
 
 

@@ -4,6 +4,8 @@ They are a 512-entry table with linear interpolation, off from the true sine
 by up to ~2e-5: small, but enough to flip the calibration's stopping test, so
 a bit-faithful replay needs the same approximation.
 """
+import math
+
 import numpy as np
 
 _TABLE_SIZE = 512
@@ -30,3 +32,18 @@ def arm_sin_f32(x) -> np.ndarray:
 
 def arm_cos_f32(x) -> np.ndarray:
     return _table_sine(np.asarray(x, np.float32) * _INV_TWO_PI + np.float32(0.25))
+
+
+_SIN_LIST = _SIN_TABLE.astype(float).tolist()
+
+
+def arm_sin_scalar(x: float, cos: bool = False) -> float:
+    """The same table sine for one Python float (the EKF's scalar path), in float64 arithmetic."""
+    turns = x * 0.159154943092 + (0.25 if cos else 0.0)
+    frac = turns - math.floor(turns)
+    findex = _TABLE_SIZE * frac
+    index = int(findex)
+    if index >= _TABLE_SIZE:
+        index, findex = 0, findex - _TABLE_SIZE
+    fract = findex - index
+    return (1.0 - fract) * _SIN_LIST[index] + fract * _SIN_LIST[index + 1]

@@ -1,0 +1,212 @@
+"""Replay the Crazyflie's EKF over a recorded log: its IMU samples and raw Lighthouse sweeps.
+
+The firmware's loop, on the log's clock: every 1 ms tick adds process noise,
+every 10 ms the filter predicts with the IMU samples since the last
+prediction (``fixedFrequency`` logs ``gyro.*`` in deg/s and ``acc.*`` in g at
+100 Hz), and each logged sweep is a scalar update at its timestamp, predicted
+through the calibration model of the station's rotor, then the attitude error
+is folded into the reference at the end of the tick. A station frame with all
+four sensors also gives a yaw-error update from its rays, as the firmware
+derives it.
+
+Whether the Crazyflie was flying is not logged (the firmware knows it from
+its thrust commands): it is recognised from the motors' vibration in the
+accelerometer (0.5 s windows with a standard deviation above 8 mg).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import math
+
+import numpy as np
+
+from protocol.usdlog import UsdLog
+
+from ..errors import EstimatorInputError
+from .arm_math import arm_sin_scalar
+from .calibration import lh2_to_lh1
+from .constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
+from .ekf import Ekf, EkfParams, OutlierFilter
+from .geometry import ray_directions
+from .measurement import plane_tilt, rotor_rotation
+from .replay import _cycles, angle_events, correct_angles
+from .system import LighthouseSystem
+
+GRAVITY = 9.81
+FLYING_ACC_STD_G = 0.008
+FLYING_WINDOW_SAMPLES = 50
+
+
+@dataclass
+class EkfEstimates:
+    t_ms: np.ndarray
+    position: np.ndarray  # (n, 3) at every prediction (100 Hz)
+
+
+def imu_samples(log: UsdLog):
+    if "fixedFrequency" not in log or not all(f"{g}.{a}" in log["fixedFrequency"].fields
+                                              for g in ("gyro", "acc") for a in "xyz"):
+        raise EstimatorInputError("the log has no IMU samples (gyro.* and acc.* in fixedFrequency); "
+                                  "the EKF needs them")
+    ff = log["fixedFrequency"]
+    gyro = np.stack([ff[f"gyro.{a}"] for a in "xyz"], -1).astype(np.float64)
+    acc = np.stack([ff[f"acc.{a}"] for a in "xyz"], -1).astype(np.float64)
+    return ff.timestamp_ms, gyro, acc
+
+
+def flying_flags(acc_g: np.ndarray) -> np.ndarray:
+    """Motors on, from the accelerometer's vibration, per IMU sample."""
+    n = len(acc_g)
+    w = FLYING_WINDOW_SAMPLES
+    flags = np.zeros(n, bool)
+    for start in range(0, n, w):
+        chunk = acc_g[start:start + w]
+        flags[start:start + w] = len(chunk) > 5 and chunk.std(axis=0).max() > FLYING_ACC_STD_G
+    return flags
+
+
+WARM_START_S = 2.0
+"""The onboard filter had converged long before logging started: the replay starts from the
+state a first pass over the log's first seconds reaches, not from the reset state."""
+
+
+def replay_ekf(log: UsdLog, system: LighthouseSystem, params: EkfParams | None = None,
+               dtype=np.float32, yaw_updates: bool = True,
+               warm_start_s: float = WARM_START_S) -> EkfEstimates:
+    params = params or EkfParams()
+    ekf = Ekf(params, dtype)
+    if warm_start_s:
+        _run(log, system, params, dtype, yaw_updates, ekf, until_s=warm_start_s)
+        primed = (ekf.S.copy(), ekf.q.copy(), ekf.R.copy(), ekf.P.copy())
+        ekf = Ekf(params, dtype)
+        ekf.S, ekf.q, ekf.R, ekf.P = primed
+    return _run(log, system, params, dtype, yaw_updates, ekf)
+
+
+def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_updates: bool,
+         ekf: Ekf, until_s: float | None = None) -> EkfEstimates:
+    t_imu, gyro_dps, acc_g = imu_samples(log)
+    a = angle_events(log)
+    flying = flying_flags(acc_g)
+    gates = {s: OutlierFilter() for s in system.stations}
+    std = params.sweep_std_lh1 if system.system_type == LH1 else params.sweep_std_lh2
+    models = _models(system, dtype)
+    angle_ms = np.floor(a.timestamp_ms).astype(np.int64)
+    cycle = _cycles(a.timestamp_raw)
+    sensor, station, sweep = (a[k].astype(np.int64) for k in ("sensor", "basestation", "sweep"))
+    raw = np.asarray(a["angle"], np.float64)
+    corrected = correct_angles(log, system, dtype) if yaw_updates else None
+    imu_ms = np.floor(t_imu).astype(np.int64)
+    start = int(min(imu_ms[0], angle_ms[0]))
+    end = int(max(imu_ms[-1], angle_ms[-1]))
+    if until_s is not None:
+        end = min(end, start + int(until_s * 1000))
+    out_t, out_p = [], []
+    k_imu = k_ang = 0
+    last_noise = last_predict = start
+    pending = []  # IMU samples since the last prediction
+    frame = {}  # the current cycle's (station, sensor, sweep) -> raw angle
+    current_cycle = -1
+    # walk the ticks that have something to do: predictions, sweeps
+    ticks = np.unique(np.concatenate([np.arange(start, end + 1, params.predict_interval_ms),
+                                      angle_ms]))
+    for tick in ticks:
+        while k_imu < len(imu_ms) and imu_ms[k_imu] <= tick:
+            pending.append(k_imu)
+            k_imu += 1
+        if tick - last_predict >= params.predict_interval_ms and pending:
+            g = np.radians(gyro_dps[pending].mean(axis=0))
+            acc = acc_g[pending].mean(axis=0) * GRAVITY
+            ekf.predict(acc, g, (tick - last_predict) / 1000, bool(flying[pending[-1]]))
+            last_predict = tick
+            pending = []
+            out_t.append(tick)
+            out_p.append(ekf.position)
+        ekf.add_process_noise(int(tick - last_noise))
+        last_noise = tick
+        while k_ang < len(angle_ms) and angle_ms[k_ang] <= tick:
+            i = k_ang
+            k_ang += 1
+            sid = int(station[i])
+            if sid not in gates or raw[i] == 0:
+                continue
+            if cycle[i] != current_cycle:
+                if yaw_updates:
+                    _yaw_update(ekf, frame, system, dtype, params.yaw_error_std)
+                frame, current_cycle = {}, cycle[i]
+            if yaw_updates:
+                frame[(sid, int(sensor[i]), int(sweep[i]))] = corrected[i]
+            origin, rot, model, tilt = models[sid, int(sweep[i])]
+            ekf.update_sweep(SENSOR_POSITIONS_M[sensor[i]], origin, rot, model, tilt, raw[i], std,
+                             gates[sid], float(tick))
+        ekf.finalize()
+    return EkfEstimates(np.asarray(out_t, np.float64), np.asarray(out_p, np.float64))
+
+
+def _models(system: LighthouseSystem, dtype):
+    """Per station and sweep: rotor origin, rotation, and the calibration model on one point.
+
+    The filter updates one sweep at a time, so the model runs on Python floats
+    (the same formulas as ``calibration.model_lh1/lh2``, with CMSIS's table sine).
+    """
+    out = {}
+    for sid in system.stations:
+        for sw in (0, 1):
+            c = [float(v) for v in system.calibrations[sid, sw]]
+            tilt = float(plane_tilt(system.system_type, sw, np.float64))
+            out[sid, sw] = (system.origins[sid], rotor_rotation(system, sid, sw),
+                            _scalar_model(system.system_type, c, tilt), tilt)
+    return out
+
+
+def _scalar_model(system_type: int, c: list[float], tilt: float):
+    phase, ctilt, curve, gibmag, gibphase = c[:5]
+    if system_type == LH2:
+        tan_t = math.tan(tilt - ctilt)
+
+        def lh2(x, y, z):
+            ax = math.atan2(y, x)
+            r = math.sqrt(x * x + y * y)
+            base = ax + math.asin(max(-1.0, min(1.0, z * tan_t / r)))
+            return base - (phase - gibmag * arm_sin_scalar(ax + gibphase, cos=True))
+        return lh2
+    tan_tilt = math.tan(ctilt)
+
+    def lh1(x, y, z):
+        ax, ay = math.atan2(y, x), math.atan2(z, x)
+        r = math.sqrt(x * x + y * y)
+        comp_tilt = math.asin(max(-1.0, min(1.0, z * tan_tilt / r)))
+        comp_gib = -gibmag * arm_sin_scalar(ax + gibphase)
+        return ax - (comp_tilt + phase + comp_gib + curve * ay * ay)
+    return lh1
+
+
+def _yaw_update(ekf: Ekf, frame: dict, system: LighthouseSystem, dtype, std: float) -> None:
+    """Yaw error from one station's four rays: where they cross the deck's plane vs the sensors."""
+    for sid in {k[0] for k in frame}:
+        pairs = np.full((N_SENSORS, 2), np.nan)
+        for (s, sensor, sw), value in frame.items():
+            if s == sid:
+                pairs[sensor, sw] = value
+        if np.isnan(pairs).any():
+            continue
+        if system.system_type == LH2:
+            pairs = lh2_to_lh1(pairs, dtype)
+        rays = ray_directions(pairs, system.rotations[sid], dtype).astype(np.float64)
+        R = ekf.R.astype(np.float64)
+        n, pos = R[:, 2], ekf.position.astype(np.float64)
+        origin = system.origins[sid].astype(np.float64)
+        denom = rays @ n
+        if np.any(np.abs(denom) < 1e-6):
+            continue
+        hits = origin + rays * (((pos - origin) @ n) / denom)[:, None]
+        sensors = pos + SENSOR_POSITIONS_M.astype(np.float64) @ R.T
+        deltas = []
+        for a_, b_ in ((3, 0), (2, 1)):
+            ip, sp = hits[a_] - hits[b_], sensors[a_] - sensors[b_]
+            cross = (ip[1] * sp[2] - ip[2] * sp[1], ip[2] * sp[0] - ip[0] * sp[2],
+                     ip[0] * sp[1] - ip[1] * sp[0])
+            deltas.append(math.atan2(float(np.dot(cross, n)), float(sp @ ip)))
+        ekf.update_yaw_error((deltas[0] + deltas[1]) / 2, std)
+        ekf.finalize()

@@ -1,0 +1,81 @@
+"""The EKF: against simulated truth, against the onboard filter on the shared logs, and its refusals."""
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from conftest import DATASET, needs_dataset
+from lhlink.analysis.metrics import precision
+from lhlink.analysis.series import onboard
+from lhlink.cli.main import main
+from lhlink.errors import EstimatorInputError
+from lhlink.estimate.ekf import Ekf, EkfParams
+from lhlink.estimate.ekf_replay import replay_ekf
+from lhlink.estimate.system import LighthouseSystem
+from lhlink.mock.crazyflie import SimCrazyflie
+from lhlink.mock.scene import DEFAULT_SCENE, load
+from protocol import system_config, usdlog
+
+
+def _system(folder):
+    return LighthouseSystem.from_config(system_config.load(folder / "system-config.yaml"))
+
+
+def test_converges_to_the_simulated_truth_from_reset(tmp_path):
+    scene = load(DEFAULT_SCENE)
+    scene.noise.angle_std_rad = scene.noise.occlusion_prob = 0.0
+    scene.gyro_std_dps = scene.acc_std_g = 0.0
+    shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
+    cf = SimCrazyflie(scene, tmp_path)
+    cf.usd.set_logging(1, cf.cf_us(0))
+    cf.advance(5.0)
+    cf.usd.set_logging(0, cf.cf_us(cf.t))
+    log = usdlog.decode(cf.usd.last_closed)
+    est = replay_ekf(log, LighthouseSystem.from_config(scene.system), warm_start_s=0)
+    truth = scene.motion.position(0.0)
+    after = est.t_ms >= est.t_ms[0] + 2000
+    err = np.linalg.norm(est.position[after] - truth, axis=1)
+    assert err.mean() < 5e-3
+    assert np.linalg.norm(truth - [EkfParams().initial_x, EkfParams().initial_y, 0]) > 0.2
+
+
+def test_scalar_update_pulls_the_state_toward_the_measurement():
+    ekf = Ekf(EkfParams(), np.float64)
+    h = np.zeros(9)
+    h[0] = 1.0
+    ekf.scalar_update(h, error=1.0, std=0.1)
+    assert 0.99 < ekf.S[0] < 1.0 and ekf.P[0, 0] < 0.01
+    assert np.allclose(ekf.P, ekf.P.T)
+
+
+@needs_dataset
+def test_flight_accuracy_is_the_onboard_filters():
+    from lhlink.analysis.dataset import analyze_folder
+    folder = DATASET / "lh2_kalman_flight"
+    ours = analyze_folder(folder, estimator="replay-ekf").files[0].accuracy
+    theirs = analyze_folder(folder).files[0].accuracy
+    assert ours.mean_m <= 1.2 * theirs.mean_m and abs(ours.n - theirs.n) <= 0.02 * theirs.n
+
+
+@needs_dataset
+@pytest.mark.parametrize("folder", ["lh1_kalman_jitter", "lh2_kalman_jitter"])
+def test_stationary_jitter_is_the_onboard_filters(folder):
+    path = DATASET / folder / "log00"
+    log = usdlog.decode(path)
+    est = replay_ekf(log, _system(path.parent))
+    ours = precision([est.t_ms], [est.position]).jitter_mm
+    ob = onboard(log)
+    theirs = precision([ob.t_ms], [ob.position]).jitter_mm
+    assert theirs / 1.5 <= ours <= theirs * 1.5
+
+
+@needs_dataset
+def test_log_without_imu_is_refused(capsys):
+    folder = DATASET / "lh1_crossingBeam_jitter"
+    with pytest.raises(EstimatorInputError, match="no IMU samples"):
+        replay_ekf(usdlog.decode(folder / "log00"), _system(folder))
+    code = main(["replay", str(folder / "log00"), "--config", str(folder / "system-config.yaml"),
+                 "--estimator", "ekf"])
+    assert code == 2 and "no IMU samples" in capsys.readouterr().err
