@@ -79,3 +79,31 @@ def test_log_without_imu_is_refused(capsys):
     code = main(["replay", str(folder / "log00"), "--config", str(folder / "system-config.yaml"),
                  "--estimator", "ekf"])
     assert code == 2 and "no IMU samples" in capsys.readouterr().err
+
+
+def test_mock_method_1_runs_the_ekf_live(tmp_path):
+    scene = load(DEFAULT_SCENE)
+    scene.noise.angle_std_rad = scene.noise.occlusion_prob = 0.0
+    scene.gyro_std_dps = scene.acc_std_g = 0.0
+    cf = SimCrazyflie(scene, tmp_path)
+    cf.params.by_name("lighthouse.method").set(1)
+    cf.params.by_name("kalman.resetEstimation").set(1)
+    errors = []
+    for k in range(40):
+        cf.advance(0.1 * (k + 1))
+        errors.append(np.linalg.norm(cf.estimate - cf.pose(cf.t)))
+    assert errors[0] > 0 and np.mean(errors[20:]) < 5e-3  # within 5 mm after 2 s
+
+
+@needs_dataset
+def test_tuning_improves_held_out_jitter(monkeypatch):
+    from lhlink.analysis import tuning
+    # one parameter, one candidate: the mechanics, quickly (the full search is in the notes)
+    monkeypatch.setattr(EkfParams, "tunable", lambda self: {"sweep_std_lh2": self.sweep_std_lh2})
+    recs = tuning.recordings([DATASET / "lh2_kalman_jitter"])
+    train, held = tuning.split(recs)
+    assert [r.log.name for r in train] == ["log00", "log02"] and [r.log.name for r in held] == ["log01"]
+    result = tuning.tune(train, held, factors=(2.0,))
+    assert result.best["sweep_std_lh2"] == pytest.approx(0.002)
+    assert result.held_out["best"]["jitter_mm"] < result.held_out["defaults"]["jitter_mm"]
+    assert result.train["best"]["jitter_mm"] < result.train["defaults"]["jitter_mm"]

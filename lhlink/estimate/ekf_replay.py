@@ -91,7 +91,7 @@ def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_up
     flying = flying_flags(acc_g)
     gates = {s: OutlierFilter() for s in system.stations}
     std = params.sweep_std_lh1 if system.system_type == LH1 else params.sweep_std_lh2
-    models = _models(system, dtype)
+    models = ekf_models(system, dtype)
     angle_ms = np.floor(a.timestamp_ms).astype(np.int64)
     cycle = _cycles(a.timestamp_raw)
     sensor, station, sweep = (a[k].astype(np.int64) for k in ("sensor", "basestation", "sweep"))
@@ -144,7 +144,7 @@ def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_up
     return EkfEstimates(np.asarray(out_t, np.float64), np.asarray(out_p, np.float64))
 
 
-def _models(system: LighthouseSystem, dtype):
+def ekf_models(system: LighthouseSystem, dtype):
     """Per station and sweep: rotor origin, rotation, and the calibration model on one point.
 
     The filter updates one sweep at a time, so the model runs on Python floats

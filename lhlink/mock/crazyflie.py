@@ -19,7 +19,10 @@ from .decks.usd import UsdDeck
 from protocol import mocap as mocap_format
 
 from .memories import LighthouseMemory, MocapMemory, UsdMemory
-from .motion import Flight, accelerometer_g
+from ..estimate.constants import SENSOR_POSITIONS_M
+from ..estimate.ekf import Ekf, EkfParams, OutlierFilter
+from ..estimate.ekf_replay import ekf_models
+from .motion import GRAVITY, Flight, accelerometer_g
 from .scene import MocapRecorder, Scene
 from .services import link, param
 from .services.log import LogService
@@ -30,6 +33,7 @@ TICK_S = 0.005
 """uSD draining, log blocks and status updates run on this tick; sweeps and mocap frames at their own times."""
 BOOT_CLOCK_S = 5.0  # the Crazyflie clock reads this at simulated time 0
 FLIGHT_DRAIN_V_PER_S = 0.004
+EKF_PREDICT_S = 0.010
 
 
 class SimCrazyflie:
@@ -60,6 +64,8 @@ class SimCrazyflie:
         self.log = LogService(self.logvars)
         self._register()
         self._next_tick = 0.0
+        self._ekf, self._ekf_gates, self._since_predict = Ekf(), {}, 0.0
+        self._models, self._models_for = {}, None
 
     # clocks and truth
     def cf_us(self, t_s: float) -> int:
@@ -89,12 +95,48 @@ class SimCrazyflie:
 
     def _tick(self, t: float) -> None:
         now_us = self.cf_us(t)
+        self._ekf_tick(t)
         self.lighthouse.update_status(t)
         if isinstance(self.motion, Flight) and self.motion.flying:
             self.flight_s += TICK_S
         self.usd.advance(now_us, TICK_S)
         self.outbox.extend(self.log.tick(now_us / 1000))
         self._next_tick = t + TICK_S
+
+    # the EKF, for lighthouse.method 1: the offline replay's filter, run live
+    def _ekf_tick(self, t: float) -> None:
+        if self.lighthouse.method != 1:
+            return
+        ekf = self._ekf
+        ekf.add_process_noise(int(round(TICK_S * 1000)))
+        self._since_predict += TICK_S
+        if self._since_predict >= EKF_PREDICT_S - 1e-9:
+            acc = accelerometer_g(self.motion.acceleration(t)) * GRAVITY
+            gyro = np.radians(self.rng.normal(0, self.scene.gyro_std_dps, 3)) \
+                if self.scene.gyro_std_dps else np.zeros(3)
+            flying = isinstance(self.motion, Flight) and self.motion.flying
+            ekf.predict(acc, gyro, self._since_predict, flying)
+            self._since_predict = 0.0
+        ekf.finalize()
+        self.estimate = ekf.position.astype(float)
+
+    def _ekf_sweep(self, t_ms: float, station: int, sensor: int, sweep: int, raw: float) -> None:
+        models = self._ekf_models()
+        if (station, sweep) not in models:
+            return
+        origin, rot, model, tilt = models[station, sweep]
+        std = self._ekf.params.sweep_std_lh1 if self.lighthouse.system_type == 1 \
+            else self._ekf.params.sweep_std_lh2
+        gate = self._ekf_gates.setdefault(station, OutlierFilter())
+        self._ekf.update_sweep(SENSOR_POSITIONS_M[sensor], origin, rot, model, tilt, raw, std,
+                               gate, t_ms)
+
+    def _ekf_models(self):
+        onboard = self.lighthouse.onboard()
+        if self._models_for is not onboard:
+            self._models = ekf_models(onboard, np.float32)
+            self._models_for = onboard
+        return self._models
 
     def _emit(self, event: str, t_us: int, payload) -> None:
         self.usd.event(event, t_us, payload)
@@ -215,8 +257,7 @@ class SimCrazyflie:
 
     def _set_method(self, value) -> None:
         self.lighthouse.method = int(value)
-        if int(value) == 1:
-            self.console("LH: sweep angles into the EKF are not simulated yet; estimates stop\n")
+        self.lighthouse.sweep_sink = self._ekf_sweep if int(value) == 1 else None
 
     def _set_system_type(self, value) -> None:
         if int(value) in (1, 2) and int(value) != self.lighthouse.system_type:
@@ -226,4 +267,7 @@ class SimCrazyflie:
     def _reset_estimation(self, value) -> None:
         if int(value):
             self.estimate = np.array([self.kalman["x"], self.kalman["y"], self.kalman["z"]])
+            self._ekf = Ekf(EkfParams(initial_x=self.kalman["x"], initial_y=self.kalman["y"],
+                                      initial_z=self.kalman["z"]))
+            self._ekf_gates = {}
         self.kalman["reset"] = 0

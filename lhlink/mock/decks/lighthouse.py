@@ -45,6 +45,7 @@ class LighthouseDeck:
         self.on_estimate = on_estimate  # on_estimate(position, delta)
         self.system_type = truth.system_type
         self.method = 0
+        self.sweep_sink = None  # method 1: where sweep angles go (the EKF)
         self.status = 0
         self.last_frame_s = -np.inf
         self._memory_seen = -1
@@ -116,7 +117,10 @@ class LighthouseDeck:
                 for sweep in (0, 1):
                     self.emit("lhAngle", t_us, (int(sensor), station, sweep,
                                                 float(raw[sensor, sweep]), float(corrected[sensor, sweep])))
-        if live and self.method == 0:  # method 1 (sweep angles into the EKF) is not simulated yet
+        if self.method == 1 and self.sweep_sink is not None:
+            for sensor, sweep in zip(*np.nonzero(~np.isnan(raw))):
+                self.sweep_sink(t_us / 1000, station, int(sensor), int(sweep), float(raw[sensor, sweep]))
+        elif live and self.method == 0:
             est = self._live.feed(t_us / 1000, station, raw)
             if est is not None:
                 self._estimate(t_us, est.position, est.delta)
