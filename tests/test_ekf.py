@@ -99,11 +99,11 @@ def test_mock_method_1_runs_the_ekf_live(tmp_path):
 def test_tuning_improves_held_out_jitter(monkeypatch):
     from lhlink.analysis import tuning
     # one parameter, one candidate: the mechanics, quickly (the full search is in the notes)
-    monkeypatch.setattr(EkfParams, "tunable", lambda self: {"sweep_std_lh2": self.sweep_std_lh2})
-    recs = tuning.recordings([DATASET / "lh2_kalman_jitter"])
+    monkeypatch.setattr(EkfParams, "tunable", lambda self: {"sweep_std_lh1": self.sweep_std_lh1})
+    recs = tuning.recordings([DATASET / "lh1_kalman_jitter"])
     train, held = tuning.split(recs)
     assert [r.log.name for r in train] == ["log00", "log02"] and [r.log.name for r in held] == ["log01"]
     result = tuning.tune(train, held, factors=(2.0,))
-    assert result.best["sweep_std_lh2"] == pytest.approx(0.002)
+    assert result.best["sweep_std_lh1"] == pytest.approx(0.0008)
     assert result.held_out["best"]["jitter_mm"] < result.held_out["defaults"]["jitter_mm"]
     assert result.train["best"]["jitter_mm"] < result.train["defaults"]["jitter_mm"]
