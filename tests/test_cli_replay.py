@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from conftest import DATASET, FIXTURES, needs_dataset
 from lhlink.cli.main import main

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from lhlink.cli.main import main
-from lhlink.mock.scene import DEFAULT_SCENE, SCENES
+from lhlink.mock.scene import SCENES
 from lhlink.mock.server import LinkSettings, MockServer
 from protocol import system_config, usdlog
 from protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter

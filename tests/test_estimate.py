@@ -164,9 +164,9 @@ def test_log_without_angles_is_refused():
 
 def _station_frames(log):
     """The logged stream as live station frames: (t_ms, station, raw (4, 2)) per cycle and station."""
-    from lhlink.estimate.replay import _cycles
+    from lhlink.estimate.replay import processing_cycles
     a = log["lhAngle"]
-    cycle = _cycles(a.timestamp_raw)
+    cycle = processing_cycles(a.timestamp_raw)
     frames = []
     for c in np.unique(cycle):
         at = np.flatnonzero(cycle == c)

@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..mock.scene import DEFAULT_SCENE, SCENES
+from ..mock.scene import SCENES
 from ..mock.server import MockServer
 from . import analyze, geometry, session
 from .common import CliError

@@ -15,7 +15,7 @@ from __future__ import annotations
 import datetime
 import json
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,14 +47,6 @@ class SessionOptions:
     height_m: float = 1.0
     min_battery_v: float = MIN_BATTERY_V
     seed: int = 0
-
-
-@dataclass
-class SessionRecord:
-    values: dict = field(default_factory=dict)
-
-    def set(self, **kwargs):
-        self.values.update(kwargs)
 
 
 def next_free_number(folder: Path) -> int:
@@ -97,12 +89,12 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     out = Path(options.out)
     out.mkdir(parents=True, exist_ok=True)
     number = next_free_number(out)
-    record = SessionRecord({"uri": device.uri, "method": options.method, "fly": options.fly,
-                            "velocity_m_s": options.velocity_m_s if options.fly else None,
-                            "protocol_version": device.cf.platform.get_protocol_version(),
-                            "parameters_set": {}, "files": {}})
+    record = {"uri": device.uri, "method": options.method, "fly": options.fly,
+              "velocity_m_s": options.velocity_m_s if options.fly else None,
+              "protocol_version": device.cf.platform.get_protocol_version(),
+              "parameters_set": {}, "files": {}}
     preflight(device)
-    params = record.values["parameters_set"]
+    params = record["parameters_set"]
 
     def set_param(name, value):
         params[name] = device.set(name, value)
@@ -119,11 +111,11 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
             if lh != 2:
                 raise DeviceError(f"{device.uri}: Lighthouse is {LIGHTHOUSE_STATUS.get(lh, lh)}: "
                                   "check the base stations and the uploaded geometry")
-            record.set(system_type=int(device.get("lighthouse.systemType")), battery_start_v=vbat)
+            record.update(system_type=int(device.get("lighthouse.systemType")), battery_start_v=vbat)
             set_param("lighthouse.method", METHODS[options.method])
             if device.has_param("kalman.resetEstimation"):
                 set_param("kalman.resetEstimation", 1)
-            record.set(start=_now())
+            record.update(start=_now())
             usd.start_logging(device)
             logging_started = True
             set_param("activeMarker.mode", 1)
@@ -136,13 +128,13 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
                 flying = False
             else:
                 _hold(tele, options, stop)
-            record.set(battery_end_v=tele.values.get("pm.vbat"))
+            record.update(battery_end_v=tele.values.get("pm.vbat"))
     finally:
         _leave_safe(device, flying, leds_on, logging_started, say)
-        record.set(end=_now())
+        record.update(end=_now())
     name = f"log{number:02d}"
     result = download.download_log(device, out / name, progress=progress, say=say)
-    record.values["files"][name] = {"bytes": result.size, "crc": _crc_of(result.path), "crc_ok": True}
+    record["files"][name] = {"bytes": result.size, "crc": _crc_of(result.path), "crc_ok": True}
     if options.mocap == "auto":
         mocap_mem = device.memory(Mem.TYPE_SIM_MOCAP)
         if mocap_mem is not None and mocap_mem.size:
@@ -150,7 +142,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
             download.read_memory(device, mocap_mem, sink=lambda offset, data: chunks.extend(data))
             mocap_name = f"mocap{number:02d}.npy"
             (out / mocap_name).write_bytes(bytes(chunks))
-            record.values["files"][mocap_name] = {"bytes": len(chunks)}
+            record["files"][mocap_name] = {"bytes": len(chunks)}
     config_path = out / "system-config.yaml"
     if not config_path.exists():  # what the Crazyflie estimated with: lets replay-cb analyse it
         try:
@@ -158,9 +150,9 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
         except DeviceError as e:
             say(f"could not save the Crazyflie's geometry: {e}")
     if stop.is_set():
-        record.set(interrupted=True)
-    (out / "session.json").write_text(_append_session(out / "session.json", record.values))
-    return record.values
+        record["interrupted"] = True
+    (out / "session.json").write_text(_append_session(out / "session.json", record))
+    return record
 
 
 def _lighthouse_settled(tele: Stream, within_ms: float = LIGHTHOUSE_SETTLE_MS) -> int:

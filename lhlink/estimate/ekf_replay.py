@@ -30,7 +30,7 @@ from .constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .ekf import Ekf, EkfParams, OutlierFilter
 from .geometry import ray_directions
 from .measurement import plane_tilt, rotor_rotation
-from .replay import _cycles, angle_events, correct_angles
+from .replay import processing_cycles, angle_events, correct_angles
 from .system import LighthouseSystem
 
 GRAVITY = 9.81
@@ -93,7 +93,7 @@ def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_up
     std = params.sweep_std_lh1 if system.system_type == LH1 else params.sweep_std_lh2
     models = ekf_models(system, dtype)
     angle_ms = np.floor(a.timestamp_ms).astype(np.int64)
-    cycle = _cycles(a.timestamp_raw)
+    cycle = processing_cycles(a.timestamp_raw)
     sensor, station, sweep = (a[k].astype(np.int64) for k in ("sensor", "basestation", "sweep"))
     raw = np.asarray(a["angle"], np.float64)
     corrected = correct_angles(log, system, dtype) if yaw_updates else None

@@ -26,6 +26,8 @@ from .system import LighthouseSystem
 
 CYCLE_GAP_US = 1000
 """A gap longer than this between two ``lhAngle`` events starts a new processing cycle."""
+UART_FRAMES_TO_TELL = 100
+"""Raw FPGA frames needed before their beam-word offsets tell LH1 from LH2."""
 
 
 @dataclass
@@ -110,9 +112,6 @@ def infer_system_type(log: UsdLog, system: LighthouseSystem) -> int | None:
     return None
 
 
-UART_FRAMES_TO_TELL = 100
-
-
 def check_system_type(log: UsdLog, system: LighthouseSystem) -> None:
     """Refuse a config whose system type contradicts the log."""
     found = infer_system_type(log, system)
@@ -121,7 +120,8 @@ def check_system_type(log: UsdLog, system: LighthouseSystem) -> None:
                                   f"recorded with LH{found} base stations")
 
 
-def _cycles(t_raw: np.ndarray) -> np.ndarray:
+def processing_cycles(t_raw: np.ndarray) -> np.ndarray:
+    """The processing cycle of each ``lhAngle`` event (a new one after a gap over 1 ms)."""
     t = t_raw.astype(np.int64)
     start = np.concatenate([[True], np.diff(t) > CYCLE_GAP_US])
     return np.cumsum(start) - 1
@@ -155,7 +155,7 @@ def free_running(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
                  dtype=np.float32) -> Estimates:
     """An estimate for every processing cycle with all sensors' sweeps from two stations."""
     a = log["lhAngle"]
-    cycle = _cycles(a.timestamp_raw)
+    cycle = processing_cycles(a.timestamp_raw)
     n_cycles = int(cycle[-1]) + 1 if len(cycle) else 0
     t_end = np.full(n_cycles, -np.inf)
     np.maximum.at(t_end, cycle, a.timestamp_ms)

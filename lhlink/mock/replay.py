@@ -15,7 +15,7 @@ import numpy as np
 from protocol import system_config, usdlog
 
 from ..estimate.constants import N_SENSORS
-from ..estimate.replay import _cycles, angle_events
+from ..estimate.replay import processing_cycles, angle_events
 from .crazyflie import SimCrazyflie
 from .decks.lighthouse import LighthouseDeck
 
@@ -26,7 +26,7 @@ class ReplayLighthouseDeck(LighthouseDeck):
     def __init__(self, base: LighthouseDeck, log: usdlog.UsdLog):
         self.__dict__.update(base.__dict__)
         a = angle_events(log)
-        cycle = _cycles(a.timestamp_raw)
+        cycle = processing_cycles(a.timestamp_raw)
         t = a.timestamp_ms
         self._frames = []  # (sim time, [(station, raw (4, 2))])
         starts = np.flatnonzero(np.diff(cycle, prepend=-1))
