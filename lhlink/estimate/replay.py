@@ -51,11 +51,12 @@ def angle_events(log: UsdLog):
 
 
 def correct_angles(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> np.ndarray:
-    """The calibrated angle of every ``lhAngle`` event, paired with its other sweep.
+    """The calibrated angle of every ``lhAngle`` event, as the firmware logs it.
 
     A sweep's partner is the other sweep of the same sensor and station next to
-    it in the stream (the firmware writes a corrected pair together); a lone
-    sweep is paired with the latest earlier other sweep.
+    it in the stream: the firmware corrects and writes a pair together. A lone
+    sweep gets no correction; its ``correctedAngle`` is what its slot last held
+    (NaN before any).
     """
     a = angle_events(log)
     sensor = a["sensor"].astype(np.int64)
@@ -70,21 +71,25 @@ def correct_angles(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> n
     pair = same & (sweep[:-1] == 0) & (sweep[1:] == 1)
     partner[:-1][pair] = idx[1:][pair]
     partner[1:][pair] = idx[:-1][pair]
-    lone = np.flatnonzero(partner < 0)
-    if len(lone):
-        key = (sensor * 16 + station) * N_SWEEPS + sweep
-        other = (sensor * 16 + station) * N_SWEEPS + (1 - sweep)
-        for k in np.unique(other[lone]):
-            latest = np.maximum.accumulate(np.where(key == k, idx, -1))
-            mine = lone[other[lone] == k]
-            partner[mine] = latest[mine]
     has = partner >= 0
     pairs = np.empty((n, 2), dtype)
     pairs[idx, sweep] = raw
     pairs[idx[has], 1 - sweep[has]] = raw[partner[has]]
-    pairs[~has, 1 - sweep[~has]] = raw[~has]  # no partner yet: correct against itself
-    corrected = correct(pairs, system.calibrations[station], system.system_type, dtype)
-    return corrected[idx, sweep]
+    corrected = np.full(n, np.nan, dtype)
+    paired = np.flatnonzero(has)
+    corrected[paired] = correct(pairs[paired], system.calibrations[station[paired]],
+                                system.system_type, dtype)[np.arange(len(paired)), sweep[paired]]
+    # a lone sweep is not corrected: the firmware logs the value its slot last held
+    lone = np.flatnonzero(~has)
+    if len(lone):
+        slot = (sensor * 16 + station) * N_SWEEPS + sweep
+        for k in np.unique(slot[lone]):
+            mine = np.flatnonzero(slot == k)
+            filled = np.where(has[mine], mine, -1)
+            last = np.maximum.accumulate(filled)
+            stale = ~has[mine] & (last >= 0)
+            corrected[mine[stale]] = corrected[last[stale]]
+    return corrected
 
 
 def infer_system_type(log: UsdLog, system: LighthouseSystem) -> int | None:
