@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .arm_math import arm_cos_f32, arm_sin_f32
+from .arm_math import arm_sin_scalar
 
 X, Y, Z, PX, PY, PZ, D0, D1, D2 = range(9)
 GRAVITY = 9.81
@@ -117,12 +117,14 @@ class Ekf:
 
     def _bound(self) -> None:
         """Symmetric, bounded covariance, as the firmware enforces after every step."""
-        P = self.dtype(0.5) * (self.P + self.P.T)
+        P = self.P
+        P += P.T
+        P *= self.dtype(0.5)
         if not P.max() <= MAX_COVARIANCE:  # also catches NaN
-            P = np.where(np.isnan(P) | (P > MAX_COVARIANCE), self.dtype(MAX_COVARIANCE), P)
-        d = np.diag_indices(9)
-        P[d] = np.maximum(P[d], self.dtype(MIN_COVARIANCE))
-        self.P = P
+            P[np.isnan(P) | (P > MAX_COVARIANCE)] = MAX_COVARIANCE
+        diag = P.diagonal()
+        if diag.min() < MIN_COVARIANCE:
+            np.fill_diagonal(P, np.maximum(diag, self.dtype(MIN_COVARIANCE)))
 
     def add_process_noise(self, ticks_ms: int) -> None:
         """Process noise of ``ticks_ms`` 1 ms loop ticks (each adds the same small amounts)."""
@@ -180,11 +182,11 @@ class Ekf:
         ``P - (PH')(PH')' / (HPH' + R)``, computed here without two 9x9 products.
         """
         f = self.dtype
-        h = np.asarray(h, f)
         ph = self.P @ h
         hphr = f(std) * f(std) + h @ ph
-        self.S = (self.S + ph * (f(error) / hphr)).astype(f)
-        self.P = (self.P - np.outer(ph, ph / hphr)).astype(f)
+        gain = ph / hphr
+        self.S += gain * f(error)
+        self.P -= np.outer(ph, gain)
         self._bound()
         self.updated = True
 
@@ -209,13 +211,23 @@ class Ekf:
 
     def update_sweep(self, sensor_body, origin, rotor_rotation, predict_model, tilt, measured: float,
                      std: float, gate: OutlierFilter, now_ms: float) -> bool:
-        """One sweep angle: predicted through ``predict_model(x, y, z)`` in the rotor frame."""
-        f = self.dtype
-        rot = np.asarray(rotor_rotation, f)
-        d = self.S[:3] + self.R @ np.asarray(sensor_body, f) - np.asarray(origin, f)
-        x, y, z = (float(v) for v in rot.T @ d)
+        """One sweep angle: predicted through ``predict_model(x, y, z)`` in the rotor frame.
+
+        The geometry of one point is done in Python floats (numpy's per-call
+        cost dominates at this size); the update itself in the filter's dtype.
+        """
+        R = self.R
+        sx, sy, sz = sensor_body
+        ox, oy, oz = origin
+        px = float(self.S[X]) + float(R[0, 0]) * sx + float(R[0, 1]) * sy + float(R[0, 2]) * sz - ox
+        py = float(self.S[Y]) + float(R[1, 0]) * sx + float(R[1, 1]) * sy + float(R[1, 2]) * sz - oy
+        pz = float(self.S[Z]) + float(R[2, 0]) * sx + float(R[2, 1]) * sy + float(R[2, 2]) * sz - oz
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotor_rotation
+        x = r00 * px + r10 * py + r20 * pz  # R_rotor^T (p - origin)
+        y = r01 * px + r11 * py + r21 * pz
+        z = r02 * px + r12 * py + r22 * pz
         r2 = x * x + y * y
-        error = float(f(measured) - f(predict_model(x, y, z)))
+        error = float(self.dtype(measured) - self.dtype(predict_model(x, y, z)))
         if not gate.validate(math.sqrt(r2), error, now_ms):
             return False
         tan_t = math.tan(tilt)
@@ -224,10 +236,12 @@ class Ekf:
         if q_den <= 1e-4:
             return False
         qq = tan_t / math.sqrt(q_den)
-        g = rot @ np.array([(-y - x * z * qq) / r2, (x - y * z * qq) / r2, qq], f)
-        h = np.zeros(9, f)
-        h[[X, Y, Z]] = g
-        self.scalar_update(h, float(error), std)
+        gx, gy, gz = (-y - x * z * qq) / r2, (x - y * z * qq) / r2, qq
+        h = np.zeros(9, self.dtype)
+        h[X] = r00 * gx + r01 * gy + r02 * gz  # R_rotor g
+        h[Y] = r10 * gx + r11 * gy + r12 * gz
+        h[Z] = r20 * gx + r21 * gy + r22 * gz
+        self.scalar_update(h, error, std)
         return True
 
     def update_yaw_error(self, yaw_error: float, std: float) -> None:
@@ -237,11 +251,12 @@ class Ekf:
 
 
 def _sin(x, f):
-    return arm_sin_f32(x) if f == np.float32 else np.sin(x)
+    # scalars here: the table sine in Python floats is far cheaper than through numpy
+    return f(arm_sin_scalar(float(x))) if f == np.float32 else np.sin(x)
 
 
 def _cos(x, f):
-    return arm_cos_f32(x) if f == np.float32 else np.cos(x)
+    return f(arm_sin_scalar(float(x), cos=True)) if f == np.float32 else np.cos(x)
 
 
 def _attitude_rotation(d0, d1, d2, f) -> np.ndarray:

@@ -30,12 +30,13 @@ from .constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .ekf import Ekf, EkfParams, OutlierFilter
 from .geometry import ray_directions
 from .measurement import plane_tilt, rotor_rotation
-from .replay import processing_cycles, angle_events, correct_angles
+from .replay import _latest, angle_events, correct_angles, processing_cycles
 from .system import LighthouseSystem
 
 GRAVITY = 9.81
 FLYING_ACC_STD_G = 0.008
 FLYING_WINDOW_SAMPLES = 50
+SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
 
 
 @dataclass
@@ -96,7 +97,7 @@ def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_up
     cycle = processing_cycles(a.timestamp_raw)
     sensor, station, sweep = (a[k].astype(np.int64) for k in ("sensor", "basestation", "sweep"))
     raw = np.asarray(a["angle"], np.float64)
-    corrected = correct_angles(log, system, dtype) if yaw_updates else None
+    rays = _station_rays(log, system, cycle, dtype) if yaw_updates else {}
     imu_ms = np.floor(t_imu).astype(np.int64)
     start = int(min(imu_ms[0], angle_ms[0]))
     end = int(max(imu_ms[-1], angle_ms[-1]))
@@ -106,7 +107,7 @@ def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_up
     k_imu = k_ang = 0
     last_noise = last_predict = start
     pending = []  # IMU samples since the last prediction
-    frame = {}  # the current cycle's (station, sensor, sweep) -> raw angle
+    frame = set()  # stations seen in the current processing cycle
     current_cycle = -1
     # walk the ticks that have something to do: predictions, sweeps
     ticks = np.unique(np.concatenate([np.arange(start, end + 1, params.predict_interval_ms),
@@ -132,13 +133,14 @@ def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_up
             if sid not in gates or raw[i] == 0:
                 continue
             if cycle[i] != current_cycle:
-                if yaw_updates:
-                    _yaw_update(ekf, frame, system, dtype, params.yaw_error_std)
-                frame, current_cycle = {}, cycle[i]
-            if yaw_updates:
-                frame[(sid, int(sensor[i]), int(sweep[i]))] = corrected[i]
+                for seen in frame:
+                    if (current_cycle, seen) in rays:
+                        _yaw_update(ekf, rays[current_cycle, seen], system.origins[seen],
+                                    params.yaw_error_std)
+                frame, current_cycle = set(), cycle[i]
+            frame.add(sid)
             origin, rot, model, tilt = models[sid, int(sweep[i])]
-            ekf.update_sweep(SENSOR_POSITIONS_M[sensor[i]], origin, rot, model, tilt, raw[i], std,
+            ekf.update_sweep(SENSOR_BODY[sensor[i]], origin, rot, model, tilt, raw[i], std,
                              gates[sid], float(tick))
         ekf.finalize()
     return EkfEstimates(np.asarray(out_t, np.float64), np.asarray(out_p, np.float64))
@@ -155,7 +157,8 @@ def ekf_models(system: LighthouseSystem, dtype):
         for sw in (0, 1):
             c = [float(v) for v in system.calibrations[sid, sw]]
             tilt = float(plane_tilt(system.system_type, sw, np.float64))
-            out[sid, sw] = (system.origins[sid], rotor_rotation(system, sid, sw),
+            rot = tuple(tuple(float(v) for v in row) for row in rotor_rotation(system, sid, sw))
+            out[sid, sw] = (tuple(float(v) for v in system.origins[sid]), rot,
                             _scalar_model(system.system_type, c, tilt), tilt)
     return out
 
@@ -182,31 +185,43 @@ def _scalar_model(system_type: int, c: list[float], tilt: float):
     return lh1
 
 
-def _yaw_update(ekf: Ekf, frame: dict, system: LighthouseSystem, dtype, std: float) -> None:
+def _station_rays(log: UsdLog, system: LighthouseSystem, cycle: np.ndarray, dtype) -> dict:
+    """World-frame rays of every (cycle, station) with all four sensors' two sweeps.
+
+    They depend on the logged angles only, so they are computed for the whole
+    log at once; the filter's state enters only where they meet the deck.
+    """
+    a = log["lhAngle"]
+    corrected = correct_angles(log, system, dtype)
+    station = a["basestation"].astype(np.int64)
+    group = cycle * 16 + station
+    slot = a["sensor"].astype(np.int64) * 2 + a["sweep"].astype(np.int64)
+    keys, inverse = np.unique(group, return_inverse=True)
+    values, seen = _latest(corrected, inverse, len(keys), slot, 2 * N_SENSORS, dtype)
+    full = seen.all(axis=1) & ~np.isnan(values).any(axis=1)
+    pairs = values[full].reshape(-1, N_SENSORS, 2)
+    stations = (keys[full] % 16).astype(np.int64)
+    if system.system_type == LH2:
+        pairs = lh2_to_lh1(pairs, dtype)
+    out = ray_directions(pairs, system.rotations[stations][:, None], dtype).astype(np.float64)
+    return {(int(k // 16), int(k % 16)): r for k, r in zip(keys[full], out)}
+
+
+def _yaw_update(ekf: Ekf, rays: np.ndarray, origin, std: float) -> None:
     """Yaw error from one station's four rays: where they cross the deck's plane vs the sensors."""
-    for sid in {k[0] for k in frame}:
-        pairs = np.full((N_SENSORS, 2), np.nan)
-        for (s, sensor, sw), value in frame.items():
-            if s == sid:
-                pairs[sensor, sw] = value
-        if np.isnan(pairs).any():
-            continue
-        if system.system_type == LH2:
-            pairs = lh2_to_lh1(pairs, dtype)
-        rays = ray_directions(pairs, system.rotations[sid], dtype).astype(np.float64)
-        R = ekf.R.astype(np.float64)
-        n, pos = R[:, 2], ekf.position.astype(np.float64)
-        origin = system.origins[sid].astype(np.float64)
-        denom = rays @ n
-        if np.any(np.abs(denom) < 1e-6):
-            continue
-        hits = origin + rays * (((pos - origin) @ n) / denom)[:, None]
-        sensors = pos + SENSOR_POSITIONS_M.astype(np.float64) @ R.T
-        deltas = []
-        for a_, b_ in ((3, 0), (2, 1)):
-            ip, sp = hits[a_] - hits[b_], sensors[a_] - sensors[b_]
-            cross = (ip[1] * sp[2] - ip[2] * sp[1], ip[2] * sp[0] - ip[0] * sp[2],
-                     ip[0] * sp[1] - ip[1] * sp[0])
-            deltas.append(math.atan2(float(np.dot(cross, n)), float(sp @ ip)))
-        ekf.update_yaw_error((deltas[0] + deltas[1]) / 2, std)
-        ekf.finalize()
+    R = ekf.R.astype(np.float64)
+    n, pos = R[:, 2], ekf.position.astype(np.float64)
+    origin = np.asarray(origin, np.float64)
+    denom = rays @ n
+    if np.any(np.abs(denom) < 1e-6):
+        return
+    hits = origin + rays * (((pos - origin) @ n) / denom)[:, None]
+    sensors = pos + SENSOR_POSITIONS_M.astype(np.float64) @ R.T
+    deltas = []
+    for a_, b_ in ((3, 0), (2, 1)):
+        ip, sp = hits[a_] - hits[b_], sensors[a_] - sensors[b_]
+        cross = (ip[1] * sp[2] - ip[2] * sp[1], ip[2] * sp[0] - ip[0] * sp[2],
+                 ip[0] * sp[1] - ip[1] * sp[0])
+        deltas.append(math.atan2(float(np.dot(cross, n)), float(sp @ ip)))
+    ekf.update_yaw_error((deltas[0] + deltas[1]) / 2, std)
+    ekf.finalize()

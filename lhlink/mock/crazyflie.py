@@ -19,9 +19,8 @@ from .decks.usd import UsdDeck
 from protocol import mocap as mocap_format
 
 from .memories import LighthouseMemory, MocapMemory, UsdMemory
-from ..estimate.constants import SENSOR_POSITIONS_M
 from ..estimate.ekf import Ekf, EkfParams, OutlierFilter
-from ..estimate.ekf_replay import ekf_models
+from ..estimate.ekf_replay import SENSOR_BODY, ekf_models
 from .motion import GRAVITY, Flight, accelerometer_g
 from .scene import MocapRecorder, Scene
 from .services import link, param
@@ -128,7 +127,7 @@ class SimCrazyflie:
         std = self._ekf.params.sweep_std_lh1 if self.lighthouse.system_type == 1 \
             else self._ekf.params.sweep_std_lh2
         gate = self._ekf_gates.setdefault(station, OutlierFilter())
-        self._ekf.update_sweep(SENSOR_POSITIONS_M[sensor], origin, rot, model, tilt, raw, std,
+        self._ekf.update_sweep(SENSOR_BODY[sensor], origin, rot, model, tilt, raw, std,
                                gate, t_ms)
 
     def _ekf_models(self):
