@@ -162,3 +162,16 @@ def test_ctrl_c_mid_session_leaves_the_crazyflie_safe(mock, tmp_path):
     assert proc.returncode == 0 and "interrupted" in out
     assert not mock.cf.usd.logging and mock.cf.led["mode"] == 0
     assert usdlog.decode(tmp_path / "s" / "log00").crc_ok
+
+
+def test_ekf_session_records_a_kalman_log(mock, capsys, tmp_path):
+    out = tmp_path / "kalman"
+    code, _, err = run(capsys, "session", mock.uri, "--out", out, "--method", "ekf", "--duration", "3")
+    assert code == 0, err
+    log = usdlog.decode(out / "log00")
+    assert "lhCrossingBeam" not in log and "lhAngle" in log
+    ff = log["fixedFrequency"]
+    est = np.stack([ff[f"stateEstimate.{a}"] for a in "xyz"], -1)[-50:]
+    assert np.linalg.norm(est - mock.cf.pose(mock.cf.t), axis=1).max() < 0.01
+    meta = json.loads((out / "session.json").read_text())["sessions"][0]
+    assert meta["method"] == "ekf" and meta["parameters_set"]["lighthouse.method"] == 1
