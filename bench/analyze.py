@@ -4,15 +4,13 @@ The baseline is the paper's method as published: for every pair of start/end
 offsets on the 5 ms grid (-100..95 ms), a full alignment (rescale, three
 np.interp calls, Arun's SVD fit, mean error), one pair at a time. lhlink
 searches coarse to fine with batched numpy evaluations and refines to
-0.25 ms. Both run here on the same decoded files: the moving tracks, the
+0.25 ms. Both run here on the same files (best of a few runs each): the moving tracks, the
 ones lhlink aligns (a stationary track pins no rotation down, so lhlink
 reports its precision only). Target: at least 10x.
 """
-import time
-
 import numpy as np
 
-from _common import dataset_root
+from _common import best_time, dataset_root
 
 from lhlink.analysis.alignment import Problem
 from lhlink.analysis.dataset import analyze_folder, find_logs
@@ -77,12 +75,10 @@ def published_run(folders) -> dict:
 
 def main() -> None:
     folders = sorted(p for p in dataset_root().iterdir() if p.is_dir())
-    start = time.perf_counter()
     base = published_run(folders)
-    t_base = time.perf_counter() - start
-    start = time.perf_counter()
+    t_base = best_time(lambda: published_run(folders), repeat=2)
     results = [analyze_folder(folder) for folder in folders]
-    t_ours = time.perf_counter() - start
+    t_ours = best_time(lambda: [analyze_folder(folder) for folder in folders], repeat=3)
     ours = {f"{r.name}/{f.name}": f.alignment for r in results for f in r.files if f.alignment}
     worse = [n for n in base if ours[n].mean_error_m > base[n][0] + 1e-12]
     print(f"{len(folders)} folders, {sum(len(r.files) for r in results)} logs, "
