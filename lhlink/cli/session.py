@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 from pathlib import Path
 
@@ -30,6 +31,25 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+class _RecordingBar:
+    """Seconds recorded, on the Crazyflie's clock (silent when stderr is not a terminal)."""
+
+    def __init__(self, duration_s):
+        from tqdm import tqdm
+        self.bar = tqdm(total=duration_s, desc="recording", unit="s", leave=False,
+                        bar_format="{desc}: {n:.1f}/{total} s" if duration_s else "{desc}: {n:.1f} s",
+                        disable=not sys.stderr.isatty())
+        self.first = None
+
+    def update(self, t_ms: float) -> None:
+        self.first = t_ms if self.first is None else self.first
+        self.bar.n = (t_ms - self.first) / 1000
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def options_from(args) -> SessionOptions:
     return SessionOptions(out=args.out, duration_s=args.duration, method=args.method, fly=args.fly,
                           velocity_m_s=args.velocity, mocap=args.mocap,
@@ -39,11 +59,14 @@ def options_from(args) -> SessionOptions:
 def run(args) -> int:
     stop = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: (say("stopping..."), stop.set()))
+    clock = _RecordingBar(args.duration)
     try:
         with open_device(args) as device:
-            record = run_session(device, options_from(args), stop, say, byte_progress("downloading"))
+            record = run_session(device, options_from(args), stop, say, byte_progress("downloading"),
+                                 clock.update)
     finally:
         signal.signal(signal.SIGINT, previous)
+        clock.close()
     files = ", ".join(f"{name} ({info['bytes']} bytes)" for name, info in record["files"].items())
     print(f"{args.out}: {files}" + (" (interrupted)" if record.get("interrupted") else ""))
     return 0

@@ -84,7 +84,12 @@ def preflight(device: Device) -> None:
 
 
 def run_session(device: Device, options: SessionOptions, stop: threading.Event | None = None,
-                say=lambda text: None, progress=None) -> dict:
+                say=lambda text: None, progress=None, recording=None) -> dict:
+    """Record one session into ``options.out``; returns what ``session.json`` gets.
+
+    ``progress`` makes byte progress bars for the downloads; ``recording(ms)``,
+    if given, hears the Crazyflie's clock while recording.
+    """
     stop = stop or threading.Event()
     out = Path(options.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -102,7 +107,8 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     logging_started = leds_on = flying = False
     try:
         with Stream(device, ["pm.vbat", "lighthouse.status", "stateEstimate.x",
-                             "stateEstimate.y", "stateEstimate.z"], period_ms=50) as tele:
+                             "stateEstimate.y", "stateEstimate.z"], period_ms=50,
+                    on_sample=recording) as tele:
             lh = _lighthouse_settled(tele)
             vbat = tele.values["pm.vbat"]
             if vbat < options.min_battery_v:

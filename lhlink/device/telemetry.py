@@ -14,7 +14,8 @@ LOG_TYPES = {"float": "float", "uint8_t": "uint8_t", "uint16_t": "uint16_t", "ui
 class Stream:
     """A started log block whose latest values and Crazyflie timestamp (ms) are kept."""
 
-    def __init__(self, device: Device, names: list[str], period_ms: int = 100, name: str = "lhlink"):
+    def __init__(self, device: Device, names: list[str], period_ms: int = 100, name: str = "lhlink",
+                 on_sample=None):
         self.device = device
         self.config = LogConfig(name, period_in_ms=period_ms)
         for n in names:
@@ -23,6 +24,7 @@ class Stream:
             self.config.add_variable(n, LOG_TYPES.get(ctype, "float"))
         self.values: dict[str, float] = {}
         self.t_ms = None
+        self.on_sample = on_sample  # called with each sample's Crazyflie time (ms)
         self.updated = threading.Condition()
         self.config.data_received_cb.add_callback(self._received)
 
@@ -31,6 +33,8 @@ class Stream:
             self.values = dict(data)
             self.t_ms = timestamp
             self.updated.notify_all()
+        if self.on_sample:
+            self.on_sample(timestamp)
 
     def __enter__(self) -> "Stream":
         self.device.cf.log.add_config(self.config)
