@@ -105,10 +105,12 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
         params[name] = device.set(name, value)
 
     logging_started = leds_on = flying = False
+    started = threading.Event()  # the recording clock runs once the LEDs are on
+    heard = (lambda t_ms: recording(t_ms) if started.is_set() else None) if recording else None
     try:
         with Stream(device, ["pm.vbat", "lighthouse.status", "stateEstimate.x",
                              "stateEstimate.y", "stateEstimate.z"], period_ms=50,
-                    on_sample=recording) as tele:
+                    on_sample=heard) as tele:
             lh = _lighthouse_settled(tele)
             vbat = tele.values["pm.vbat"]
             if vbat < options.min_battery_v:
@@ -128,6 +130,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
             leds_on = True
             say(f"recording ({'flying ' + options.fly if options.fly else 'stationary'}); "
                 "Ctrl-C to stop")
+            started.set()
             if options.fly:
                 flying = True
                 _fly(device, tele, options, stop, say)
