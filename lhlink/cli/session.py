@@ -35,19 +35,24 @@ class _RecordingBar:
     """Seconds recorded, on the Crazyflie's clock (silent when stderr is not a terminal)."""
 
     def __init__(self, duration_s):
-        from tqdm import tqdm
-        self.bar = tqdm(total=duration_s, desc="recording", unit="s", leave=False,
-                        bar_format="{desc}: {n:.1f}/{total} s" if duration_s else "{desc}: {n:.1f} s",
-                        disable=not sys.stderr.isatty())
+        self.duration_s = duration_s
+        self.bar = None
         self.first = None
 
     def update(self, t_ms: float) -> None:
-        self.first = t_ms if self.first is None else self.first
+        if self.bar is None:  # made on the first sample, so it follows the "recording" line
+            from tqdm import tqdm
+            total = self.duration_s
+            self.bar = tqdm(total=total, desc="recording", unit="s", leave=False,
+                            bar_format="{desc}: {n:.1f}/{total} s" if total else "{desc}: {n:.1f} s",
+                            disable=not sys.stderr.isatty())
+            self.first = t_ms
         self.bar.n = (t_ms - self.first) / 1000
         self.bar.refresh()
 
     def close(self) -> None:
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 def options_from(args) -> SessionOptions:
