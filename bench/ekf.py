@@ -3,17 +3,13 @@
 Times ``replay_ekf`` (warm-start pass included) best of three; decoding is
 not included. Target: at least 20x faster than real time.
 """
-from _common import best_time, dataset_root
+from _common import best_time, largest_log
 
 from lhlink.estimate.ekf_replay import replay_ekf
-from lhlink.estimate.system import LighthouseSystem
-from protocol import system_config, usdlog
 
 
 def main() -> None:
-    path = max(dataset_root().glob("*kalman*/log[0-9][0-9]"), key=lambda p: p.stat().st_size)
-    log = usdlog.decode(path)
-    system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
+    path, log, system = largest_log("*kalman*/log[0-9][0-9]")
     t = log["fixedFrequency"].timestamp_ms
     duration_s = (t[-1] - t[0]) / 1000
     elapsed = best_time(lambda: replay_ekf(log, system), repeat=3)

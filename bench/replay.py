@@ -4,17 +4,13 @@ The replay (calibration correction of every raw angle, free-running and
 oracle estimates) is timed alone, best of several runs; decoding is not
 included. Target: at least 1000x faster than real time.
 """
-from _common import best_time, dataset_root
+from _common import best_time, largest_log
 
 from lhlink.estimate.replay import replay
-from lhlink.estimate.system import LighthouseSystem
-from protocol import system_config, usdlog
 
 
 def main() -> None:
-    path = max(dataset_root().glob("*crossingBeam*/log[0-9][0-9]"), key=lambda p: p.stat().st_size)
-    log = usdlog.decode(path)
-    system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
+    path, log, system = largest_log("*crossingBeam*/log[0-9][0-9]")
     t = log["lhAngle"].timestamp_ms
     duration_s = (t[-1] - t[0]) / 1000
     elapsed = best_time(lambda: replay(log, system), repeat=5)

@@ -14,7 +14,6 @@ import numpy as np
 
 from .errors import LighthouseMemError
 
-MEMORY_TYPE = 0x14
 MAX_STATIONS = 16
 GEOMETRY_BASE = 0x0000
 CALIBRATION_BASE = 0x1000

@@ -185,3 +185,9 @@ def test_replayed_crossing_beam_is_as_accurate_as_onboard():
     a, b = onboard_result.files[0].accuracy, replayed.files[0].accuracy
     assert abs(a.mean_m - b.mean_m) < 1e-4 and abs(a.n - b.n) <= 0.02 * a.n
     assert replayed.precision.samples == pytest.approx(onboard_result.precision.samples, rel=0.02)
+
+
+def test_json_output_writes_nan_as_null_and_keeps_names():
+    from lhlink.cli.common import json_text
+    data = json.loads(json_text({"folder_NaN_1": {"mean_m": float("nan"), "n": [1, float("nan")]}}))
+    assert data == {"folder_NaN_1": {"mean_m": None, "n": [1, None]}}

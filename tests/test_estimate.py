@@ -9,7 +9,7 @@ from lhlink.errors import EstimatorInputError
 from lhlink.estimate import calibration, crossing_beam, geometry, measurement
 from lhlink.estimate.arm_math import arm_cos_f32, arm_sin_f32
 from lhlink.estimate.constants import LH1, LH2, SENSOR_POSITIONS_M
-from lhlink.estimate.replay import compare, replay
+from lhlink.estimate.replay import compare, recorded_cycles, replay
 from lhlink.estimate.system import LighthouseSystem
 from protocol import system_config, usdlog
 from protocol.lighthouse_mem import Calibration, Geometry, SweepCalibration
@@ -162,22 +162,6 @@ def test_log_without_angles_is_refused():
         replay(usdlog.decode(writer.finish()), make_system(LH2))
 
 
-def _station_frames(log):
-    """The logged stream as live station frames: (t_ms, station, raw (4, 2)) per cycle and station."""
-    from lhlink.estimate.replay import processing_cycles
-    a = log["lhAngle"]
-    cycle = processing_cycles(a.timestamp_raw)
-    frames = []
-    for c in np.unique(cycle):
-        at = np.flatnonzero(cycle == c)
-        for station in np.unique(a["basestation"][at]):
-            sel = at[a["basestation"][at] == station]
-            raw = np.full((4, 2), np.nan, np.float32)
-            raw[a["sensor"][sel], a["sweep"][sel]] = a["angle"][sel]
-            frames.append((a["timestamp"][sel[-1]], int(station), raw))
-    return frames
-
-
 @needs_dataset
 @pytest.mark.parametrize("folder", ["lh1_crossingBeam_jitter", "lh1_crossingBeam_flight"])
 def test_live_arrival_rule_matches_the_logged_estimates(folder):
@@ -188,7 +172,8 @@ def test_live_arrival_rule_matches_the_logged_estimates(folder):
     log = usdlog.decode(path)
     system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
     live = LiveCrossingBeam(system, max_rate_hz=None)  # the log is already thinned onboard
-    out = [e for f in _station_frames(log) if (e := live.feed(*f)) is not None]
+    frames = [(t, sid, raw) for _, stations in recorded_cycles(log) for sid, t, raw in stations]
+    out = [e for f in frames if (e := live.feed(*f)) is not None]
     cb = log["lhCrossingBeam"]
     assert abs(len(out) - len(cb)) <= 0.02 * len(cb)
     logged = np.stack([cb["x"], cb["y"], cb["z"]], -1)
@@ -204,3 +189,20 @@ def test_live_lh2_thinning_caps_the_rate():
     live = LiveCrossingBeam(system, max_rate_hz=50, rng=np.random.default_rng(1))
     kept = sum(live._keep(t * 5.0, 0) for t in range(2000))  # 200 frames/s for 10 s
     assert 400 <= kept <= 600
+
+
+@pytest.mark.parametrize("system_type", [LH1, LH2])
+def test_scalar_model_is_the_vectorised_model(system_type):
+    rng = np.random.default_rng(system_type + 10)
+    points = rng.uniform([1.0, -1.0, -1.0], [3.0, 1.0, 1.0], (200, 3))
+    for sweep in (0, 1):
+        calib = rng.normal(0, 0.01, 7)
+        tilt = float(measurement.plane_tilt(system_type, sweep, np.float64))
+        one = calibration.scalar_model(system_type, calib, tilt)
+        x, y, z = points.T.astype(np.float32)
+        if system_type == LH2:
+            many = calibration.model_lh2(x, y, z, np.float32(tilt), calib, np.float32)
+        else:
+            many = calibration.model_lh1(x, y, z, calib, np.float32)
+        mine = np.array([one(*p) for p in points])
+        assert np.abs(mine - many).max() < 2e-6  # float64 against float32 arithmetic

@@ -1,7 +1,6 @@
 """``lhlink analyze DIR [DIR ...]``: the paper's tables (and figures) for dataset folders."""
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -9,7 +8,7 @@ from pathlib import Path
 from protocol import tum
 
 from ..analysis.dataset import ESTIMATORS, FolderResult, analyze_folder, to_json
-from .common import CliError, progress, refuse_overwrite, write_atomic
+from .common import CliError, json_text, progress, refuse_overwrite, write_atomic
 
 
 def add_parser(sub) -> None:
@@ -41,8 +40,7 @@ def run(args) -> int:
         raise CliError("nothing could be analysed")
     _print_tables(results)
     if args.json:
-        text = json.dumps(to_json(results), indent=2, default=_nan_to_none)
-        write_atomic(args.json, text.replace("NaN", "null").encode(), force=True)
+        write_atomic(args.json, json_text(to_json(results)).encode(), force=True)
     if args.plots:
         _write_plots(results, args.plots, args.force)
     if args.export_tum:
@@ -51,10 +49,6 @@ def run(args) -> int:
     for problem in problems:
         print(f"lhlink analyze: {problem}", file=sys.stderr)
     return 1 if problems else 0
-
-
-def _nan_to_none(value):
-    return None
 
 
 def _fmt(value, spec: str) -> str:

@@ -38,9 +38,21 @@ def _umask() -> int:
     return mask
 
 
+def json_text(obj) -> str:
+    """JSON with NaN (a figure that could not be computed) written as null, as JSON has no NaN."""
+    def clean(value):
+        if isinstance(value, float) and value != value:
+            return None
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v) for v in value]
+        return value
+    return json.dumps(clean(obj), indent=2, allow_nan=False)
+
+
 def print_json(obj) -> None:
-    json.dump(obj, sys.stdout, indent=2, allow_nan=False)
-    sys.stdout.write("\n")
+    sys.stdout.write(json_text(obj) + "\n")
 
 
 def progress(items, description: str, unit: str = "item"):

@@ -1,11 +1,10 @@
 """``lhlink tune DIR... --estimator ekf``: the EKF's noise parameters, searched on recorded data."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from ..analysis.tuning import recordings, split, tune
-from .common import CliError, refuse_overwrite, say, write_atomic
+from .common import CliError, json_text, refuse_overwrite, say, write_atomic
 
 
 def add_parser(sub) -> None:
@@ -49,5 +48,5 @@ def run(args) -> int:
     print(f"held out  defaults: {_fmt(result.held_out['defaults'])}\n"
           f"          tuned:    {_fmt(result.held_out['best'])}")
     if args.json:
-        write_atomic(args.json, json.dumps(result.__dict__, indent=2).encode(), force=True)
+        write_atomic(args.json, json_text(result.__dict__).encode(), force=True)
     return 0

@@ -7,11 +7,13 @@ same order of float32 operations, over whole arrays.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from protocol.lighthouse_mem import SWEEP_FIELDS, Calibration
 
-from .arm_math import arm_cos_f32, arm_sin_f32
+from .arm_math import arm_cos_f32, arm_sin_f32, arm_sin_scalar
 from .constants import (CALIBRATION_ITERATIONS, CALIBRATION_MAX_DELTA_RAD, LH1, LH2,
                         lh2_plane_tilt, tan30)
 
@@ -58,6 +60,33 @@ def model_lh2(x, y, z, tilt, sweep: np.ndarray, dtype=np.float32):
     base = ax + np.arcsin(np.clip(z * np.tan(tilt - c[..., TILT]) / r, dtype(-1), dtype(1)))
     comp_gib = -c[..., GIBMAG] * _cos(ax + c[..., GIBPHASE], dtype)
     return base - (c[..., PHASE] + comp_gib)
+
+
+def scalar_model(system_type: int, sweep, tilt: float):
+    """``model_lh1`` / ``model_lh2`` for one point in Python floats, as a function of (x, y, z).
+
+    The EKF evaluates one sweep at a time, where numpy's per-call cost would
+    dominate; the formulas (and CMSIS's table sine) are the same.
+    """
+    phase, ctilt, curve, gibmag, gibphase = (float(v) for v in list(sweep)[:5])
+    if system_type == LH2:
+        tan_t = math.tan(tilt - ctilt)
+
+        def lh2(x, y, z):
+            ax = math.atan2(y, x)
+            r = math.sqrt(x * x + y * y)
+            base = ax + math.asin(max(-1.0, min(1.0, z * tan_t / r)))
+            return base - (phase - gibmag * arm_sin_scalar(ax + gibphase, cos=True))
+        return lh2
+    tan_tilt = math.tan(ctilt)
+
+    def lh1(x, y, z):
+        ax, ay = math.atan2(y, x), math.atan2(z, x)
+        r = math.sqrt(x * x + y * y)
+        comp_tilt = math.asin(max(-1.0, min(1.0, z * tan_tilt / r)))
+        comp_gib = -gibmag * arm_sin_scalar(ax + gibphase)
+        return ax - (comp_tilt + phase + comp_gib + curve * ay * ay)
+    return lh1
 
 
 def ideal_to_distorted(ideal: np.ndarray, calib: np.ndarray, system_type: int,

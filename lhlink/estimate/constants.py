@@ -34,8 +34,6 @@ RAY_DEGENERACY = np.float32(1e-5)
 LH1_ROTOR2_ROTATION = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], dtype=np.float32)
 """LH1's second rotor frame relative to the base station: R_rotor = R_bs @ this."""
 
-SWEEP_STD_RAD = {LH1: 0.0004, LH2: 0.001}
-"""Sweep-angle measurement standard deviations the EKF is fed."""
 
 LH2_MAX_RATE_HZ = 50
 """lighthouse.lh2maxRate default: LH2 samples are thinned to at most this."""

@@ -15,17 +15,15 @@ accelerometer (0.5 s windows with a standard deviation above 8 mg).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
-from .arm_math import arm_sin_scalar
-from .calibration import lh2_to_lh1
+from .calibration import lh2_to_lh1, scalar_model
 from .constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .ekf import Ekf, EkfParams, OutlierFilter
 from .geometry import ray_directions
@@ -76,29 +74,39 @@ def replay_ekf(log: UsdLog, system: LighthouseSystem, params: EkfParams | None =
                dtype=np.float32, yaw_updates: bool = True,
                warm_start_s: float = WARM_START_S) -> EkfEstimates:
     params = params or EkfParams()
+    inputs = _Inputs(log, system, dtype, yaw_updates)
     ekf = Ekf(params, dtype)
     if warm_start_s:
-        _run(log, system, params, dtype, yaw_updates, ekf, until_s=warm_start_s)
+        _run(inputs, params, ekf, until_s=warm_start_s)
         primed = (ekf.S.copy(), ekf.q.copy(), ekf.R.copy(), ekf.P.copy())
         ekf = Ekf(params, dtype)
         ekf.S, ekf.q, ekf.R, ekf.P = primed
-    return _run(log, system, params, dtype, yaw_updates, ekf)
+    return _run(inputs, params, ekf)
 
 
-def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_updates: bool,
-         ekf: Ekf, until_s: float | None = None) -> EkfEstimates:
-    t_imu, gyro_dps, acc_g = imu_samples(log)
-    a = angle_events(log)
-    flying = flying_flags(acc_g)
+class _Inputs:
+    """What the filter reads from a log, prepared once for the warm-start and the main pass."""
+
+    def __init__(self, log: UsdLog, system: LighthouseSystem, dtype, yaw_updates: bool):
+        t_imu, self.gyro_dps, self.acc_g = imu_samples(log)
+        a = angle_events(log)
+        self.system = system
+        self.flying = flying_flags(self.acc_g)
+        self.models = ekf_models(system)
+        self.imu_ms = np.floor(t_imu).astype(np.int64)
+        self.angle_ms = np.floor(a.timestamp_ms).astype(np.int64)
+        self.cycle = processing_cycles(a.timestamp_raw)
+        self.sensor, self.station, self.sweep = (a[k].astype(np.int64)
+                                                 for k in ("sensor", "basestation", "sweep"))
+        self.raw = np.asarray(a["angle"], np.float64)
+        self.rays = _station_rays(log, system, self.cycle, dtype) if yaw_updates else {}
+
+
+def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None) -> EkfEstimates:
+    system = inp.system
     gates = {s: OutlierFilter() for s in system.stations}
     std = params.sweep_std_lh1 if system.system_type == LH1 else params.sweep_std_lh2
-    models = ekf_models(system, dtype)
-    angle_ms = np.floor(a.timestamp_ms).astype(np.int64)
-    cycle = processing_cycles(a.timestamp_raw)
-    sensor, station, sweep = (a[k].astype(np.int64) for k in ("sensor", "basestation", "sweep"))
-    raw = np.asarray(a["angle"], np.float64)
-    rays = _station_rays(log, system, cycle, dtype) if yaw_updates else {}
-    imu_ms = np.floor(t_imu).astype(np.int64)
+    imu_ms, angle_ms, models = inp.imu_ms, inp.angle_ms, inp.models
     start = int(min(imu_ms[0], angle_ms[0]))
     end = int(max(imu_ms[-1], angle_ms[-1]))
     if until_s is not None:
@@ -111,15 +119,15 @@ def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_up
     current_cycle = -1
     # walk the ticks that have something to do: predictions, sweeps
     ticks = np.unique(np.concatenate([np.arange(start, end + 1, params.predict_interval_ms),
-                                      angle_ms]))
+                                      angle_ms[angle_ms <= end]]))
     for tick in ticks:
         while k_imu < len(imu_ms) and imu_ms[k_imu] <= tick:
             pending.append(k_imu)
             k_imu += 1
         if tick - last_predict >= params.predict_interval_ms and pending:
-            g = np.radians(gyro_dps[pending].mean(axis=0))
-            acc = acc_g[pending].mean(axis=0) * GRAVITY
-            ekf.predict(acc, g, (tick - last_predict) / 1000, bool(flying[pending[-1]]))
+            g = np.radians(inp.gyro_dps[pending].mean(axis=0))
+            acc = inp.acc_g[pending].mean(axis=0) * GRAVITY
+            ekf.predict(acc, g, (tick - last_predict) / 1000, bool(inp.flying[pending[-1]]))
             last_predict = tick
             pending = []
             out_t.append(tick)
@@ -129,60 +137,36 @@ def _run(log: UsdLog, system: LighthouseSystem, params: EkfParams, dtype, yaw_up
         while k_ang < len(angle_ms) and angle_ms[k_ang] <= tick:
             i = k_ang
             k_ang += 1
-            sid = int(station[i])
-            if sid not in gates or raw[i] == 0:
+            sid = int(inp.station[i])
+            if sid not in gates or inp.raw[i] == 0:
                 continue
-            if cycle[i] != current_cycle:
+            if inp.cycle[i] != current_cycle:
                 for seen in frame:
-                    if (current_cycle, seen) in rays:
-                        _yaw_update(ekf, rays[current_cycle, seen], system.origins[seen],
+                    if (current_cycle, seen) in inp.rays:
+                        _yaw_update(ekf, inp.rays[current_cycle, seen], system.origins[seen],
                                     params.yaw_error_std)
-                frame, current_cycle = set(), cycle[i]
+                frame, current_cycle = set(), inp.cycle[i]
             frame.add(sid)
-            origin, rot, model, tilt = models[sid, int(sweep[i])]
-            ekf.update_sweep(SENSOR_BODY[sensor[i]], origin, rot, model, tilt, raw[i], std,
+            origin, rot, model, tilt = models[sid, int(inp.sweep[i])]
+            ekf.update_sweep(SENSOR_BODY[inp.sensor[i]], origin, rot, model, tilt, inp.raw[i], std,
                              gates[sid], float(tick))
         ekf.finalize()
     return EkfEstimates(np.asarray(out_t, np.float64), np.asarray(out_p, np.float64))
 
 
-def ekf_models(system: LighthouseSystem, dtype):
-    """Per station and sweep: rotor origin, rotation, and the calibration model on one point.
+def ekf_models(system: LighthouseSystem):
+    """Per station and sweep: rotor origin, rotation, calibration model of one point, plane tilt.
 
-    The filter updates one sweep at a time, so the model runs on Python floats
-    (the same formulas as ``calibration.model_lh1/lh2``, with CMSIS's table sine).
+    The filter updates one sweep at a time, so all of it is in Python floats.
     """
     out = {}
     for sid in system.stations:
         for sw in (0, 1):
-            c = [float(v) for v in system.calibrations[sid, sw]]
             tilt = float(plane_tilt(system.system_type, sw, np.float64))
             rot = tuple(tuple(float(v) for v in row) for row in rotor_rotation(system, sid, sw))
-            out[sid, sw] = (tuple(float(v) for v in system.origins[sid]), rot,
-                            _scalar_model(system.system_type, c, tilt), tilt)
+            model = scalar_model(system.system_type, system.calibrations[sid, sw], tilt)
+            out[sid, sw] = (tuple(float(v) for v in system.origins[sid]), rot, model, tilt)
     return out
-
-
-def _scalar_model(system_type: int, c: list[float], tilt: float):
-    phase, ctilt, curve, gibmag, gibphase = c[:5]
-    if system_type == LH2:
-        tan_t = math.tan(tilt - ctilt)
-
-        def lh2(x, y, z):
-            ax = math.atan2(y, x)
-            r = math.sqrt(x * x + y * y)
-            base = ax + math.asin(max(-1.0, min(1.0, z * tan_t / r)))
-            return base - (phase - gibmag * arm_sin_scalar(ax + gibphase, cos=True))
-        return lh2
-    tan_tilt = math.tan(ctilt)
-
-    def lh1(x, y, z):
-        ax, ay = math.atan2(y, x), math.atan2(z, x)
-        r = math.sqrt(x * x + y * y)
-        comp_tilt = math.asin(max(-1.0, min(1.0, z * tan_tilt / r)))
-        comp_gib = -gibmag * arm_sin_scalar(ax + gibphase)
-        return ax - (comp_tilt + phase + comp_gib + curve * ay * ay)
-    return lh1
 
 
 def _station_rays(log: UsdLog, system: LighthouseSystem, cycle: np.ndarray, dtype) -> dict:

@@ -132,6 +132,27 @@ def processing_cycles(t_raw: np.ndarray) -> np.ndarray:
     return np.cumsum(start) - 1
 
 
+def recorded_cycles(log: UsdLog) -> list[tuple[float, list[tuple[int, float, np.ndarray]]]]:
+    """The ``lhAngle`` stream as it was processed: per cycle its last time (ms), and per station
+    the time of its last sweep and its raw angles ``(4 sensors, 2 sweeps)``, NaN where missed.
+    """
+    a = angle_events(log)
+    cycle = processing_cycles(a.timestamp_raw)
+    t = a.timestamp_ms
+    starts = np.flatnonzero(np.diff(cycle, prepend=-1))
+    ends = np.append(starts[1:], len(cycle))
+    out = []
+    for s, e in zip(starts, ends):
+        stations = []
+        for station in np.unique(a["basestation"][s:e]):
+            sel = np.arange(s, e)[a["basestation"][s:e] == station]
+            raw = np.full((N_SENSORS, N_SWEEPS), np.nan, np.float32)
+            raw[a["sensor"][sel], a["sweep"][sel]] = a["angle"][sel]
+            stations.append((int(station), float(t[sel[-1]]), raw))
+        out.append((float(t[e - 1]), stations))
+    return out
+
+
 def _latest(values: np.ndarray, group: np.ndarray, n_groups: int, slot: np.ndarray,
             n_slots: int, dtype) -> tuple[np.ndarray, np.ndarray]:
     """Per group, the last value written to each slot, and which slots were written."""

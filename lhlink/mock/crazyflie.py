@@ -133,7 +133,7 @@ class SimCrazyflie:
     def _ekf_models(self):
         onboard = self.lighthouse.onboard()
         if self._models_for is not onboard:
-            self._models = ekf_models(onboard, np.float32)
+            self._models = ekf_models(onboard)
             self._models_for = onboard
         return self._models
 

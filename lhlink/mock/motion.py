@@ -119,9 +119,6 @@ class Flight:
         self.go_to(t, [p[0], p[1], 0.0], 0.4)
         self.flying = False
 
-    def busy(self, t: float) -> bool:
-        return bool(self.segments) and t < self.segments[-1].t1
-
 
 def accelerometer_g(acceleration: np.ndarray) -> np.ndarray:
     """What a level accelerometer reads (g) for a world-frame acceleration (m/s^2)."""

@@ -14,8 +14,7 @@ import numpy as np
 
 from protocol import system_config, usdlog
 
-from ..estimate.constants import N_SENSORS
-from ..estimate.replay import processing_cycles, angle_events
+from ..estimate.replay import angle_events, recorded_cycles
 from .crazyflie import SimCrazyflie
 from .decks.lighthouse import LighthouseDeck
 
@@ -25,20 +24,9 @@ START_S = 0.5  # simulated time of the log's first angle
 class ReplayLighthouseDeck(LighthouseDeck):
     def __init__(self, base: LighthouseDeck, log: usdlog.UsdLog):
         self.__dict__.update(base.__dict__)
-        a = angle_events(log)
-        cycle = processing_cycles(a.timestamp_raw)
-        t = a.timestamp_ms
-        self._frames = []  # (sim time, [(station, raw (4, 2))])
-        starts = np.flatnonzero(np.diff(cycle, prepend=-1))
-        ends = np.append(starts[1:], len(cycle))
-        for s, e in zip(starts, ends):
-            stations = []
-            for station in np.unique(a["basestation"][s:e]):
-                sel = np.arange(s, e)[a["basestation"][s:e] == station]
-                raw = np.full((N_SENSORS, 2), np.nan, np.float32)
-                raw[a["sensor"][sel], a["sweep"][sel]] = a["angle"][sel]
-                stations.append((int(station), raw))
-            self._frames.append((START_S + (t[e - 1] - t[0]) / 1000, stations))
+        t0 = angle_events(log).timestamp_ms[0]
+        self._frames = [(START_S + (t_end - t0) / 1000, [(sid, raw) for sid, _, raw in stations])
+                        for t_end, stations in recorded_cycles(log)]  # (sim time, [(station, raw)])
         self._k = 0
 
     def next_time(self) -> float:
