@@ -93,8 +93,7 @@ class LogService:
                 continue
             stamp = int(now_ms) & 0xFFFFFF
             data = bytes([block.id]) + stamp.to_bytes(3, "little")
-            data += b"".join(var.pack(var.get()) if fetch == var.ctype else
-                             _convert(var.get(), fetch) for var, fetch in block.items)
+            data += b"".join(_convert(var.get(), fetch) for var, fetch in block.items)
             out.append(Packet(Port.LOGGING, Log.DATA, data))
             block.next_ms += block.period_ms * (1 + int((now_ms - block.next_ms) // block.period_ms))
         return out
@@ -105,5 +104,6 @@ class LogService:
 
 
 def _convert(value, fetch: str) -> bytes:
+    """A value packed as the type the block fetches it as (which may differ from its own)."""
     fmt = STRUCT[fetch]
     return struct.pack(fmt, float(value) if fmt[-1] in "efd" else int(value))
