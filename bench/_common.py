@@ -1,7 +1,6 @@
 """Helpers for the bench scripts: find the dataset, time a call robustly."""
 from __future__ import annotations
 
-import os
 import sys
 import time
 from pathlib import Path
@@ -12,10 +11,12 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 
 def dataset_root() -> Path:
-    env = os.environ.get("LHLINK_DATASET")
-    path = Path(env) if env else ROOT.parent / "shared" / "dataset"
-    if not path.is_dir():
-        sys.exit(f"no dataset at {path}: set LHLINK_DATASET")
+    """The folder of scenario folders: ``$LHLINK_DATASET`` (a clone's root or its ``data/``)
+    or ``../shared/dataset``, as the tests find it."""
+    from conftest import dataset_root as find
+    path = find()
+    if path is None:
+        sys.exit("no dataset at $LHLINK_DATASET or ../shared/dataset: set LHLINK_DATASET")
     return path
 
 

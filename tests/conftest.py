@@ -1,4 +1,11 @@
-"""Shared test fixtures: where the real dataset is, and skipping cleanly without it."""
+"""Shared test fixtures: where the real dataset is, and skipping cleanly without it.
+
+The dataset may be laid out as the shared subset (scenario folders and
+``config*.txt`` side by side) or as a clone of the public repository
+(scenario folders in ``data/``, ``config*.txt`` at the root);
+``$LHLINK_DATASET`` may name either the folder of scenario folders or the
+repository root.
+"""
 from __future__ import annotations
 
 import os
@@ -11,13 +18,14 @@ FIXTURES = ROOT / "fixtures"
 
 
 def dataset_root() -> Path | None:
-    """``$LHLINK_DATASET`` if set, else ``../shared/dataset`` beside the project root."""
+    """The folder holding the scenario folders, from ``$LHLINK_DATASET`` or ``../shared/dataset``."""
     env = os.environ.get("LHLINK_DATASET")
     candidates = [Path(env)] if env else []
     candidates.append(ROOT.parent / "shared" / "dataset")
     for path in candidates:
-        if path.is_dir() and any(path.glob("*/log*")):
-            return path
+        for folder in (path / "data", path):
+            if folder.is_dir() and any(folder.glob("*/log[0-9][0-9]")):
+                return folder
     return None
 
 
@@ -27,8 +35,27 @@ SKIP_REASON = ("real-data test: no dataset at $LHLINK_DATASET or ../shared/datas
 needs_dataset = pytest.mark.skipif(DATASET is None, reason=SKIP_REASON)
 
 
-def dataset_logs() -> list[Path]:
-    return sorted(DATASET.glob("*/log[0-9][0-9]")) if DATASET else []
+def dataset_file(name: str) -> Path:
+    """A file at the dataset's top (``config.txt``): beside the scenario folders or one up."""
+    for folder in (DATASET, DATASET.parent) if DATASET else ():
+        if (folder / name).is_file():
+            return folder / name
+    pytest.skip(f"real-data test: no {name} beside the dataset's folders or one level up")
+
+
+def dataset_logs(pattern: str = "*") -> list[Path]:
+    """Every ``logNN`` of the scenario folders matching ``pattern``."""
+    return sorted(DATASET.glob(f"{pattern}/log[0-9][0-9]")) if DATASET else []
+
+
+def present(keys) -> list[str]:
+    """The ``folder/file`` keys (of a reference table) whose file the dataset here holds."""
+    return sorted(k for k in keys if DATASET and (DATASET / k).is_file())
+
+
+def smallest_log() -> Path | None:
+    logs = dataset_logs()
+    return min(logs, key=lambda p: p.stat().st_size) if logs else None
 
 
 def log_id(path: Path) -> str:
@@ -40,3 +67,19 @@ def dataset() -> Path:
     if DATASET is None:
         pytest.skip(SKIP_REASON)
     return DATASET
+
+
+def folder_of_files(tmp_path: Path, keys: list[str]) -> Path:
+    """A folder holding only the given ``folder/logNN`` files (as links), with their mocap files
+    and the folder's system-config.yaml: so a folder figure covers exactly the files named."""
+    source = DATASET / keys[0].split("/")[0]
+    target = tmp_path / source.name
+    target.mkdir(parents=True, exist_ok=True)
+    for key in keys:
+        log = DATASET / key
+        for path in (log, log.with_name(f"mocap{log.name[3:]}.npy")):
+            if path.exists() and not (target / path.name).exists():
+                (target / path.name).symlink_to(path)
+    if (source / "system-config.yaml").exists():
+        (target / "system-config.yaml").symlink_to(source / "system-config.yaml")
+    return target

@@ -1,6 +1,7 @@
 """Analysis: the README's reference figures on the shared dataset, and known truth on synthetic data."""
 from __future__ import annotations
 
+import io
 import json
 import shutil
 
@@ -8,68 +9,106 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import DATASET, needs_dataset
+from conftest import DATASET, folder_of_files, needs_dataset, present, smallest_log
 from lhlink.analysis import alignment
 from lhlink.analysis.dataset import analyze_folder
 from lhlink.analysis.metrics import precision
-from lhlink.analysis.series import CROSSING_BEAM, EstimateSeries
+from lhlink.analysis.series import CROSSING_BEAM, EstimateSeries, onboard, sync_events
 from lhlink.cli.main import main
-from protocol import tum
+from protocol import mocap, tum, usdlog
 from protocol.mocap import Mocap
+from references import ACCURACY, POOLED, PRECISION, folder_of, pool
 
-TABLE3 = {  # README: freq mean, freq std, jitter mm, samples, mocap jitter mm
-    "lh1_crossingBeam_jitter": (29.89, 3.06, 0.524, 1278, 0.091),
-    "lh1_kalman_jitter": (101.08, 3.34, 3.453, 4466, 0.084),
-    "lh2_crossingBeam_jitter": (35.99, 17.47, 0.234, 824, 0.044),
-    "lh2_kalman_jitter": (101.06, 3.58, 0.690, 4465, 0.044),
-}
-ACCURACY = {  # README: points, mean m
-    ("lh2_crossingBeam_move", "log00"): (600, 0.0270),
-    ("lh2_crossingBeam_move", "log01"): (633, 0.0238),
-    ("lh1_crossingBeam_flight", "log00"): (1524, 0.0158),
-    ("lh2_crossingBeam_flight", "log01"): (712, 0.0129),
-    ("lh2_kalman_flight", "log01"): (4078, 0.0136),
-}
+LOG_PRECISION = [k for k in PRECISION if not k.endswith(".npy")]
+
+
+def test_pooling_the_per_file_references_gives_the_readme_table3():
+    # arithmetic only: the pooling the folder tests rely on reproduces the README's pooled rows
+    for folder, (freq, std, jitter, samples, mocap_jitter) in POOLED.items():
+        logs = pool([r for k, r in PRECISION.items() if folder_of(k) == folder and "log" in k])
+        mocaps = pool([r for k, r in PRECISION.items() if folder_of(k) == folder and "mocap" in k])
+        assert (round(logs.freq_mean_hz, 2), round(logs.freq_std_hz, 2)) == (freq, std)
+        assert (round(logs.jitter_mm, 3), logs.n) == (jitter, samples)
+        assert round(mocaps.jitter_mm, 3) == mocap_jitter
 
 
 @needs_dataset
-@pytest.mark.parametrize("folder", sorted(TABLE3))
-def test_table3_matches_the_reference(folder):
-    r = analyze_folder(DATASET / folder)
-    freq, std, jitter, samples, mocap_jitter = TABLE3[folder]
+@pytest.mark.parametrize("key", present(PRECISION) or ["-"])
+def test_file_precision_matches_the_reference(key):
+    if key == "-":
+        pytest.skip("no file with a reference figure in this dataset")
+    ref, path = PRECISION[key], DATASET / key
+    if path.suffix == ".npy":
+        track = mocap.load(path)
+        got = precision([track.t_ms], [track.position])
+    else:
+        s = onboard(usdlog.decode(path))
+        got = precision([s.t_ms], [s.position])
+    assert got.samples == ref.n
+    assert got.freq_mean_hz == pytest.approx(ref.freq_mean_hz, abs=6e-5)
+    assert got.freq_std_hz == pytest.approx(ref.freq_std_hz, abs=6e-5)
+    assert got.jitter_mm == pytest.approx(ref.jitter_mm, abs=6e-5)
+
+
+@needs_dataset
+@pytest.mark.parametrize("folder", sorted(POOLED))
+def test_table3_pools_the_files_present(folder, tmp_path):
+    keys = [k for k in present(LOG_PRECISION) if folder_of(k) == folder]
+    if not keys:
+        pytest.skip(f"no referenced file of {folder} in this dataset")
+    r = analyze_folder(folder_of_files(tmp_path, keys))
+    logs = pool([PRECISION[k] for k in keys])
+    mocaps = pool([PRECISION[k.replace("/log", "/mocap") + ".npy"] for k in keys])
     assert r.stationary and not r.problems
-    assert r.precision.freq_mean_hz == pytest.approx(freq, abs=0.05)
-    assert r.precision.freq_std_hz == pytest.approx(std, abs=0.05)
-    assert r.precision.jitter_mm == pytest.approx(jitter, abs=0.005)
-    assert r.precision.samples == samples
-    assert r.mocap_precision.jitter_mm == pytest.approx(mocap_jitter, abs=0.005)
+    assert r.precision.samples == logs.n
+    assert r.precision.freq_mean_hz == pytest.approx(logs.freq_mean_hz, abs=1e-3)
+    assert r.precision.freq_std_hz == pytest.approx(logs.freq_std_hz, abs=1e-3)
+    assert r.precision.jitter_mm == pytest.approx(logs.jitter_mm, abs=1e-3)
+    assert r.mocap_precision.jitter_mm == pytest.approx(mocaps.jitter_mm, abs=1e-3)
+
+
+def _problem(key: str) -> alignment.Problem:
+    decoded = usdlog.decode(DATASET / key)
+    track = mocap.load((DATASET / key).with_name(f"mocap{key[-2:]}.npy"))
+    return alignment.Problem(onboard(decoded), track, *sync_events(decoded))
 
 
 @needs_dataset
-@pytest.mark.parametrize("folder, log", sorted(ACCURACY))
-def test_accuracy_matches_the_reference(folder, log):
-    r = analyze_folder(DATASET / folder)
+@pytest.mark.parametrize("key", present(ACCURACY) or ["-"])
+def test_accuracy_matches_the_reference(key, tmp_path):
+    if key == "-":
+        pytest.skip("no file with a reference figure in this dataset")
+    r = analyze_folder(folder_of_files(tmp_path, [key]))
     assert not r.stationary
-    f = next(f for f in r.files if f.name == log)
-    points, mean = ACCURACY[folder, log]
-    assert mean - 0.002 <= f.accuracy.mean_m <= mean + 0.0002
-    assert abs(f.accuracy.n - points) <= 0.01 * points
+    (f,) = r.files
+    ref = ACCURACY[key]
+    # lhlink's finer offset search may only lower the mean error the published grid reaches
+    assert ref.mean_m - 0.002 <= f.accuracy.mean_m <= ref.mean_m + 0.00005
+    assert abs(f.accuracy.n - ref.points) <= 0.01 * ref.points
 
 
 @needs_dataset
-@pytest.mark.parametrize("folder, log", sorted(ACCURACY))
-def test_search_is_never_worse_than_the_published_grid(folder, log):
-    from lhlink.analysis.dataset import estimates_for
-    from lhlink.analysis.series import sync_events
-    from protocol import mocap, usdlog
-    decoded = usdlog.decode(DATASET / folder / log)
-    problem = alignment.Problem(estimates_for(decoded, "onboard", None),
-                                mocap.load(DATASET / folder / f"mocap{log[3:]}.npy"),
-                                *sync_events(decoded))
+@pytest.mark.parametrize("key", present(ACCURACY) or ["-"])
+def test_published_grid_reproduces_the_reference_and_the_search_is_never_worse(key):
+    if key == "-":
+        pytest.skip("no file with a reference figure in this dataset")
+    problem, ref = _problem(key), ACCURACY[key]
+    grid_offsets, grid_err = alignment.grid_search(problem)
+    assert grid_offsets == ref.offsets_ms
+    assert round(grid_err, 4) == ref.mean_m
+    assert len(alignment.align(problem, grid_offsets).error_m) == ref.points
+    _, err = alignment.search_offsets(problem)
+    assert err <= grid_err
+
+
+def test_search_covers_the_whole_published_window():
+    # a true offset of 98 ms: beyond the published grid's last point (95), inside its window
+    problem, _, _ = synthetic_pair(latency_ms=(-98.0, -97.0))
     grid_offsets, grid_err = alignment.grid_search(problem)
     offsets, err = alignment.search_offsets(problem)
-    assert err <= grid_err
-    assert offsets != grid_offsets or err == grid_err
+    assert grid_offsets == (95.0, 95.0) and err < grid_err
+    assert offsets[0] == pytest.approx(98.0 * (1 + 2e-4), abs=0.5)
+    assert offsets[1] == pytest.approx(97.0 * (1 + 2e-4), abs=0.5)
 
 
 def synthetic_pair(drift=2e-4, latency_ms=(17.0, 12.0), seed=5):
@@ -133,11 +172,11 @@ def test_jitter_skips_nan_differences_and_pools_files():
 
 @needs_dataset
 def test_cli_handles_missing_inputs_and_writes_outputs(tmp_path, capsys):
-    good = tmp_path / "lh2_crossingBeam_flight"
-    good.mkdir()
-    for name in ("log01", "mocap01.npy", "system-config.yaml"):
-        (good / name).symlink_to(DATASET / good.name / name)
-    (good / "log02").symlink_to(DATASET / "lh2_crossingBeam_jitter" / "log00")  # no mocap02
+    key = "lh2_crossingBeam_flight/log01"
+    if key not in present(ACCURACY):
+        pytest.skip(f"no {key} in this dataset")
+    good = folder_of_files(tmp_path, [key])
+    (good / "log02").symlink_to(smallest_log())  # a log without its mocap02.npy
     empty = tmp_path / "empty"
     empty.mkdir()
     out = tmp_path / "out.json"
@@ -148,8 +187,8 @@ def test_cli_handles_missing_inputs_and_writes_outputs(tmp_path, capsys):
     assert any("mocap02.npy: missing" in line for line in err)
     assert any("empty: no logNN files" in line for line in err)
     report = json.loads(out.read_text())["folders"]
-    f = report[good.name]["files"]["log01"]
-    assert abs(f["n"] - 712) <= 8 and f["mean_m"] < 0.0131
+    f, ref = report[good.name]["files"]["log01"], ACCURACY[key]
+    assert abs(f["n"] - ref.points) <= 0.01 * ref.points and f["mean_m"] <= ref.mean_m + 5e-5
     assert set(f) >= {"n", "mean_m", "median_m", "p95_m", "max_m", "offsets_ms", "rotation",
                       "translation"}
     assert report[good.name]["table2"]["files"] == 2
@@ -162,8 +201,8 @@ def test_cli_handles_missing_inputs_and_writes_outputs(tmp_path, capsys):
 
 @needs_dataset
 def test_log_without_sync_events_is_reported(tmp_path):
-    from protocol import usdlog
-    log = usdlog.decode(DATASET / "lh2_crossingBeam_jitter" / "log00")
+    path = smallest_log()
+    log = usdlog.decode(path)
     names = [et.name for et in log.event_types]
     keep = log.record_event != names.index("activeMarkerModeChanged")
     log.events["activeMarkerModeChanged"] = usdlog.decode(
@@ -172,19 +211,62 @@ def test_log_without_sync_events_is_reported(tmp_path):
     folder = tmp_path / "f"
     folder.mkdir()
     (folder / "log00").write_bytes(usdlog.encode(log))
-    shutil.copy(DATASET / "lh2_crossingBeam_jitter" / "mocap00.npy", folder)
+    shutil.copy(path.with_name(f"mocap{path.name[3:]}.npy"), folder / "mocap00.npy")
     r = analyze_folder(folder)
     assert any("no activeMarkerModeChanged" in p for p in r.problems)
     assert r.files and r.files[0].alignment is None and r.precision.samples > 0
 
 
 @needs_dataset
-def test_replayed_crossing_beam_is_as_accurate_as_onboard():
-    onboard_result = analyze_folder(DATASET / "lh2_crossingBeam_flight")
-    replayed = analyze_folder(DATASET / "lh2_crossingBeam_flight", estimator="replay-cb")
+@pytest.mark.parametrize("key", [k for k in present(ACCURACY) if "crossingBeam" in k] or ["-"])
+def test_replayed_crossing_beam_is_as_accurate_as_onboard(key, tmp_path):
+    if key == "-":
+        pytest.skip("no moving crossing-beam file with a reference figure in this dataset")
+    folder = folder_of_files(tmp_path, [key])
+    onboard_result = analyze_folder(folder)
+    replayed = analyze_folder(folder, estimator="replay-cb")
     a, b = onboard_result.files[0].accuracy, replayed.files[0].accuracy
     assert abs(a.mean_m - b.mean_m) < 1e-4 and abs(a.n - b.n) <= 0.02 * a.n
     assert replayed.precision.samples == pytest.approx(onboard_result.precision.samples, rel=0.02)
+
+
+def test_flow_deck_mocap_keeps_every_marker():
+    rng = np.random.default_rng(4)
+    markers = rng.normal(size=(50, 4, 3))
+    markers[7] = np.nan
+    t = np.arange(50) * 3.333
+    data = np.column_stack([t, markers.mean(axis=1), markers.reshape(50, -1)])
+    track = mocap.loads(mocap.dumps(Mocap(t, markers.mean(axis=1), markers)))
+    assert np.array_equal(track.markers, markers, equal_nan=True) and not track.valid[7]
+    buffer = io.BytesIO()
+    np.save(buffer, data)
+    assert np.array_equal(mocap.loads(buffer.getvalue()).position, data[:, 1:4], equal_nan=True)
+    data[3, 2] += 0.01  # a centroid that is not the markers' mean
+    buffer = io.BytesIO()
+    np.save(buffer, data)
+    with pytest.raises(mocap.MocapFormatError, match="row 3"):
+        mocap.loads(buffer.getvalue())
+    buffer = io.BytesIO()
+    np.save(buffer, data[:, :6])  # 4 + 2 columns: not whole markers
+    with pytest.raises(mocap.MocapFormatError, match=r"\(N, 4 \+ 3k\)"):
+        mocap.loads(buffer.getvalue())
+
+
+@needs_dataset
+@pytest.mark.parametrize("folder", sorted({p.parent.name for p in DATASET.glob("flowv2*/mocap*.npy")}
+                                          if DATASET else []) or ["-"])
+def test_flow_deck_folders_are_analysed_like_the_others(folder):
+    if folder == "-":
+        pytest.skip("no flow-deck folder in this dataset")
+    r = analyze_folder(DATASET / folder)
+    assert not r.problems and r.files and r.precision.samples > 0
+    for f in r.files:
+        assert f.series.kind == "ekf" and f.mocap.markers.shape[1:] == (4, 3)
+        # the centroid column is the markers' mean wherever all four were seen
+        both = f.mocap.valid & ~np.isnan(f.mocap.markers).any(axis=(1, 2))
+        assert np.abs(f.mocap.markers[both].mean(axis=1) - f.mocap.position[both]).max() < 1e-9
+        if f.alignment is not None:
+            assert f.accuracy.n > 0.5 * len(f.series)
 
 
 def test_json_output_writes_nan_as_null_and_keeps_names():

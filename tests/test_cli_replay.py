@@ -4,31 +4,36 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
-from conftest import DATASET, FIXTURES, needs_dataset
+from conftest import DATASET, FIXTURES, needs_dataset, present
 from lhlink.cli.main import main
+from references import PRECISION
 
-FOLDER = "lh2_crossingBeam_jitter"
+KEY = "lh2_crossingBeam_jitter/log00"
 
 
 @needs_dataset
 def test_json_report_and_exports(tmp_path, capsys):
-    log, config = DATASET / FOLDER / "log00", DATASET / FOLDER / "system-config.yaml"
+    if KEY not in present(PRECISION):
+        pytest.skip(f"no {KEY} in this dataset")
+    log, config = DATASET / KEY, (DATASET / KEY).with_name("system-config.yaml")
+    estimates = PRECISION[KEY].n + 1  # the reference counts the differences between them
     out = tmp_path / "est.npz"
     assert main(["replay", str(log), "--config", str(config), "--json", "--out", str(out)]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report) == {"corrected_angle", "crossing_beam"}
     assert set(report["corrected_angle"]) == {"n", "max_abs_err_rad", "frac_within_1e-6"}
     beam = report["crossing_beam"]
-    assert beam["onboard_count"] == 214 and beam["replayed_count"] == 214
+    assert beam["onboard_count"] == estimates and beam["replayed_count"] == estimates
     assert {"n", "max_err_m", "median_err_m", "frac_within_1e-5"} <= set(beam["oracle"])
     assert beam["oracle"]["max_err_m"] < 1e-5
     arrays = np.load(out)
-    assert len(arrays["t_ms"]) == 214 and set(arrays) == {"t_ms", "x", "y", "z", "delta"}
+    assert len(arrays["t_ms"]) == estimates and set(arrays) == {"t_ms", "x", "y", "z", "delta"}
     csv = tmp_path / "est.csv"
     assert main(["replay", str(log), "--config", str(config), "--out", str(csv)]) == 0
     rows = csv.read_text().splitlines()
-    assert rows[0] == "t_ms,x,y,z,delta" and len(rows) == 215
+    assert rows[0] == "t_ms,x,y,z,delta" and len(rows) == estimates + 1
     assert np.isclose(float(rows[1].split(",")[1]), arrays["x"][0])
 
 
@@ -37,8 +42,9 @@ def test_wrong_system_type_is_one_line(capsys):
     code = main(["replay", str(DATASET / "lh2_crossingBeam_flight" / "log01"), "--config",
                  str(DATASET / "lh1_crossingBeam_flight" / "system-config.yaml")])
     assert code == 2
-    assert capsys.readouterr().err.strip() == (
-        "lhlink replay: the config is for LH1 but the log was recorded with LH2 base stations")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        "lhlink replay: the config is for LH1 but the log was recorded with LH2 base stations (")
 
 
 def test_bad_config_is_one_line(tmp_path, capsys):

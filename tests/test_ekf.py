@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import DATASET, needs_dataset
+from conftest import DATASET, folder_of_files, needs_dataset, present
 from lhlink.analysis.metrics import precision
 from lhlink.analysis.series import onboard
 from lhlink.cli.main import main
@@ -17,6 +17,7 @@ from lhlink.estimate.system import LighthouseSystem
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from protocol import system_config, usdlog
+from references import ACCURACY, PRECISION
 
 
 def _system(folder):
@@ -51,9 +52,12 @@ def test_scalar_update_pulls_the_state_toward_the_measurement():
 
 
 @needs_dataset
-def test_flight_accuracy_is_the_onboard_filters():
+@pytest.mark.parametrize("key", [k for k in present(ACCURACY) if "kalman" in k] or ["-"])
+def test_flight_accuracy_is_the_onboard_filters(key, tmp_path):
+    if key == "-":
+        pytest.skip("no moving Kalman file with a reference figure in this dataset")
     from lhlink.analysis.dataset import analyze_folder
-    folder = DATASET / "lh2_kalman_flight"
+    folder = folder_of_files(tmp_path, [key])
     ours = analyze_folder(folder, estimator="replay-ekf").files[0].accuracy
     theirs = analyze_folder(folder).files[0].accuracy
     assert ours.mean_m <= 1.2 * theirs.mean_m and abs(ours.n - theirs.n) <= 0.02 * theirs.n
@@ -62,7 +66,12 @@ def test_flight_accuracy_is_the_onboard_filters():
 @needs_dataset
 @pytest.mark.parametrize("folder", ["lh1_kalman_jitter", "lh2_kalman_jitter"])
 def test_stationary_jitter_is_the_onboard_filters(folder):
-    path = DATASET / folder / "log00"
+    # the referenced file with the onboard filter's lowest jitter: where a replay's own
+    # noise would show most
+    keys = [k for k in present(PRECISION) if k.startswith(folder + "/log")]
+    if not keys:
+        pytest.skip(f"no referenced log of {folder} in this dataset")
+    path = DATASET / min(keys, key=lambda k: PRECISION[k].jitter_mm)
     log = usdlog.decode(path)
     est = replay_ekf(log, _system(path.parent))
     ours = precision([est.t_ms], [est.position]).jitter_mm
@@ -74,6 +83,8 @@ def test_stationary_jitter_is_the_onboard_filters(folder):
 @needs_dataset
 def test_log_without_imu_is_refused(capsys):
     folder = DATASET / "lh1_crossingBeam_jitter"
+    if not folder.is_dir():
+        pytest.skip("no lh1_crossingBeam_jitter (logged without IMU) in this dataset")
     with pytest.raises(EstimatorInputError, match="no IMU samples"):
         replay_ekf(usdlog.decode(folder / "log00"), _system(folder))
     code = main(["replay", str(folder / "log00"), "--config", str(folder / "system-config.yaml"),
@@ -101,8 +112,10 @@ def test_tuning_improves_held_out_jitter(monkeypatch):
     # one parameter, one candidate: the mechanics, quickly (the full search is in the notes)
     monkeypatch.setattr(EkfParams, "tunable", lambda self: {"sweep_std_lh1": self.sweep_std_lh1})
     recs = tuning.recordings([DATASET / "lh1_kalman_jitter"])
+    if len(recs) < 2:
+        pytest.skip("needs two lh1_kalman_jitter recordings")
     train, held = tuning.split(recs)
-    assert [r.log.name for r in train] == ["log00", "log02"] and [r.log.name for r in held] == ["log01"]
+    assert train == recs[::2] and held == recs[1::2]  # alternate files, by number
     result = tuning.tune(train, held, factors=(2.0,))
     assert result.best["sweep_std_lh1"] == pytest.approx(0.0008)
     assert result.held_out["best"]["jitter_mm"] < result.held_out["defaults"]["jitter_mm"]

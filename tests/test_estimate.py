@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import DATASET, needs_dataset
+from conftest import DATASET, dataset_logs, log_id, needs_dataset
 from lhlink.errors import EstimatorInputError
 from lhlink.estimate import calibration, crossing_beam, geometry, measurement
 from lhlink.estimate.arm_math import arm_cos_f32, arm_sin_f32
@@ -111,47 +111,96 @@ def test_predicted_angles_are_the_calibration_models(system_type):
     assert np.abs(pred - expected).max() < 1e-9
 
 
-def _crossing_beam_logs():
-    return sorted(DATASET.glob("*crossingBeam*/log[0-9][0-9]")) if DATASET else []
-
-
-@needs_dataset
-@pytest.mark.parametrize("path", _crossing_beam_logs(), ids=lambda p: f"{p.parent.name}/{p.name}")
-def test_replay_reproduces_the_onboard_pipeline(path):
-    log = usdlog.decode(path)
-    system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
-    report = compare(replay(log, system), log)
-    # every paired sweep is bit-faithful; a lone sweep's partner is not in the log (see notes)
-    assert report["corrected_angle"]["frac_within_1e-6"] >= 0.995
-    beam = report["crossing_beam"]
-    assert beam["oracle"]["frac_within_1e-5"] >= 0.99
-    assert beam["oracle"]["delta_frac_within_1e-5"] >= 0.99
-    assert abs(beam["replayed_count"] - beam["onboard_count"]) <= 0.02 * beam["onboard_count"]
-
-
-@needs_dataset
-def test_paired_sweeps_are_bit_faithful():
-    path = DATASET / "lh1_crossingBeam_flight" / "log00"
-    log = usdlog.decode(path)
-    system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
+def _paired(log) -> np.ndarray:
+    """Sweeps written with their partner (sweep 0 then 1 of one sensor and station)."""
     a = log["lhAngle"]
-    corrected = replay(log, system).corrected
     s, b, w = a["sensor"], a["basestation"], a["sweep"]
     pair = (s[1:] == s[:-1]) & (b[1:] == b[:-1]) & (w[:-1] == 0) & (w[1:] == 1)
     paired = np.zeros(len(s), bool)
     paired[:-1] |= pair
     paired[1:] |= pair
-    err = np.abs(corrected - a["correctedAngle"])[paired]
-    assert (err <= 1e-6).mean() >= 0.9999
+    return paired
+
+
+def _system_of(path) -> LighthouseSystem:
+    return LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
+
+
+@needs_dataset
+@pytest.mark.parametrize("path", dataset_logs("lh*"), ids=log_id)
+def test_replay_reproduces_the_onboard_pipeline(path):
+    # the logged correctedAngle and lhCrossingBeam values are the firmware's own outputs
+    log = usdlog.decode(path)
+    result = replay(log, _system_of(path))
+    paired = _paired(log)
+    err = np.abs(result.corrected - log["lhAngle"]["correctedAngle"])
+    assert (err[paired] <= 1e-6).mean() >= 0.9999  # every written pair is bit-faithful
+    # a lone sweep lost its partner to the onboard ring buffer: the log cannot say what the
+    # firmware corrected it against, so only the rest must match
+    lone = int((~paired).sum())
+    assert (err <= 1e-6).mean() >= 1 - lone / len(err) - 1e-4
+    beam = compare(result, log)["crossing_beam"]
+    if beam["onboard_count"]:
+        # each lost angle event can cost (or, through its cycle, change) one estimate at most
+        slack = 0.01 + lone / beam["onboard_count"]
+        assert beam["oracle"]["frac_within_1e-5"] >= 1 - slack
+        assert beam["oracle"]["delta_frac_within_1e-5"] >= 1 - slack
+        assert abs(beam["replayed_count"] - beam["onboard_count"]) <= slack * beam["onboard_count"]
+
+
+def _uart_log(offsets: np.ndarray) -> usdlog.UsdLog:
+    fields = tuple(usdlog.Field(n, t) for n, t in (("sensor", "B"), ("basestation", "B"),
+                                                    ("offset", "I"), ("timestampFPGA", "I"),
+                                                    ("timestamp2FPGA", "I")))
+    writer = usdlog.LogWriter(2, (usdlog.EventType(2, "lhUartFrame", fields),))
+    for k, offset in enumerate(offsets):
+        writer.add("lhUartFrame", 1000 * k, [k % 4, 0, int(offset), k, k])
+    return usdlog.decode(writer.finish())
+
+
+@pytest.mark.parametrize("with_offset, vote", [(0, LH1), (3, LH1), (20, None), (250, LH2)])
+def test_frame_evidence_weighs_the_share_of_offsets(with_offset, vote):
+    from lhlink.estimate.replay import _frame_evidence
+    offsets = np.zeros(1000, np.uint32)
+    offsets[np.random.default_rng(0).choice(1000, with_offset, replace=False)] = 12345
+    assert _frame_evidence(_uart_log(offsets)) == (1000, with_offset, vote)
+
+
+@needs_dataset
+def test_an_lh1_log_with_a_few_corrupted_frames_is_still_lh1(tmp_path, capsys):
+    from lhlink.cli.main import main
+    candidates = [p for p in dataset_logs("lh1_crossingBeam*")
+                  if "lhUartFrame" in usdlog.decode(p)]
+    if not candidates:
+        pytest.skip("no LH1 crossing-beam log with raw FPGA frames in this dataset")
+    path = min(candidates, key=lambda p: p.stat().st_size)
+    log = usdlog.decode(path)
+    offsets = log["lhUartFrame"].fields["offset"]
+    assert not offsets.any()  # LH1 frames carry no beam-word offset
+    offsets[:: len(offsets) // 5][:5] = 77_000  # five corrupted frames
+    broken = tmp_path / "log00"
+    broken.write_bytes(usdlog.encode(log))
+    config = path.parent / "system-config.yaml"
+    assert main(["replay", str(broken), "--config", str(config), "--json"]) == 0
+    capsys.readouterr()
+    lh2_config = min(DATASET.glob("lh2_*/system-config.yaml"), default=None)
+    if lh2_config is not None:  # the other way round, it is refused and says why
+        assert main(["replay", str(broken), "--config", str(lh2_config)]) == 2
+        err = capsys.readouterr().err
+        assert "LH2 but the log was recorded with LH1" in err and "frames only" in err
 
 
 @needs_dataset
 def test_contradicting_system_type_is_refused():
-    log = usdlog.decode(DATASET / "lh2_crossingBeam_flight" / "log01")
-    wrong = LighthouseSystem.from_config(
-        system_config.load(DATASET / "lh1_crossingBeam_flight" / "system-config.yaml"))
-    with pytest.raises(EstimatorInputError, match="LH1 but the log was recorded with LH2"):
+    lh2_logs = [p for p in dataset_logs("lh2_crossingBeam*") if "lhUartFrame" in usdlog.decode(p)]
+    lh1_configs = sorted(DATASET.glob("lh1_*/system-config.yaml"))
+    if not lh2_logs or not lh1_configs:
+        pytest.skip("needs an LH2 crossing-beam log with frames and an LH1 config")
+    log = usdlog.decode(min(lh2_logs, key=lambda p: p.stat().st_size))
+    wrong = LighthouseSystem.from_config(system_config.load(lh1_configs[0]))
+    with pytest.raises(EstimatorInputError, match="LH1 but the log was recorded with LH2") as e:
         replay(log, wrong)
+    assert "FPGA frames carry a beam-word offset" in str(e.value)
 
 
 def test_log_without_angles_is_refused():
@@ -165,12 +214,16 @@ def test_log_without_angles_is_refused():
 @needs_dataset
 @pytest.mark.parametrize("folder", ["lh1_crossingBeam_jitter", "lh1_crossingBeam_flight"])
 def test_live_arrival_rule_matches_the_logged_estimates(folder):
-    # LH1 only: an LH2 log holds consumed frames with stale repeats, not the arrival
-    # sequence, so it cannot check LH2's pairing rule (see the notes)
+    # LH1 only: an LH2 log holds its frames as the firmware consumed them, with stale
+    # repeats, not in the order they arrived, so it cannot check LH2's pairing rule
     from lhlink.estimate.live import LiveCrossingBeam
-    path = sorted((DATASET / folder).glob("log[0-9][0-9]"))[0]
-    log = usdlog.decode(path)
-    system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
+    logs = sorted((DATASET / folder).glob("log[0-9][0-9]")) if (DATASET / folder).is_dir() else []
+    if not logs:
+        pytest.skip(f"no {folder} in this dataset")
+    decoded = {p: usdlog.decode(p) for p in logs}
+    path = max(logs, key=lambda p: len(decoded[p]["lhCrossingBeam"]))  # the most estimates
+    log = decoded[path]
+    system = _system_of(path)
     live = LiveCrossingBeam(system, max_rate_hz=None)  # the log is already thinned onboard
     frames = [(t, sid, raw) for _, stations in recorded_cycles(log) for sid, t, raw in stations]
     out = [e for f in frames if (e := live.feed(*f)) is not None]

@@ -14,11 +14,12 @@ from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, L
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 
-from conftest import DATASET, needs_dataset
+from conftest import dataset_logs, needs_dataset
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.server import BASE_PORT, MockServer
 from mock_helpers import connected, read_memory, refresh_memories, set_param
+from protocol import mocap as mocap_format
 from protocol import usdlog
 from protocol.crtp import Mem, Packet, Port
 
@@ -246,15 +247,18 @@ def test_analysis_recovers_the_scene(tmp_path):
 def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
     import shutil
     from lhlink.mock.replay import attach_replay
-    folder = DATASET / "lh2_crossingBeam_jitter"
+    logs = dataset_logs("lh2_crossingBeam_jitter")
+    if not logs:
+        pytest.skip("no lh2_crossingBeam_jitter in this dataset")
+    path = min(logs, key=lambda p: p.stat().st_size)
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
     cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
-    deck = attach_replay(cf, folder / "log00", folder / "system-config.yaml")
+    deck = attach_replay(cf, path, path.parent / "system-config.yaml")
     cf.usd.set_logging(1, cf.cf_us(0))
     while not deck.finished:
         _run(cf, 1.0)
     cf.usd.set_logging(0, cf.cf_us(cf.t))
-    mine, ref = usdlog.decode(cf.usd.last_closed)["lhCrossingBeam"], usdlog.decode(folder / "log00")["lhCrossingBeam"]
+    mine, ref = usdlog.decode(cf.usd.last_closed)["lhCrossingBeam"], usdlog.decode(path)["lhCrossingBeam"]
     assert len(mine) == len(ref)
     for axis in "xyz":
         assert np.abs(mine[axis] - ref[axis]).max() < 1e-5
@@ -275,6 +279,34 @@ def test_usd_memory_follows_the_firmware_rules(tmp_path):
     assert usd.read(usd.size - 3, 4) is None  # past the end
     cf.usd.set_logging(1, cf.cf_us(cf.t))
     assert cf.usd.name == "log01"  # the first free name
+
+
+def test_the_mock_never_replaces_a_file_on_its_card(tmp_path):
+    import shutil
+    shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
+    foreign = tmp_path / "mocap00.npy"
+    foreign.write_bytes(b"the user's own file")
+    cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
+    for logging in (False, True):  # LEDs on and off, without and then with a log recorded
+        if logging:
+            cf.usd.set_logging(1, cf.cf_us(cf.t))
+        cf._set_led_mode(1)
+        _run(cf, 0.5)
+        cf._set_led_mode(0)
+        if logging:
+            cf.usd.set_logging(0, cf.cf_us(cf.t))
+    assert foreign.read_bytes() == b"the user's own file"
+    console = b"".join(pk.data for pk in cf.outbox if pk.port == Port.CONSOLE).decode()
+    assert "no log was recorded while the LEDs were lit" in console
+    assert "mocap00.npy exists on the card; not replaced" in console
+    cf.usd.set_logging(1, cf.cf_us(cf.t))  # the next log pairs with a new mocap file
+    cf._set_led_mode(1)
+    _run(cf, 0.5)
+    cf._set_led_mode(0)
+    cf._set_led_mode(1)  # a second lit stretch in the same log replaces only its own file
+    _run(cf, 0.2)
+    cf._set_led_mode(0)
+    assert len(mocap_format.load(tmp_path / "mocap01.npy").t_ms) < 0.3 * 300
 
 
 def test_ring_buffer_drops_events_when_the_card_is_slow(tmp_path):

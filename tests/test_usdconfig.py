@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import needs_dataset, DATASET
+from conftest import dataset_file, needs_dataset
 from protocol.errors import ConfigFormatError
 from protocol.usdconfig import EventBlock, UsdConfig, dumps, parse, validate
 
@@ -13,7 +13,7 @@ from protocol.usdconfig import EventBlock, UsdConfig, dumps, parse, validate
 @needs_dataset
 @pytest.mark.parametrize("name", ["config.txt", "config_kalman.txt"])
 def test_shared_configs_round_trip(name):
-    text = (DATASET / name).read_text()
+    text = dataset_file(name).read_text()
     config = parse(text)
     assert config.version == 1 and config.buffer_size == 2048 and config.file_stem == "log"
     assert config.enable_on_startup is False

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import FIXTURES, dataset_logs, log_id, needs_dataset
+from conftest import FIXTURES, dataset_logs, log_id, needs_dataset, smallest_log
 from protocol.errors import LogFormatError
 from protocol.usdlog import (FIXED_FREQUENCY_ID, TYPE_DTYPES, EventType, Field, LogWriter,
                              decode, encode, encode_header)
@@ -90,8 +90,32 @@ def test_every_prefix_yields_its_complete_records(case, data):
     sizes = [r[0].record_size(version) for r in records]
     complete = int(np.searchsorted(np.cumsum(sizes) + header, cut, side="right"))
     assert log.record_count == complete
-    # cut 4 bytes after a record boundary looks like a CRC that does not match
-    assert log.truncated or log.crc_ok is False
+    # cut 4 bytes after a record boundary: a failing CRC, or (known id first) a cut record
+    assert log.truncated is True or log.crc_ok is False
+    assert log.crc_ok is not True or cut == len(full) - 4 and not records
+
+
+def _four_trailing_bytes(first_id: int) -> bytes:
+    et = EventType(1, "ev", (Field("x", "f"),))
+    writer = LogWriter(2, (et,))
+    writer.add("ev", 10, [1.0])
+    return writer.body() + struct.pack("<H", first_id) + b"\x00\x00"
+
+
+def test_four_bytes_that_may_be_a_cut_record_are_not_called_complete(capsys, tmp_path):
+    from lhlink.cli.main import main
+    ambiguous = decode(_four_trailing_bytes(1))  # could be a CRC or the start of a record of id 1
+    assert (ambiguous.crc_ok, ambiguous.truncated, ambiguous.record_count) == (False, None, 1)
+    assert "CRC mismatch, or cut inside a record" in ambiguous.ending
+    plain = decode(_four_trailing_bytes(7))  # no record starts with id 7: only a bad CRC
+    assert (plain.crc_ok, plain.truncated) == (False, False) and plain.ending == "CRC MISMATCH"
+    path = tmp_path / "log00"
+    path.write_bytes(_four_trailing_bytes(1))
+    assert main(["decode", str(path)]) == 0
+    assert "CRC mismatch, or cut inside a record" in capsys.readouterr().out.splitlines()[0]
+    assert main(["decode", str(path), "--json"]) == 0
+    info = __import__("json").loads(capsys.readouterr().out)
+    assert info["truncated"] is None and info["crc_ok"] is False
 
 
 def test_crc_mismatch_is_reported_not_hidden():
@@ -168,7 +192,7 @@ def test_dataset_log_matches_oracle_and_reencodes(path):
 
 @needs_dataset
 def test_dataset_log_prefixes_keep_every_complete_record():
-    path = dataset_logs()[0]
+    path = smallest_log()
     data = path.read_bytes()
     rng = np.random.default_rng(1)
     full = decode(data)

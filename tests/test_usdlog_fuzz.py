@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import DATASET, FIXTURES
+from conftest import DATASET, FIXTURES, smallest_log
 from protocol.errors import LogFormatError
 from protocol.usdlog import decode, encode
 
@@ -19,7 +19,7 @@ HEAD_BYTES = 12_000
 def _base_logs() -> list[tuple[str, bytes]]:
     bases = [("fixture", (FIXTURES / "sample_log").read_bytes())]
     if DATASET is not None:
-        real = sorted(DATASET.glob("*/log[0-9][0-9]"))[0]
+        real = smallest_log()
         data = real.read_bytes()
         bases.append(("head", data[:HEAD_BYTES]))  # a real log cut short
         log = decode(data)

@@ -228,6 +228,7 @@ def grid_search(problem: Problem, grid=PUBLISHED_GRID_MS) -> tuple[tuple[float, 
     return (float(pairs[best, 0]), float(pairs[best, 1])), float(errors[best])
 
 
+COARSE_STEP_MS = 20.0
 COARSE_STRIDE = 4
 """The 20 ms map of the error surface uses every 4th estimate; every later stage uses all."""
 FLAT_SURFACE = 0.2
@@ -236,16 +237,21 @@ from the coarse grid (a stationary track): every pair of the published grid is t
 
 
 def search_offsets(problem: Problem, resolution_ms: float = 0.25) -> tuple[tuple[float, float], float]:
-    """Best offsets, coarse to fine; never worse than the published 5 ms grid's optimum.
+    """Best offsets in the published window (±100 ms), coarse to fine.
 
-    A 20 ms grid maps the error surface (on a quarter of the estimates). Where it has a clear basin (a moving
-    track), the 5 ms lattice within 10 ms of its three best points holds the
-    grid's optimum (every grid pair is within 10 ms of a coarse point); where it is flat (a stationary track), the whole 5 ms grid is
-    evaluated. Then 1 ms and finer lattices around the best refine it,
-    without evaluating every 1 ms pair.
+    A 20 ms grid from -100 to +100 ms maps the error surface (on a quarter of
+    the estimates), so every pair of the published 5 ms grid lies within 10 ms
+    of a coarse point. Where the map has a clear basin (a moving track), the
+    5 ms lattice within 10 ms of its three best points is evaluated: it holds
+    the published grid's optimum whenever that optimum lies in the basin of
+    one of them, which a smooth error surface ensures, but it is not a proof.
+    Where the map is flat (a stationary track) every pair of the published
+    grid is evaluated. Then 1 ms and finer lattices around the best refine it
+    up to the window's edges, without evaluating every 1 ms pair.
     """
     lo, hi = OFFSET_RANGE_MS
-    coarse = _grid(np.arange(lo, hi, 20), np.arange(lo, hi, 20))
+    coarse_axis = np.arange(lo, hi + COARSE_STEP_MS / 2, COARSE_STEP_MS)
+    coarse = _grid(coarse_axis, coarse_axis)
     err = mean_errors(problem.thinned(COARSE_STRIDE), coarse)
     finite = err[np.isfinite(err)]
     lattice = PUBLISHED_GRID_MS

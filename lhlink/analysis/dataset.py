@@ -59,6 +59,18 @@ def find_logs(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if LOG_NAME.match(p.name))
 
 
+def scenario_folders(path: Path) -> list[Path]:
+    """The recording folders at ``path``: itself if it holds ``logNN`` files, else each of its
+    sub-folders that does, looked for in ``data/`` first (the public dataset's repository
+    keeps its scenario folders there, and ``config.txt`` beside ``data/``)."""
+    path = Path(path)
+    if not path.is_dir() or find_logs(path):
+        return [path]
+    base = path / "data" if (path / "data").is_dir() else path
+    found = sorted(p for p in base.iterdir() if p.is_dir() and find_logs(p))
+    return found or [path]
+
+
 def estimates_for(log: usdlog.UsdLog, estimator: str, system: LighthouseSystem | None):
     if estimator == "onboard":
         return series_mod.onboard(log)

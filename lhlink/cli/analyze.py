@@ -7,7 +7,8 @@ from pathlib import Path
 
 from protocol import tum
 
-from ..analysis.dataset import ESTIMATORS, FolderResult, analyze_folder, to_json
+from ..analysis.dataset import (ESTIMATORS, FolderResult, analyze_folder, scenario_folders,
+                                to_json)
 from .common import CliError, json_text, progress, refuse_overwrite, write_atomic
 
 
@@ -17,7 +18,8 @@ def add_parser(sub) -> None:
                                    "the paper's Tables II and III and accuracy per file and "
                                    "folder. Exit status 1 when some file could not be analysed.")
     p.add_argument("folders", nargs="+", type=Path, metavar="DIR",
-                   help="folder with logNN, mocapNN.npy and system-config.yaml")
+                   help="folder with logNN, mocapNN.npy and system-config.yaml, or a dataset "
+                        "whose sub-folders (or data/ sub-folders) are such folders")
     p.add_argument("--estimator", choices=ESTIMATORS, default="onboard",
                    help="the logged onboard estimates (default) or an offline crossing-beam replay")
     p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON")
@@ -31,8 +33,9 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     if args.json:
         refuse_overwrite(args.json, args.force)
+    folders = [f for given in args.folders for f in scenario_folders(given)]
     results = [analyze_folder(folder, args.estimator)
-               for folder in progress(args.folders, "analysing", unit="folder")]
+               for folder in progress(folders, "analysing", unit="folder")]
     if not any(r.files for r in results):
         for r in results:
             for problem in r.problems:

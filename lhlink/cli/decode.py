@@ -35,6 +35,7 @@ def summary(log: usdlog.UsdLog) -> dict:
         entry["rate_hz"] = (len(t) - 1) / span_s if span_s > 0 else None
         events[name] = entry
     return {"version": log.version, "crc_ok": log.crc_ok, "truncated": log.truncated,
+            "ending": log.ending,
             "bytes_decoded": log.bytes_decoded, "size": log.size, "events": events}
 
 
@@ -56,9 +57,7 @@ def run(args) -> int:
 
 
 def _print_summary(path: Path, info: dict) -> None:
-    crc = {True: "CRC ok", False: "CRC MISMATCH", None: "no CRC"}[info["crc_ok"]]
-    state = "truncated" if info["truncated"] else "complete"
-    print(f"{path}: version {info['version']}, {info['size']} bytes, {crc}, {state}, "
+    print(f"{path}: version {info['version']}, {info['size']} bytes, {info['ending']}, "
           f"decoded {info['bytes_decoded']} bytes")
     print(f"{'event':<26}{'count':>8}{'first ms':>14}{'last ms':>14}{'rate Hz':>10}  fields")
     for name, e in info["events"].items():

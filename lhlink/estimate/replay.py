@@ -92,37 +92,109 @@ def correct_angles(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> n
     return corrected
 
 
-def infer_system_type(log: UsdLog, system: LighthouseSystem) -> int | None:
-    """The log's own Lighthouse version, where it tells: None when it does not.
+FRAME_SHARE_LH2 = 0.05
+"""LH2 stations' frames carry a beam-word offset in about a quarter of the deck's FPGA frames (the
+dataset's LH2 logs: 22-33 %); a share above this says LH2."""
+FRAME_SHARE_LH1 = 0.005
+"""LH1 frames carry none, but a corrupted UART frame can (about one in 100,000 in hand-held LH1
+logs): a share below this still says LH1."""
+CALIBRATION_RATIO = 10.0
+"""One calibration model must reproduce the logged ``correctedAngle`` this many times better."""
 
-    The deck's raw FPGA frames (``lhUartFrame``) carry a non-zero beam-word
-    offset only from LH2 stations. Without them, the calibration model that
-    reproduces the logged ``correctedAngle`` far better than the other one wins.
+
+@dataclass(frozen=True)
+class SystemTypeEvidence:
+    """What a log says about the Lighthouse version it was recorded with, and how firmly.
+
+    Two independent witnesses: the share of the deck's raw FPGA frames
+    (``lhUartFrame``) that carry a beam-word offset, and which calibration
+    model reproduces the logged ``correctedAngle``. Each votes only when its
+    evidence is clear; the log's type is the vote they agree on (or the only
+    vote), and None when neither votes or they disagree.
     """
-    if "lhUartFrame" in log and len(log["lhUartFrame"]) >= UART_FRAMES_TO_TELL:
-        return LH2 if np.any(log["lhUartFrame"]["offset"] != 0) else LH1
+
+    frames: int = 0
+    frames_with_offset: int = 0
+    frame_vote: int | None = None
+    calibration_error_rad: dict[int, float] | None = None  # median |replayed - logged| per model
+    calibration_vote: int | None = None
+
+    @property
+    def system_type(self) -> int | None:
+        votes = {v for v in (self.frame_vote, self.calibration_vote) if v is not None}
+        return votes.pop() if len(votes) == 1 else None
+
+    @property
+    def witnesses(self) -> str:
+        """Which witnesses the verdict rests on: "frames and calibration", "frames only", ..."""
+        if self.frame_vote is not None and self.frame_vote == self.calibration_vote:
+            return "frames and calibration agree"
+        return "frames only" if self.frame_vote is not None else "calibration only"
+
+    def describe(self) -> str:
+        """The evidence in words, for a refusal the user can check."""
+        parts = []
+        if self.frames:
+            parts.append(f"{self.frames_with_offset / self.frames:.1%} of {self.frames} FPGA frames "
+                         f"carry a beam-word offset (LH2 logs about 25 %, LH1 none)")
+        if self.calibration_error_rad is not None:
+            e1, e2 = self.calibration_error_rad[LH1], self.calibration_error_rad[LH2]
+            verdict = (f"the LH{self.calibration_vote} calibration model fits the logged corrected "
+                       f"angles" if self.calibration_vote else "calibration test undecided")
+            parts.append(f"{verdict} (median error LH1 {e1:.1e}, LH2 {e2:.1e} rad)")
+        return "; ".join(parts) if parts else "no evidence of the system type"
+
+
+def _frame_evidence(log: UsdLog) -> tuple[int, int, int | None]:
+    if "lhUartFrame" not in log or len(log["lhUartFrame"]) < UART_FRAMES_TO_TELL:
+        return 0, 0, None
+    offsets = log["lhUartFrame"]["offset"]
+    n, hit = len(offsets), int(np.count_nonzero(offsets))
+    vote = LH2 if hit > FRAME_SHARE_LH2 * n else LH1 if hit < FRAME_SHARE_LH1 * n else None
+    return n, hit, vote
+
+
+def _calibration_evidence(log: UsdLog, system: LighthouseSystem) -> tuple[dict | None, int | None]:
     a = angle_events(log)
     if "correctedAngle" not in a.fields or len(a) == 0:
-        return None
+        return None, None
     logged = a["correctedAngle"].astype(np.float64)
     error = {}
     for st in (LH1, LH2):
         probe = LighthouseSystem(st, system.origins, system.rotations, system.calibrations,
                                  system.valid)
-        error[st] = np.median(np.abs(correct_angles(log, probe) - logged))
-    if error[LH1] < error[LH2] / 10:
-        return LH1
-    if error[LH2] < error[LH1] / 10:
-        return LH2
-    return None
+        diff = np.abs(correct_angles(log, probe) - logged)
+        error[st] = float(np.median(diff[np.isfinite(diff)])) if np.isfinite(diff).any() else np.inf
+    vote = None
+    for st, other in ((LH1, LH2), (LH2, LH1)):
+        if error[st] * CALIBRATION_RATIO < error[other]:
+            vote = st
+    return error, vote
+
+
+def infer_system_type(log: UsdLog, system: LighthouseSystem) -> SystemTypeEvidence:
+    """Both witnesses of the log's Lighthouse version (the calibration test uses ``system``'s
+    calibration with each model in turn)."""
+    frames, hit, frame_vote = _frame_evidence(log)
+    error, calibration_vote = _calibration_evidence(log, system)
+    return SystemTypeEvidence(frames, hit, frame_vote, error, calibration_vote)
 
 
 def check_system_type(log: UsdLog, system: LighthouseSystem) -> None:
-    """Refuse a config whose system type contradicts the log."""
-    found = infer_system_type(log, system)
+    """Refuse a config whose system type contradicts the log's evidence, saying how sure it is.
+
+    The frames alone settle the common case (they agree with the config):
+    the calibration test, which replays every angle twice, runs only when
+    they do not.
+    """
+    if _frame_evidence(log)[2] == system.system_type:
+        return
+    evidence = infer_system_type(log, system)
+    found = evidence.system_type
     if found is not None and found != system.system_type:
         raise EstimatorInputError(f"the config is for LH{system.system_type} but the log was "
-                                  f"recorded with LH{found} base stations")
+                                  f"recorded with LH{found} base stations ({evidence.witnesses}: "
+                                  f"{evidence.describe()})")
 
 
 def processing_cycles(t_raw: np.ndarray) -> np.ndarray:

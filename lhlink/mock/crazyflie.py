@@ -58,6 +58,8 @@ class SimCrazyflie:
                                          self.rng, self._emit, self._on_estimate)
         self.mocap = MocapRecorder(scene.mocap, self.rng)
         self.mocap_recordings: dict[str, object] = {}
+        self._mocap_written: set[Path] = set()
+        self._logs_before_leds = 0
         self.mocap_memory = MocapMemory()
         self.memories = MemoryService([self.lighthouse_memory, UsdMemory(self.usd), self.mocap_memory])
         self.log = LogService(self.logvars)
@@ -245,14 +247,33 @@ class SimCrazyflie:
             self.led["mode"] = value
             self._emit("activeMarkerModeChanged", self.cf_us(self.t), (value,))
             self.mocap.leds(value != 0, self.t)
-            recording = self.mocap.recording() if value == 0 else None
+            if value:
+                # the logs that the room's recording will pair with: the open one, and later ones
+                self._logs_before_leds = len(self.usd.opened) - int(self.usd.logging)
+                return
+            recording = self.mocap.recording()
             if recording is not None:
-                # the room's file takes the number of the log recorded meanwhile
-                name = self.usd.name if self.usd.logging else (self.usd.last_name or "log00")
-                self.mocap_recordings[name] = recording
                 self.mocap_memory.data = mocap_format.dumps(recording)
-                path = self.usd.card / f"mocap{name[-2:]}.npy"
-                path.write_bytes(self.mocap_memory.data)
+                self._save_mocap(recording)
+
+    def _save_mocap(self, recording) -> None:
+        """Beside the log recorded while the LEDs were lit, as ``mocapNN.npy`` with its number.
+
+        Without such a log there is nothing to pair it with (it stays in the
+        mock-only memory); a file this mock did not write itself is never replaced.
+        """
+        logs = self.usd.opened[self._logs_before_leds:]
+        if not logs:
+            self.console("mocap: no log was recorded while the LEDs were lit; not saved\n")
+            return
+        name = logs[-1]
+        self.mocap_recordings[name] = recording
+        path = self.usd.card / f"mocap{name[-2:]}.npy"
+        if path.exists() and path not in self._mocap_written:
+            self.console(f"mocap: {path.name} exists on the card; not replaced\n")
+            return
+        path.write_bytes(self.mocap_memory.data)
+        self._mocap_written.add(path)
 
     def _set_method(self, value) -> None:
         self.lighthouse.method = int(value)

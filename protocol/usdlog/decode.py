@@ -19,7 +19,10 @@ def decode(source: bytes | bytearray | memoryview | str | os.PathLike) -> UsdLog
     """Decode a log from bytes or a path.
 
     A log cut short (no CRC, or a last record incomplete) yields every complete
-    record with ``truncated`` set; a CRC mismatch sets ``crc_ok`` False. A bad
+    record with ``truncated`` set; a CRC mismatch sets ``crc_ok`` False. When
+    exactly four bytes follow the last complete record and fail as a CRC while
+    they could start a record, the two cannot be told apart: ``crc_ok`` is
+    False and ``truncated`` None (see :attr:`UsdLog.ending`). A bad
     header or an unknown event id in the record stream raises
     :class:`~protocol.errors.LogFormatError` naming the byte offset.
     """
@@ -41,7 +44,9 @@ def decode(source: bytes | bytearray | memoryview | str | os.PathLike) -> UsdLog
     crc_at = len(data) - CRC_BYTES
     if walk.stop == crc_at and crc_at >= first_record:
         crc_ok = zlib.crc32(memoryview(data)[:crc_at]) == int.from_bytes(data[crc_at:], "little")
-        truncated = False
+        # four bytes that fail as a CRC but begin with a known event id may be a record cut short
+        could_start = size_by_id[int(data[crc_at]) | int(data[crc_at + 1]) << 8] > 0
+        truncated = None if not crc_ok and could_start else False
     elif walk.reason == BAD_ID:
         event_id = int(buf[walk.stop]) | int(buf[walk.stop + 1]) << 8
         raise LogFormatError(f"unknown event id {event_id}", walk.stop)

@@ -40,8 +40,9 @@ class UsdLog:
     ``record_event[k]`` is the index in ``event_types`` of the k-th record of
     the file, so records can be put back in file order or merged by time.
     ``crc_ok`` is None when the file has no CRC (logging was cut); then
-    ``truncated`` is True. ``bytes_decoded`` is the offset just past the last
-    complete record.
+    ``truncated`` is True. ``truncated`` is None when the four bytes after the
+    last complete record are either a failing CRC or the start of a cut
+    record. ``bytes_decoded`` is the offset just past the last complete record.
     """
 
     version: int
@@ -49,7 +50,7 @@ class UsdLog:
     events: dict[str, Event]
     record_event: np.ndarray
     crc_ok: bool | None
-    truncated: bool
+    truncated: bool | None
     bytes_decoded: int
     size: int = field(default=0)
 
@@ -58,6 +59,18 @@ class UsdLog:
 
     def __contains__(self, name: str) -> bool:
         return name in self.events and len(self.events[name]) > 0
+
+    @property
+    def ending(self) -> str:
+        """How the file ends, in words: what a user needs to know before trusting it."""
+        if self.crc_ok:
+            return "complete, CRC ok"
+        if self.truncated is None:
+            return ("CRC mismatch, or cut inside a record (the 4 trailing bytes "
+                    "could be either)")
+        if self.truncated:
+            return "cut short (no CRC): every complete record kept"
+        return "CRC MISMATCH"
 
     @property
     def record_count(self) -> int:

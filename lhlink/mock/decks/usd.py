@@ -40,6 +40,7 @@ class UsdDeck:
         self.logging = False
         self.last_closed = b""
         self.last_name: str | None = None
+        self.opened: list[str] = []  # every file this deck created on the card, in order
         self.dropped = 0
         self._types: dict[str, tuple[EventType, list]] = {}
         self.config = self._read_config()
@@ -103,7 +104,8 @@ class UsdDeck:
             types.append(et)
             self._types[block.event] = (et, [v for _, v in extra])
         self.name = self._next_name()
-        self.file = open(self.card / self.name, "wb")
+        self.file = open(self.card / self.name, "xb")  # the first free name: never an overwrite
+        self.opened.append(self.name)
         header = encode_header(VERSION, types)
         self.file.write(header)
         self._crc = zlib.crc32(header)
