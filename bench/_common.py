@@ -33,7 +33,7 @@ def best_time(fn, repeat: int = 7) -> float:
 def largest_log(pattern: str):
     """The largest shared log matching ``pattern``, decoded, with its folder's Lighthouse system."""
     from lhlink.estimate.system import LighthouseSystem
-    from protocol import system_config, usdlog
+    from lhlink.protocol import system_config, usdlog
     path = max(dataset_root().glob(pattern), key=lambda p: p.stat().st_size)
     system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
     return path, usdlog.decode(path), system

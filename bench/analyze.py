@@ -12,11 +12,11 @@ import numpy as np
 
 from _common import best_time, dataset_root
 
-from lhlink.analysis.alignment import Problem
-from lhlink.analysis.dataset import analyze_folder, find_logs
-from lhlink.analysis.metrics import is_stationary, precision
-from lhlink.analysis.series import CROSSING_BEAM, onboard, sync_events
-from protocol import mocap, usdlog
+from lhlink.analysis.core.alignment import Problem
+from lhlink.analysis.folders import analyze_folder, find_logs
+from lhlink.analysis.core.metrics import is_stationary, precision
+from lhlink.estimate.series import CROSSING_BEAM, onboard, sync_events
+from lhlink.protocol import mocap, usdlog
 
 
 def published_mean_error(p: Problem, off_start: float, off_end: float) -> float:

@@ -5,7 +5,7 @@ ratio of the best of several runs each. Target: at least 20x.
 """
 from _common import best_time, dataset_root
 
-from protocol.usdlog import decode
+from lhlink.protocol.usdlog import decode
 import usdlog_oracle
 
 

@@ -21,8 +21,8 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 
 from lhlink.device.download import download_log  # noqa: E402
 from lhlink.device.link import connect  # noqa: E402
-from protocol import usdlog  # noqa: E402
-from protocol.crtp import Mem  # noqa: E402
+from lhlink.protocol import usdlog  # noqa: E402
+from lhlink.protocol.crtp import Mem  # noqa: E402
 from test_device import big_log  # noqa: E402
 
 RATE, LATENCY_MS, SIZE = 1000, 2.0, 1_000_000

@@ -6,7 +6,7 @@ included. Target: at least 1000x faster than real time.
 """
 from _common import best_time, largest_log
 
-from lhlink.estimate.replay import replay
+from lhlink.estimate.crossing_beam_replay import replay
 
 
 def main() -> None:

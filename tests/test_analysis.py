@@ -10,13 +10,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import DATASET, folder_of_files, needs_dataset, present, smallest_log
-from lhlink.analysis import alignment
-from lhlink.analysis.dataset import analyze_folder
-from lhlink.analysis.metrics import precision
-from lhlink.analysis.series import CROSSING_BEAM, EstimateSeries, onboard, sync_events
+from lhlink.analysis.core import alignment
+from lhlink.analysis.folders import analyze_folder
+from lhlink.analysis.core.metrics import precision
+from lhlink.estimate.series import CROSSING_BEAM, EstimateSeries, onboard, sync_events
 from lhlink.cli.main import main
-from protocol import mocap, tum, usdlog
-from protocol.mocap import Mocap
+from lhlink.protocol import mocap, tum, usdlog
+from lhlink.protocol.mocap import Mocap
 from references import ACCURACY, POOLED, PRECISION, folder_of, pool
 
 LOG_PRECISION = [k for k in PRECISION if not k.endswith(".npy")]

@@ -9,7 +9,7 @@ import numpy as np
 
 from conftest import FIXTURES
 from lhlink.cli.main import main
-from protocol.usdlog import decode
+from lhlink.protocol.usdlog import decode
 
 SAMPLE = FIXTURES / "sample_log"
 

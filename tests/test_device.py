@@ -13,8 +13,8 @@ import pytest
 from lhlink.cli.main import main
 from lhlink.mock.scene import SCENES
 from lhlink.mock.server import LinkSettings, MockServer
-from protocol import system_config, usdlog
-from protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
+from lhlink.protocol import system_config, usdlog
+from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
 
 SCENE_CONFIG = SCENES / "default-system-config.yaml"
 
@@ -143,7 +143,7 @@ def test_flight_session_is_accurate(mock, capsys, tmp_path):
     code, _, err = run(capsys, "session", mock.uri, "--out", out, "--fly", "random",
                        "--velocity", "0.5", "--duration", "12")
     assert code == 0, err
-    from lhlink.analysis.dataset import analyze_folder
+    from lhlink.analysis.folders import analyze_folder
     result = analyze_folder(out)
     assert not result.stationary and result.files[0].accuracy.mean_m < 0.01
     assert np.ptp(result.files[0].mocap.position[:, 2][~np.isnan(result.files[0].mocap.position[:, 2])]) > 0.5

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from conftest import DATASET, folder_of_files, needs_dataset, present
-from lhlink.analysis.metrics import precision
-from lhlink.analysis.series import onboard
+from lhlink.analysis.core.metrics import precision
+from lhlink.estimate.series import onboard
 from lhlink.cli.main import main
 from lhlink.errors import EstimatorInputError
 from lhlink.estimate.ekf import Ekf, EkfParams
@@ -16,7 +16,7 @@ from lhlink.estimate.ekf_replay import replay_ekf
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.scene import DEFAULT_SCENE, load
-from protocol import system_config, usdlog
+from lhlink.protocol import system_config, usdlog
 from references import ACCURACY, PRECISION
 
 
@@ -56,7 +56,7 @@ def test_scalar_update_pulls_the_state_toward_the_measurement():
 def test_flight_accuracy_is_the_onboard_filters(key, tmp_path):
     if key == "-":
         pytest.skip("no moving Kalman file with a reference figure in this dataset")
-    from lhlink.analysis.dataset import analyze_folder
+    from lhlink.analysis.folders import analyze_folder
     folder = folder_of_files(tmp_path, [key])
     ours = analyze_folder(folder, estimator="replay-ekf").files[0].accuracy
     theirs = analyze_folder(folder).files[0].accuracy

@@ -6,13 +6,13 @@ import pytest
 
 from conftest import DATASET, dataset_logs, log_id, needs_dataset
 from lhlink.errors import EstimatorInputError
-from lhlink.estimate import calibration, crossing_beam, geometry, measurement
+from lhlink.estimate import calibration, crossing_beam, measurement, rays
 from lhlink.estimate.arm_math import arm_cos_f32, arm_sin_f32
 from lhlink.estimate.constants import LH1, LH2, SENSOR_POSITIONS_M
-from lhlink.estimate.replay import compare, recorded_cycles, replay
+from lhlink.estimate.crossing_beam_replay import compare, recorded_cycles, replay
 from lhlink.estimate.system import LighthouseSystem
-from protocol import system_config, usdlog
-from protocol.lighthouse_mem import Calibration, Geometry, SweepCalibration
+from lhlink.protocol import system_config, usdlog
+from lhlink.protocol.lighthouse_mem import Calibration, Geometry, SweepCalibration
 
 
 def make_system(system_type: int, calibrated: bool = True, seed: int = 3) -> LighthouseSystem:
@@ -70,7 +70,7 @@ def test_crossing_beam_finds_a_known_point(system_type):
 def test_parallel_rays_are_refused():
     origin = np.zeros(3)
     ray = np.array([1.0, 0, 0])
-    _, _, ok = geometry.intersect(origin, ray, origin + [0, 1, 0], ray)
+    _, _, ok = rays.intersect(origin, ray, origin + [0, 1, 0], ray)
     assert not ok
 
 
@@ -160,7 +160,7 @@ def _uart_log(offsets: np.ndarray) -> usdlog.UsdLog:
 
 @pytest.mark.parametrize("with_offset, vote", [(0, LH1), (3, LH1), (20, None), (250, LH2)])
 def test_frame_evidence_weighs_the_share_of_offsets(with_offset, vote):
-    from lhlink.estimate.replay import _frame_evidence
+    from lhlink.estimate.crossing_beam_replay import _frame_evidence
     offsets = np.zeros(1000, np.uint32)
     offsets[np.random.default_rng(0).choice(1000, with_offset, replace=False)] = 12345
     assert _frame_evidence(_uart_log(offsets)) == (1000, with_offset, vote)

@@ -7,8 +7,8 @@ from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry
 from hypothesis import given
 from hypothesis import strategies as st
 
-from protocol.errors import LighthouseMemError
-from protocol.lighthouse_mem import (CALIBRATION_SIZE, GEOMETRY_SIZE, Calibration, Geometry,
+from lhlink.protocol.errors import LighthouseMemError
+from lhlink.protocol.lighthouse_mem import (CALIBRATION_SIZE, GEOMETRY_SIZE, Calibration, Geometry,
                                      SweepCalibration, calibration_address, geometry_address,
                                      memory_size, record_at)
 

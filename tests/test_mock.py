@@ -19,9 +19,9 @@ from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.server import BASE_PORT, MockServer
 from mock_helpers import connected, read_memory, refresh_memories, set_param
-from protocol import mocap as mocap_format
-from protocol import usdlog
-from protocol.crtp import Mem, Packet, Port
+from lhlink.protocol import mocap as mocap_format
+from lhlink.protocol import usdlog
+from lhlink.protocol.crtp import Mem, Packet, Port
 
 
 def test_scan_finds_the_mock(tmp_path):
@@ -198,8 +198,8 @@ def test_same_seed_same_log(tmp_path):
 def _simulated_session(folder, latency_ms: float):
     """A hand-held sweep with the LEDs on from start to end, logged and seen by the mocap."""
     import shutil
-    from lhlink.analysis.alignment import Problem, align, search_offsets
-    from lhlink.analysis.series import onboard, sync_events
+    from lhlink.analysis.core.alignment import Problem, align, search_offsets
+    from lhlink.estimate.series import onboard, sync_events
     from lhlink.mock.motion import Sweep
     scene = load(DEFAULT_SCENE)
     scene.mocap.latency_ms = latency_ms
@@ -224,7 +224,7 @@ def _simulated_session(folder, latency_ms: float):
 
 def test_analysis_recovers_the_scene(tmp_path):
     from scipy.spatial.transform import Rotation
-    from lhlink.analysis.series import sync_events
+    from lhlink.estimate.series import sync_events
     scene, log, mocap, offsets, result = _simulated_session(tmp_path / "a", 15.0)
     angle = Rotation.from_matrix(result.rotation @ scene.mocap.rotation.T).magnitude()
     assert np.degrees(angle) < 0.1
@@ -246,7 +246,7 @@ def test_analysis_recovers_the_scene(tmp_path):
 @needs_dataset
 def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
     import shutil
-    from lhlink.mock.replay import attach_replay
+    from lhlink.mock.playback import attach_replay
     logs = dataset_logs("lh2_crossingBeam_jitter")
     if not logs:
         pytest.skip("no lh2_crossingBeam_jitter in this dataset")
@@ -322,7 +322,7 @@ def test_ring_buffer_drops_events_when_the_card_is_slow(tmp_path):
 
 
 def test_uploaded_geometry_takes_effect(tmp_path):
-    from protocol.lighthouse_mem import geometry_address
+    from lhlink.protocol.lighthouse_mem import geometry_address
     scene = load(DEFAULT_SCENE)
     scene.noise.angle_std_rad = 0.0
     cf = SimCrazyflie(scene, tmp_path)

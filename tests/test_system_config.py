@@ -6,9 +6,9 @@ import pytest
 from cflib.localization import LighthouseConfigFileManager
 
 from conftest import DATASET, needs_dataset
-from protocol import system_config
-from protocol.errors import SystemConfigError
-from protocol.lighthouse_mem import SWEEP_FIELDS
+from lhlink.protocol import system_config
+from lhlink.protocol.errors import SystemConfigError
+from lhlink.protocol.lighthouse_mem import SWEEP_FIELDS
 
 
 def _configs():

@@ -6,8 +6,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import dataset_file, needs_dataset
-from protocol.errors import ConfigFormatError
-from protocol.usdconfig import EventBlock, UsdConfig, dumps, parse, validate
+from lhlink.protocol.errors import ConfigFormatError
+from lhlink.protocol.usdconfig import EventBlock, UsdConfig, dumps, parse, validate
 
 
 @needs_dataset

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import FIXTURES, dataset_logs, log_id, needs_dataset, smallest_log
-from protocol.errors import LogFormatError
-from protocol.usdlog import (FIXED_FREQUENCY_ID, TYPE_DTYPES, EventType, Field, LogWriter,
+from lhlink.protocol.errors import LogFormatError
+from lhlink.protocol.usdlog import (FIXED_FREQUENCY_ID, TYPE_DTYPES, EventType, Field, LogWriter,
                              decode, encode, encode_header)
 import usdlog_oracle
 

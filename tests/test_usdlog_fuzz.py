@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import DATASET, FIXTURES, smallest_log
-from protocol.errors import LogFormatError
-from protocol.usdlog import decode, encode
+from lhlink.protocol.errors import LogFormatError
+from lhlink.protocol.usdlog import decode, encode
 
 CASES = 3000
 HEAD_BYTES = 12_000

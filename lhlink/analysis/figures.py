@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import FileResult, FolderResult
+from .folders import FileResult, FolderResult
 
 
 def _pyplot():

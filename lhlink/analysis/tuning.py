@@ -17,15 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import mocap as mocap_format
-from protocol import system_config, usdlog
+from lhlink.protocol import mocap as mocap_format
+from lhlink.protocol import system_config, usdlog
 
 from ..estimate.ekf import EkfParams
 from ..estimate.ekf_replay import replay_ekf
 from ..estimate.system import LighthouseSystem
-from .alignment import Problem, align, search_offsets
-from .metrics import is_stationary, precision
-from .series import EKF, EstimateSeries, sync_events
+from .core.alignment import Problem, align, search_offsets
+from .core.metrics import is_stationary, precision
+from ..estimate.series import EKF, EstimateSeries, sync_events
 
 FACTORS = (0.5, 2.0)
 

@@ -5,9 +5,9 @@ import math
 import sys
 from pathlib import Path
 
-from protocol import tum
+from lhlink.protocol import tum
 
-from ..analysis.dataset import (ESTIMATORS, FolderResult, analyze_folder, scenario_folders,
+from ..analysis.folders import (ESTIMATORS, FolderResult, analyze_folder, scenario_folders,
                                 to_json)
 from .common import CliError, json_text, progress, refuse_overwrite, write_atomic
 

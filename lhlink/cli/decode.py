@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import usdlog
-from protocol.errors import FormatError
+from lhlink.protocol import usdlog
+from lhlink.protocol.errors import FormatError
 
 from .common import CliError, print_json, refuse_overwrite, write_atomic
 

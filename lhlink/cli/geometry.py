@@ -3,9 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from protocol import system_config
+from lhlink.protocol import system_config
 
-from ..device import geometry
+from ..device import base_stations
 from .common import add_link_options, open_device, print_json, refuse_overwrite, write_atomic
 
 
@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
 def run_upload(args) -> int:
     config = system_config.load(args.config)
     with open_device(args) as device:
-        result = geometry.upload(device, config, persist=args.persist)
+        result = base_stations.upload(device, config, persist=args.persist)
     if args.json:
         print_json(result)
     else:
@@ -51,7 +51,7 @@ def run_upload(args) -> int:
 def run_download(args) -> int:
     refuse_overwrite(args.output, args.force)
     with open_device(args) as device:
-        config = geometry.read(device)
+        config = base_stations.read(device)
     write_atomic(args.output, system_config.dumps(config).encode(), force=True)
     print(f"{args.output}: LH{config.system_type}, stations {config.stations}")
     return 0

@@ -5,7 +5,7 @@ import argparse
 import logging
 import sys
 
-from protocol.errors import FormatError
+from lhlink.protocol.errors import FormatError
 
 from ..errors import LhlinkError
 

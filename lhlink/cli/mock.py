@@ -42,7 +42,7 @@ def run(args) -> int:
     link = LinkSettings(args.rate, args.latency_ms, args.loss, seed=scene.seed)
     server = MockServer(scene, args.card, args.port, args.host, link, args.speed)
     if args.replay:
-        from ..mock.replay import attach_replay
+        from ..mock.playback import attach_replay
         attach_replay(server.cf, args.replay, args.config)
     try:
         server.start()

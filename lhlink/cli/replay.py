@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import system_config, usdlog
-from protocol.errors import FormatError
+from lhlink.protocol import system_config, usdlog
+from lhlink.protocol.errors import FormatError
 
-from ..analysis import series
+from ..estimate import series
 from ..estimate.ekf_replay import replay_ekf
-from ..estimate.replay import Estimates, check_system_type, compare, replay
+from ..estimate.crossing_beam_replay import Estimates, check_system_type, compare, replay
 from ..estimate.system import LighthouseSystem
 from .common import CliError, print_json, refuse_overwrite, write_atomic
 

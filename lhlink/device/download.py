@@ -19,9 +19,9 @@ from pathlib import Path
 
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 
-from protocol import usdlog
-from protocol.crtp import Mem
-from protocol.errors import FormatError
+from lhlink.protocol import usdlog
+from lhlink.protocol.crtp import Mem
+from lhlink.protocol.errors import FormatError
 
 from .link import Device, DeviceError
 

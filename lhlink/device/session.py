@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import system_config
-from protocol.crtp import Mem
+from lhlink.protocol import system_config
+from lhlink.protocol.crtp import Mem
 
-from . import download, geometry, usd
+from . import base_stations, download, usd
 from .link import Device, DeviceError
 from .status import DECKS, LIGHTHOUSE_STATUS
 from .telemetry import Stream
@@ -155,7 +155,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     config_path = out / "system-config.yaml"
     if not config_path.exists():  # what the Crazyflie estimated with: lets replay-cb analyse it
         try:
-            config_path.write_text(system_config.dumps(geometry.read(device)))
+            config_path.write_text(system_config.dumps(base_stations.read(device)))
         except DeviceError as e:
             say(f"could not save the Crazyflie's geometry: {e}")
     if stop.is_set():

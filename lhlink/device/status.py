@@ -1,7 +1,7 @@
 """What a researcher checks before recording: decks, card, battery, Lighthouse state."""
 from __future__ import annotations
 
-from protocol.crtp import Mem
+from lhlink.protocol.crtp import Mem
 
 from .link import Device
 from .telemetry import sample

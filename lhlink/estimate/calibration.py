@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from protocol.lighthouse_mem import SWEEP_FIELDS, Calibration
+from lhlink.protocol.lighthouse_mem import SWEEP_FIELDS, Calibration
 
 from .arm_math import arm_cos_f32, arm_sin_f32, arm_sin_scalar
 from .constants import (CALIBRATION_ITERATIONS, CALIBRATION_MAX_DELTA_RAD, LH1, LH2,

@@ -5,7 +5,7 @@ import numpy as np
 
 from .calibration import lh2_to_lh1
 from .constants import LH2, N_SENSORS
-from .geometry import intersect, ray_directions
+from .rays import intersect, ray_directions
 from .system import LighthouseSystem
 
 

@@ -20,15 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.usdlog import UsdLog
+from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
 from .calibration import lh2_to_lh1, scalar_model
 from .constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .ekf import Ekf, EkfParams, OutlierFilter
-from .geometry import ray_directions
+from .rays import ray_directions
 from .measurement import plane_tilt, rotor_rotation
-from .replay import _latest, angle_events, correct_angles, processing_cycles
+from .crossing_beam_replay import _latest, angle_events, correct_angles, processing_cycles
 from .system import LighthouseSystem
 
 GRAVITY = 9.81

@@ -5,8 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.lighthouse_mem import MAX_STATIONS
-from protocol.system_config import SystemConfig
+from lhlink.protocol.lighthouse_mem import MAX_STATIONS
+from lhlink.protocol.system_config import SystemConfig
 
 from .calibration import calibration_table
 

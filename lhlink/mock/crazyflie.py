@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.crtp import HighLevel, Localization, Packet, Port
+from lhlink.protocol.crtp import HighLevel, Localization, Packet, Port
 
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
-from protocol import mocap as mocap_format
+from lhlink.protocol import mocap as mocap_format
 
 from .memories import LighthouseMemory, MocapMemory, UsdMemory
 from ..estimate.ekf import Ekf, EkfParams, OutlierFilter

@@ -1,11 +1,11 @@
 """The Lighthouse (0x14) and uSD-log (0x16) memories, with the firmware's access rules."""
 from __future__ import annotations
 
-from protocol.crtp import Mem
-from protocol.lighthouse_mem import (CALIBRATION_SIZE, GEOMETRY_SIZE, MAX_STATIONS, Calibration,
+from lhlink.protocol.crtp import Mem
+from lhlink.protocol.lighthouse_mem import (CALIBRATION_SIZE, GEOMETRY_SIZE, MAX_STATIONS, Calibration,
                                      Geometry, calibration_address, geometry_address,
                                      memory_size, record_at)
-from protocol.errors import LighthouseMemError
+from lhlink.protocol.errors import LighthouseMemError
 
 
 class LighthouseMemory:

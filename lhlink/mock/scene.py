@@ -25,9 +25,9 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from protocol import system_config
-from protocol.mocap import Mocap
-from protocol.system_config import SystemConfig
+from lhlink.protocol import system_config
+from lhlink.protocol.mocap import Mocap
+from lhlink.protocol.system_config import SystemConfig
 
 from ..errors import LhlinkError
 from .decks.lighthouse import Noise

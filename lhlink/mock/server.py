@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.crtp import Mem, Packet, Port
+from lhlink.protocol.crtp import Mem, Packet, Port
 
 from .crazyflie import SimCrazyflie
 from .scene import DEFAULT_SCENE, SCENES, Scene, load

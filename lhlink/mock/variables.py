@@ -6,7 +6,7 @@ import zlib
 from dataclasses import dataclass, field
 from typing import Callable
 
-from protocol.crtp import Log, Param
+from lhlink.protocol.crtp import Log, Param
 
 STRUCT = {"uint8_t": "<B", "uint16_t": "<H", "uint32_t": "<I", "uint64_t": "<Q", "int8_t": "<b",
           "int16_t": "<h", "int32_t": "<i", "int64_t": "<q", "FP16": "<e", "float": "<f",

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.system_config import SystemConfig
+from lhlink.protocol.system_config import SystemConfig
 
 from ...estimate import crossing_beam, measurement
 from ...estimate.calibration import correct

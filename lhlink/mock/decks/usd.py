@@ -10,9 +10,9 @@ from __future__ import annotations
 import zlib
 from pathlib import Path
 
-from protocol import usdconfig
-from protocol.errors import ConfigFormatError
-from protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, encode_header, encode_record
+from lhlink.protocol import usdconfig
+from lhlink.protocol.errors import ConfigFormatError
+from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, encode_header, encode_record
 
 from ..variables import USD_LETTER, Registry
 

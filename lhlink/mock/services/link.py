@@ -1,7 +1,7 @@
 """Ports 15 and 13: link control (null, echo, source) and the platform's version queries."""
 from __future__ import annotations
 
-from protocol.crtp import LinkCtrl, Packet, Platform, Port
+from lhlink.protocol.crtp import LinkCtrl, Packet, Platform, Port
 
 PROTOCOL_VERSION = 10
 """CRTP protocol version reported: TOC v2, go_to with the linear flag, v1 extended types."""

@@ -5,7 +5,7 @@ import errno
 import struct
 from dataclasses import dataclass, field
 
-from protocol.crtp import Log, Packet, Port
+from lhlink.protocol.crtp import Log, Packet, Port
 
 from ..variables import STRUCT, Registry, Variable
 from . import toc

@@ -4,7 +4,7 @@ from __future__ import annotations
 import struct
 from typing import Protocol
 
-from protocol.crtp import Mem, Packet, Port
+from lhlink.protocol.crtp import Mem, Packet, Port
 
 EIO = 5
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import errno
 import struct
 
-from protocol.crtp import Packet, Param, Port
+from lhlink.protocol.crtp import Packet, Param, Port
 
 from ..variables import Registry
 from . import toc

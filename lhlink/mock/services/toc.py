@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import struct
 
-from protocol.crtp import Packet, Toc
+from lhlink.protocol.crtp import Packet, Toc
 
 from ..variables import Registry
 

@@ -5,9 +5,9 @@ import threading
 
 from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, LighthouseMemHelper
 
-from protocol.crtp import Mem
-from protocol.lighthouse_mem import Calibration, Geometry
-from protocol.system_config import SystemConfig
+from lhlink.protocol.crtp import Mem
+from lhlink.protocol.lighthouse_mem import Calibration, Geometry
+from lhlink.protocol.system_config import SystemConfig
 
 from .link import Device, DeviceError
 

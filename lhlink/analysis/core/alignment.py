@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.mocap import Mocap
+from lhlink.protocol.mocap import Mocap
 
-from .series import CROSSING_BEAM, EKF, EstimateSeries
+from ...estimate.series import CROSSING_BEAM, EKF, EstimateSeries
 
 DELTA_MAX_M = 0.1
 """Crossing beam: a point is valid only while the rays' delta is below this."""

@@ -16,7 +16,7 @@ from itertools import combinations
 
 import numpy as np
 
-from protocol.usdlog import UsdLog
+from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
 from . import crossing_beam

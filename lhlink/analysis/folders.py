@@ -11,17 +11,17 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import mocap as mocap_format
-from protocol import system_config, usdlog
-from protocol.errors import FormatError
+from lhlink.protocol import mocap as mocap_format
+from lhlink.protocol import system_config, usdlog
+from lhlink.protocol.errors import FormatError
 
 from ..errors import LhlinkError
-from ..estimate import replay as cb_replay
+from ..estimate import crossing_beam_replay
 from ..estimate.ekf_replay import replay_ekf
 from ..estimate.system import LighthouseSystem
-from . import series as series_mod
-from .alignment import Alignment, Problem, align, search_offsets
-from .metrics import Accuracy, Precision, accuracy, is_stationary, precision
+from ..estimate import series as series_mod
+from .core.alignment import Alignment, Problem, align, search_offsets
+from .core.metrics import Accuracy, Precision, accuracy, is_stationary, precision
 
 LOG_NAME = re.compile(r"^log(\d\d)$")
 ESTIMATORS = ("onboard", "replay-cb", "replay-ekf")
@@ -77,10 +77,10 @@ def estimates_for(log: usdlog.UsdLog, estimator: str, system: LighthouseSystem |
     if system is None:
         raise series_mod.AnalysisInputError(f"{estimator} needs the folder's system-config.yaml")
     if estimator == "replay-cb":
-        e = cb_replay.replay(log, system).estimates
+        e = crossing_beam_replay.replay(log, system).estimates
         return series_mod.from_crossing_beam(log, e.t_ms, e.position, e.delta)
     if estimator == "replay-ekf":
-        cb_replay.check_system_type(log, system)
+        crossing_beam_replay.check_system_type(log, system)
         e = replay_ekf(log, system)
         return series_mod.EstimateSeries(series_mod.EKF, e.t_ms, e.position, None,
                                          log["lhAngle"].timestamp_ms)

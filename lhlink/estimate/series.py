@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.usdlog import UsdLog
+from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import LhlinkError
 

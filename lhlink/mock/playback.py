@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import system_config, usdlog
+from lhlink.protocol import system_config, usdlog
 
-from ..estimate.replay import angle_events, recorded_cycles
+from ..estimate.crossing_beam_replay import angle_events, recorded_cycles
 from .crazyflie import SimCrazyflie
 from .decks.lighthouse import LighthouseDeck
 
