@@ -36,4 +36,4 @@ def largest_log(pattern: str):
     from lhlink.protocol import system_config, usdlog
     path = max(dataset_root().glob(pattern), key=lambda p: p.stat().st_size)
     system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
-    return path, usdlog.decode(path), system
+    return path, usdlog.load(path), system

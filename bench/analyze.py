@@ -61,7 +61,7 @@ def published_run(folders) -> dict:
     for folder in folders:
         times, positions = [], []
         for path in find_logs(folder):
-            log = usdlog.decode(path)
+            log = usdlog.load(path)
             track = mocap.load(path.with_name(f"mocap{path.name[3:]}.npy"))
             series = onboard(log)
             times.append(series.t_ms)

@@ -5,16 +5,16 @@ ratio of the best of several runs each. Target: at least 20x.
 """
 from _common import best_time, dataset_root
 
-from lhlink.protocol.usdlog import decode
+from lhlink.protocol.usdlog import loads
 import usdlog_oracle
 
 
 def main() -> None:
     path = max(dataset_root().glob("*/log[0-9][0-9]"), key=lambda p: p.stat().st_size)
     data = path.read_bytes()
-    fast = best_time(lambda: decode(data))
+    fast = best_time(lambda: loads(data))
     slow = best_time(lambda: usdlog_oracle.read(data), repeat=3)
-    records = decode(data).record_count
+    records = loads(data).record_count
     print(f"{path.parent.name}/{path.name}: {len(data) / 1e6:.1f} MB, {records} records")
     print(f"per-record reader {slow * 1e3:8.1f} ms")
     print(f"lhlink decode     {fast * 1e3:8.1f} ms   ({len(data) / fast / 1e6:.0f} MB/s)")

@@ -53,7 +53,7 @@ def measure(loss: float, with_cflib: bool, folder: Path):
             out = folder / f"log-{loss}"
             result = download_log(device, out)
             data = out.read_bytes()
-            ok = usdlog.decode(data).crc_ok and data == big_log(SIZE)
+            ok = usdlog.loads(data).crc_ok and data == big_log(SIZE)
             theirs = None
             if with_cflib:
                 device.refresh_memories()

@@ -3,9 +3,14 @@
 One packet is a header byte ``port << 4 | link bits | channel`` and up to 30
 payload bytes. Over cflib's UDP driver each datagram carries one packet.
 Values are those cflib's client code sends and expects (read from its source).
+
+``loads``/``dumps`` convert one packet; ``load``/``dump`` read and write a
+capture file of timed packets in both directions (layout in SPEC.md).
 """
 from __future__ import annotations
 
+import os
+import struct
 from dataclasses import dataclass
 
 MAX_PAYLOAD = 30
@@ -131,3 +136,53 @@ class Packet:
         if not raw:
             raise ValueError("empty CRTP packet")
         return cls(raw[0] >> 4, raw[0] & 0x03, bytes(raw[1:]))
+
+
+def loads(raw: bytes) -> Packet:
+    """One packet from its bytes (header byte, payload)."""
+    return Packet.from_bytes(raw)
+
+
+def dumps(packet: Packet) -> bytes:
+    return packet.to_bytes()
+
+
+CAPTURE_MAGIC = b"CRTPcap1"
+TO_CRAZYFLIE, FROM_CRAZYFLIE = 0, 1
+_CAPTURE_RECORD = struct.Struct("<dBB")  # time s, direction, packet length
+
+
+@dataclass(frozen=True)
+class Captured:
+    t_s: float
+    direction: int  # TO_CRAZYFLIE or FROM_CRAZYFLIE
+    packet: Packet
+
+
+def dump(packets: list[Captured], path: str | os.PathLike) -> None:
+    """A capture file: the magic, then per packet its time, direction, length and bytes."""
+    out = bytearray(CAPTURE_MAGIC)
+    for c in packets:
+        raw = dumps(c.packet)
+        out += _CAPTURE_RECORD.pack(c.t_s, c.direction, len(raw)) + raw
+    with open(path, "wb") as f:
+        f.write(out)
+
+
+def load(path: str | os.PathLike) -> list[Captured]:
+    from .errors import FormatError
+    with open(path, "rb") as f:
+        data = f.read()
+    if not data.startswith(CAPTURE_MAGIC):
+        raise FormatError(f"{path}: not a CRTP capture (no {CAPTURE_MAGIC!r} at byte 0)")
+    out, at = [], len(CAPTURE_MAGIC)
+    while at < len(data):
+        if at + _CAPTURE_RECORD.size > len(data):
+            raise FormatError(f"{path}: capture cut inside a record header at byte {at}")
+        t, direction, n = _CAPTURE_RECORD.unpack_from(data, at)
+        at += _CAPTURE_RECORD.size
+        if n == 0 or at + n > len(data) or n > MAX_PAYLOAD + 1:
+            raise FormatError(f"{path}: bad packet length {n} at byte {at - 1}")
+        out.append(Captured(t, direction, loads(data[at:at + n])))
+        at += n
+    return out

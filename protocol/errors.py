@@ -19,11 +19,13 @@ class LogFormatError(FormatError):
 
 
 class ConfigFormatError(FormatError):
-    """A uSD-deck ``config.txt`` is malformed; ``line`` is 1-based."""
+    """A uSD-deck ``config.txt`` is malformed; ``line`` is 1-based, ``source`` the file if known."""
 
-    def __init__(self, message: str, line: int):
-        super().__init__(f"line {line}: {message}")
+    def __init__(self, message: str, line: int, source: str = ""):
+        super().__init__(f"{source}: line {line}: {message}" if source else f"line {line}: {message}")
         self.line = line
+        self.reason = message
+        self.source = source
 
 
 class SystemConfigError(FormatError):

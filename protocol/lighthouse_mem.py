@@ -7,6 +7,7 @@ float32, then a valid byte.
 """
 from __future__ import annotations
 
+import os
 import struct
 from dataclasses import dataclass, field
 
@@ -124,3 +125,29 @@ class Calibration:
         n = len(SWEEP_FIELDS)
         sweeps = (SweepCalibration(*values[:n]), SweepCalibration(*values[n:2 * n]))
         return cls(sweeps, values[2 * n], values[2 * n + 1])
+
+
+def loads(data: bytes) -> Geometry | Calibration:
+    """One record from its bytes, told apart by size: 49 bytes geometry, 61 calibration."""
+    if len(data) == GEOMETRY_SIZE:
+        return Geometry.from_bytes(data)
+    if len(data) == CALIBRATION_SIZE:
+        return Calibration.from_bytes(data)
+    raise LighthouseMemError(f"a Lighthouse record is {GEOMETRY_SIZE} (geometry) or "
+                             f"{CALIBRATION_SIZE} (calibration) bytes, not {len(data)}")
+
+
+def dumps(record: Geometry | Calibration) -> bytes:
+    """A record's bytes, as the firmware keeps it at its address."""
+    return record.to_bytes()
+
+
+def load(path: str | os.PathLike) -> Geometry | Calibration:
+    """A record saved with :func:`dump` (or read raw from the memory)."""
+    with open(path, "rb") as f:
+        return loads(f.read())
+
+
+def dump(record: Geometry | Calibration, path: str | os.PathLike) -> None:
+    with open(path, "wb") as f:
+        f.write(dumps(record))

@@ -39,10 +39,15 @@ class SystemConfig:
 def load(path: str | os.PathLike) -> SystemConfig:
     """Read and validate a file; problems raise SystemConfigError naming file and key."""
     try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
+        with open(path, "rb") as f:
+            data = f.read()
     except OSError as e:
         raise SystemConfigError(f"cannot read {path}: {e.strerror}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise SystemConfigError(f"{path}: line {line}: not UTF-8 text") from None
     try:
         return loads(text)
     except SystemConfigError as e:
@@ -87,7 +92,7 @@ def dumps(config: SystemConfig) -> str:
     return yaml.safe_dump(data)
 
 
-def save(config: SystemConfig, path: str | os.PathLike) -> None:
+def dump(config: SystemConfig, path: str | os.PathLike) -> None:
     with open(path, "w", encoding="utf-8") as f:
         f.write(dumps(config))
 

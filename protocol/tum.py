@@ -1,18 +1,50 @@
-"""TUM trajectory text format (``timestamp tx ty tz qx qy qz qw``), as evo and others read it."""
+"""TUM trajectory text format (``timestamp tx ty tz qx qy qz qw``), as evo and others read it.
+
+One pose per line, seconds and metres, ``#`` comments; without orientations
+the identity quaternion is written.
+"""
 from __future__ import annotations
+
+import os
+from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import FormatError
 
-def dumps(t_s: np.ndarray, position: np.ndarray, quaternion_xyzw: np.ndarray | None = None) -> str:
-    """One pose per line; without orientations the identity quaternion is written."""
-    n = len(t_s)
-    q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)) if quaternion_xyzw is None else quaternion_xyzw
-    rows = np.column_stack([t_s, position, q])
+
+@dataclass
+class Trajectory:
+    t_s: np.ndarray
+    position: np.ndarray  # (n, 3) m
+    quaternion_xyzw: np.ndarray | None = None  # (n, 4), None: orientation unknown
+
+
+def dumps(trajectory: Trajectory) -> str:
+    n = len(trajectory.t_s)
+    q = trajectory.quaternion_xyzw
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)) if q is None else q
+    rows = np.column_stack([trajectory.t_s, trajectory.position, q])
     return "".join(" ".join(f"{v:.9f}" for v in row) + "\n" for row in rows)
 
 
-def loads(text: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def loads(text: str) -> Trajectory:
     rows = [line.split() for line in text.splitlines() if line.strip() and not line.startswith("#")]
-    data = np.array(rows, dtype=np.float64).reshape(-1, 8)
-    return data[:, 0], data[:, 1:4], data[:, 4:8]
+    if any(len(r) != 8 for r in rows):
+        bad = next(i for i, r in enumerate(rows) if len(r) != 8)
+        raise FormatError(f"TUM pose {bad + 1}: expected 8 numbers, got {len(rows[bad])}")
+    try:
+        data = np.array(rows, dtype=np.float64).reshape(-1, 8)
+    except ValueError as e:
+        raise FormatError(f"TUM trajectory: {e}") from None
+    return Trajectory(data[:, 0], data[:, 1:4], data[:, 4:8])
+
+
+def load(path: str | os.PathLike) -> Trajectory:
+    with open(path, encoding="utf-8") as f:
+        return loads(f.read())
+
+
+def dump(trajectory: Trajectory, path: str | os.PathLike) -> None:
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(dumps(trajectory))

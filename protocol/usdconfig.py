@@ -7,23 +7,18 @@ frequency, mode and variables, or ``on:<event>`` with extra variables.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 from .errors import ConfigFormatError
 
+from .events import FIXED_FREQUENCY, TRIGGERS
+
 VERSION = 1
 MAX_EVENTS = 20
 MAX_VARIABLES = 20
-FIXED_FREQUENCY = "fixedFrequency"
 FIXED_FREQUENCY_MODES = {0: "disabled", 1: "synchronous with the stabilizer loop", 2: "asynchronous"}
-
-KNOWN_EVENTS = frozenset({
-    "activeMarkerModeChanged", "lhAngle", "lhCrossingBeam", "lhUartFrame",
-    "estSweepAngle", "estGyroscope", "estAcceleration", "estBarometer", "estPosition",
-    "estPose", "estFlow", "estTOF", "estDistance", "estTDOA", "estYawError", "estForce",
-    "estVelocity", "estHeight", "estAbsoluteHeight",
-})
-"""Event triggers of the dataset's and current firmware (facts, section 3)."""
+KNOWN_EVENTS = frozenset(TRIGGERS)
 
 
 @dataclass
@@ -69,8 +64,26 @@ def _content_lines(text: str) -> list[tuple[int, str]]:
     return lines
 
 
-def parse(text: str) -> UsdConfig:
-    """Parse a config; a line the deck could not read raises ConfigFormatError."""
+def load(path: str | os.PathLike) -> UsdConfig:
+    """Read a ``config.txt`` (see :func:`loads`); its path prefixes any error."""
+    with open(path, "rb") as f:
+        data = f.read()
+    try:
+        return loads(data.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ConfigFormatError(f"not UTF-8 text (byte {e.start})",
+                                data[:e.start].count(b"\n") + 1, str(path)) from None
+    except ConfigFormatError as e:
+        raise ConfigFormatError(e.reason, e.line, str(path)) from None
+
+
+def dump(config: UsdConfig, path: str | os.PathLike) -> None:
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(dumps(config))
+
+
+def loads(text: str) -> UsdConfig:
+    """Parse a config's text; a line the deck could not read raises ConfigFormatError."""
     lines = _content_lines(text)
     if len(lines) < 4:
         raise ConfigFormatError("expected version, buffer size, file name and enable lines",

@@ -42,7 +42,7 @@ def test_file_precision_matches_the_reference(key):
         track = mocap.load(path)
         got = precision([track.t_ms], [track.position])
     else:
-        s = onboard(usdlog.decode(path))
+        s = onboard(usdlog.load(path))
         got = precision([s.t_ms], [s.position])
     assert got.samples == ref.n
     assert got.freq_mean_hz == pytest.approx(ref.freq_mean_hz, abs=6e-5)
@@ -68,7 +68,7 @@ def test_table3_pools_the_files_present(folder, tmp_path):
 
 
 def _problem(key: str) -> alignment.Problem:
-    decoded = usdlog.decode(DATASET / key)
+    decoded = usdlog.load(DATASET / key)
     track = mocap.load((DATASET / key).with_name(f"mocap{key[-2:]}.npy"))
     return alignment.Problem(onboard(decoded), track, *sync_events(decoded))
 
@@ -192,25 +192,25 @@ def test_cli_handles_missing_inputs_and_writes_outputs(tmp_path, capsys):
     assert set(f) >= {"n", "mean_m", "median_m", "p95_m", "max_m", "offsets_ms", "rotation",
                       "translation"}
     assert report[good.name]["table2"]["files"] == 2
-    t, pos, _ = tum.loads((tmp_path / "tum" / f"{good.name}_log01_estimate.tum").read_text())
-    _, truth, _ = tum.loads((tmp_path / "tum" / f"{good.name}_log01_groundtruth.tum").read_text())
-    assert len(t) == f["n"]
-    assert np.linalg.norm(pos - truth, axis=1).mean() == pytest.approx(f["mean_m"], abs=1e-6)
+    est = tum.load(tmp_path / "tum" / f"{good.name}_log01_estimate.tum")
+    truth = tum.load(tmp_path / "tum" / f"{good.name}_log01_groundtruth.tum")
+    assert len(est.t_s) == f["n"]
+    assert np.linalg.norm(est.position - truth.position, axis=1).mean() == pytest.approx(f["mean_m"], abs=1e-6)
     assert (tmp_path / "plots" / "accuracy_boxplot.png").read_bytes()[:4] == b"\x89PNG"
 
 
 @needs_dataset
 def test_log_without_sync_events_is_reported(tmp_path):
     path = smallest_log()
-    log = usdlog.decode(path)
+    log = usdlog.load(path)
     names = [et.name for et in log.event_types]
     keep = log.record_event != names.index("activeMarkerModeChanged")
-    log.events["activeMarkerModeChanged"] = usdlog.decode(
-        usdlog.encode(log.slice_records(0, 0)))["activeMarkerModeChanged"]
+    log.events["activeMarkerModeChanged"] = usdlog.loads(
+        usdlog.dumps(log.slice_records(0, 0)))["activeMarkerModeChanged"]
     log.record_event = log.record_event[keep]
     folder = tmp_path / "f"
     folder.mkdir()
-    (folder / "log00").write_bytes(usdlog.encode(log))
+    (folder / "log00").write_bytes(usdlog.dumps(log))
     shutil.copy(path.with_name(f"mocap{path.name[3:]}.npy"), folder / "mocap00.npy")
     r = analyze_folder(folder)
     assert any("no activeMarkerModeChanged" in p for p in r.problems)

@@ -9,7 +9,7 @@ import numpy as np
 
 from conftest import FIXTURES
 from lhlink.cli.main import main
-from lhlink.protocol.usdlog import decode
+from lhlink.protocol.usdlog import load
 
 SAMPLE = FIXTURES / "sample_log"
 
@@ -17,7 +17,7 @@ SAMPLE = FIXTURES / "sample_log"
 def test_json_summary(capsys):
     assert main(["decode", str(SAMPLE), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    log = decode(SAMPLE)
+    log = load(SAMPLE)
     assert info["version"] == 2 and info["crc_ok"] is True and info["truncated"] is False
     assert info["bytes_decoded"] == SAMPLE.stat().st_size - 4
     angle = info["events"]["lhAngle"]
@@ -29,7 +29,7 @@ def test_json_summary(capsys):
 def test_csv_and_npz_exports(tmp_path, capsys):
     npz = tmp_path / "out.npz"
     assert main(["decode", str(SAMPLE), "--csv", str(tmp_path / "csv"), "--npz", str(npz)]) == 0
-    log = decode(SAMPLE)
+    log = load(SAMPLE)
     arrays = np.load(npz)
     assert np.array_equal(arrays["lhCrossingBeam/x"], log["lhCrossingBeam"]["x"])
     assert np.array_equal(arrays["fixedFrequency/timestamp"], log["fixedFrequency"]["timestamp"])

@@ -126,7 +126,7 @@ def test_session_folder_is_analysable(mock, capsys, tmp_path):
     code, text, err = run(capsys, "session", mock.uri, "--out", out, "--duration", "4")
     assert code == 0, err
     assert not mock.cf.usd.logging and mock.cf.led["mode"] == 0
-    log = usdlog.decode(out / "log00")
+    log = usdlog.load(out / "log00")
     assert log.crc_ok and log["activeMarkerModeChanged"]["mode"].tolist() == [1, 0]
     meta = json.loads((out / "session.json").read_text())["sessions"][0]
     assert meta["files"]["log00"]["crc_ok"] and meta["method"] == "crossing-beam"
@@ -161,14 +161,14 @@ def test_ctrl_c_mid_session_leaves_the_crazyflie_safe(mock, tmp_path):
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0 and "interrupted" in out
     assert not mock.cf.usd.logging and mock.cf.led["mode"] == 0
-    assert usdlog.decode(tmp_path / "s" / "log00").crc_ok
+    assert usdlog.load(tmp_path / "s" / "log00").crc_ok
 
 
 def test_ekf_session_records_a_kalman_log(mock, capsys, tmp_path):
     out = tmp_path / "kalman"
     code, _, err = run(capsys, "session", mock.uri, "--out", out, "--method", "ekf", "--duration", "3")
     assert code == 0, err
-    log = usdlog.decode(out / "log00")
+    log = usdlog.load(out / "log00")
     assert "lhCrossingBeam" not in log and "lhAngle" in log
     ff = log["fixedFrequency"]
     est = np.stack([ff[f"stateEstimate.{a}"] for a in "xyz"], -1)[-50:]

@@ -33,7 +33,7 @@ def test_converges_to_the_simulated_truth_from_reset(tmp_path):
     cf.usd.set_logging(1, cf.cf_us(0))
     cf.advance(5.0)
     cf.usd.set_logging(0, cf.cf_us(cf.t))
-    log = usdlog.decode(cf.usd.last_closed)
+    log = usdlog.loads(cf.usd.last_closed)
     est = replay_ekf(log, LighthouseSystem.from_config(scene.system), warm_start_s=0)
     truth = scene.motion.position(0.0)
     after = est.t_ms >= est.t_ms[0] + 2000
@@ -72,7 +72,7 @@ def test_stationary_jitter_is_the_onboard_filters(folder):
     if not keys:
         pytest.skip(f"no referenced log of {folder} in this dataset")
     path = DATASET / min(keys, key=lambda k: PRECISION[k].jitter_mm)
-    log = usdlog.decode(path)
+    log = usdlog.load(path)
     est = replay_ekf(log, _system(path.parent))
     ours = precision([est.t_ms], [est.position]).jitter_mm
     ob = onboard(log)
@@ -86,7 +86,7 @@ def test_log_without_imu_is_refused(capsys):
     if not folder.is_dir():
         pytest.skip("no lh1_crossingBeam_jitter (logged without IMU) in this dataset")
     with pytest.raises(EstimatorInputError, match="no IMU samples"):
-        replay_ekf(usdlog.decode(folder / "log00"), _system(folder))
+        replay_ekf(usdlog.load(folder / "log00"), _system(folder))
     code = main(["replay", str(folder / "log00"), "--config", str(folder / "system-config.yaml"),
                  "--estimator", "ekf"])
     assert code == 2 and "no IMU samples" in capsys.readouterr().err

@@ -130,7 +130,7 @@ def _system_of(path) -> LighthouseSystem:
 @pytest.mark.parametrize("path", dataset_logs("lh*"), ids=log_id)
 def test_replay_reproduces_the_onboard_pipeline(path):
     # the logged correctedAngle and lhCrossingBeam values are the firmware's own outputs
-    log = usdlog.decode(path)
+    log = usdlog.load(path)
     result = replay(log, _system_of(path))
     paired = _paired(log)
     err = np.abs(result.corrected - log["lhAngle"]["correctedAngle"])
@@ -155,7 +155,7 @@ def _uart_log(offsets: np.ndarray) -> usdlog.UsdLog:
     writer = usdlog.LogWriter(2, (usdlog.EventType(2, "lhUartFrame", fields),))
     for k, offset in enumerate(offsets):
         writer.add("lhUartFrame", 1000 * k, [k % 4, 0, int(offset), k, k])
-    return usdlog.decode(writer.finish())
+    return usdlog.loads(writer.finish())
 
 
 @pytest.mark.parametrize("with_offset, vote", [(0, LH1), (3, LH1), (20, None), (250, LH2)])
@@ -170,16 +170,16 @@ def test_frame_evidence_weighs_the_share_of_offsets(with_offset, vote):
 def test_an_lh1_log_with_a_few_corrupted_frames_is_still_lh1(tmp_path, capsys):
     from lhlink.cli.main import main
     candidates = [p for p in dataset_logs("lh1_crossingBeam*")
-                  if "lhUartFrame" in usdlog.decode(p)]
+                  if "lhUartFrame" in usdlog.load(p)]
     if not candidates:
         pytest.skip("no LH1 crossing-beam log with raw FPGA frames in this dataset")
     path = min(candidates, key=lambda p: p.stat().st_size)
-    log = usdlog.decode(path)
+    log = usdlog.load(path)
     offsets = log["lhUartFrame"].fields["offset"]
     assert not offsets.any()  # LH1 frames carry no beam-word offset
     offsets[:: len(offsets) // 5][:5] = 77_000  # five corrupted frames
     broken = tmp_path / "log00"
-    broken.write_bytes(usdlog.encode(log))
+    broken.write_bytes(usdlog.dumps(log))
     config = path.parent / "system-config.yaml"
     assert main(["replay", str(broken), "--config", str(config), "--json"]) == 0
     capsys.readouterr()
@@ -192,11 +192,11 @@ def test_an_lh1_log_with_a_few_corrupted_frames_is_still_lh1(tmp_path, capsys):
 
 @needs_dataset
 def test_contradicting_system_type_is_refused():
-    lh2_logs = [p for p in dataset_logs("lh2_crossingBeam*") if "lhUartFrame" in usdlog.decode(p)]
+    lh2_logs = [p for p in dataset_logs("lh2_crossingBeam*") if "lhUartFrame" in usdlog.load(p)]
     lh1_configs = sorted(DATASET.glob("lh1_*/system-config.yaml"))
     if not lh2_logs or not lh1_configs:
         pytest.skip("needs an LH2 crossing-beam log with frames and an LH1 config")
-    log = usdlog.decode(min(lh2_logs, key=lambda p: p.stat().st_size))
+    log = usdlog.load(min(lh2_logs, key=lambda p: p.stat().st_size))
     wrong = LighthouseSystem.from_config(system_config.load(lh1_configs[0]))
     with pytest.raises(EstimatorInputError, match="LH1 but the log was recorded with LH2") as e:
         replay(log, wrong)
@@ -208,7 +208,7 @@ def test_log_without_angles_is_refused():
     writer = usdlog.LogWriter(2, (et,))
     writer.add("activeMarkerModeChanged", 5, [1])
     with pytest.raises(EstimatorInputError, match="no lhAngle"):
-        replay(usdlog.decode(writer.finish()), make_system(LH2))
+        replay(usdlog.loads(writer.finish()), make_system(LH2))
 
 
 @needs_dataset
@@ -220,7 +220,7 @@ def test_live_arrival_rule_matches_the_logged_estimates(folder):
     logs = sorted((DATASET / folder).glob("log[0-9][0-9]")) if (DATASET / folder).is_dir() else []
     if not logs:
         pytest.skip(f"no {folder} in this dataset")
-    decoded = {p: usdlog.decode(p) for p in logs}
+    decoded = {p: usdlog.load(p) for p in logs}
     path = max(logs, key=lambda p: len(decoded[p]["lhCrossingBeam"]))  # the most estimates
     log = decoded[path]
     system = _system_of(path)

@@ -135,7 +135,7 @@ def test_usd_log_read_over_memory_holds_the_configured_events(tmp_path):
         refresh_memories(cf)
         (mem,) = cf.mem.get_mems(Mem.TYPE_USD)
         data = read_memory(cf, mem)
-    log = usdlog.decode(data)
+    log = usdlog.loads(data)
     assert log.crc_ok and not log.truncated
     for event in ("lhAngle", "lhCrossingBeam", "fixedFrequency", "activeMarkerModeChanged"):
         assert event in log, event
@@ -215,7 +215,7 @@ def _simulated_session(folder, latency_ms: float):
     cf._set_led_mode(0)
     _run(cf, 0.5)
     cf.usd.set_logging(0, cf.cf_us(cf.t))
-    log = usdlog.decode(cf.usd.last_closed)
+    log = usdlog.loads(cf.usd.last_closed)
     mocap = cf.mocap_recordings["log00"]
     problem = Problem(onboard(log), mocap, *sync_events(log))
     offsets, _ = search_offsets(problem)
@@ -258,7 +258,7 @@ def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
     while not deck.finished:
         _run(cf, 1.0)
     cf.usd.set_logging(0, cf.cf_us(cf.t))
-    mine, ref = usdlog.decode(cf.usd.last_closed)["lhCrossingBeam"], usdlog.decode(path)["lhCrossingBeam"]
+    mine, ref = usdlog.loads(cf.usd.last_closed)["lhCrossingBeam"], usdlog.load(path)["lhCrossingBeam"]
     assert len(mine) == len(ref)
     for axis in "xyz":
         assert np.abs(mine[axis] - ref[axis]).max() < 1e-5
@@ -317,7 +317,7 @@ def test_ring_buffer_drops_events_when_the_card_is_slow(tmp_path):
     cf.usd.set_logging(1, cf.cf_us(0))
     _run(cf, 2.0)
     cf.usd.set_logging(0, cf.cf_us(cf.t))
-    log = usdlog.decode(cf.usd.last_closed)
+    log = usdlog.loads(cf.usd.last_closed)
     assert cf.usd.dropped > 100 and log.crc_ok and log.record_count > 100
 
 

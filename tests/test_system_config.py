@@ -33,7 +33,7 @@ def test_shared_file_loads_as_cflib_does(path, tmp_path):
     ours = system_config.load(path)
     _same_as_cflib(ours, *LighthouseConfigFileManager.read(str(path)))
     saved = tmp_path / "saved.yaml"
-    system_config.save(ours, saved)
+    system_config.dump(ours, saved)
     _same_as_cflib(ours, *LighthouseConfigFileManager.read(str(saved)))
     assert system_config.dumps(system_config.load(saved)) == saved.read_text()
 

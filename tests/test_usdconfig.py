@@ -7,14 +7,14 @@ from hypothesis import strategies as st
 
 from conftest import dataset_file, needs_dataset
 from lhlink.protocol.errors import ConfigFormatError
-from lhlink.protocol.usdconfig import EventBlock, UsdConfig, dumps, parse, validate
+from lhlink.protocol.usdconfig import EventBlock, UsdConfig, dumps, loads, validate
 
 
 @needs_dataset
 @pytest.mark.parametrize("name", ["config.txt", "config_kalman.txt"])
 def test_shared_configs_round_trip(name):
     text = dataset_file(name).read_text()
-    config = parse(text)
+    config = loads(text)
     assert config.version == 1 and config.buffer_size == 2048 and config.file_stem == "log"
     assert config.enable_on_startup is False
     ff = config.block("fixedFrequency")
@@ -22,7 +22,7 @@ def test_shared_configs_round_trip(name):
     assert ff.variables[:4] == ["lighthouse.delta", "stateEstimate.x", "stateEstimate.y",
                                 "stateEstimate.z"]
     assert config.block("lhAngle").variables == []
-    again = parse(dumps(config))
+    again = loads(dumps(config))
     assert _plain(again) == _plain(config)
     assert validate(config) == []
 
@@ -42,14 +42,14 @@ def test_written_configs_parse_back(size, enable, blocks):
     config = UsdConfig(buffer_size=size, enable_on_startup=enable,
                        blocks=[EventBlock("fixedFrequency", ["pm.vbat"], 50, 2)]
                        + [EventBlock(e, v) for e, v in blocks])
-    assert _plain(parse(dumps(config))) == _plain(config)
+    assert _plain(loads(dumps(config))) == _plain(config)
 
 
 def test_unknown_and_over_limit_entries_are_reported():
     lines = ["1", "1024", "log", "0", "on:fixedFrequency", "100", "3"]
     lines += [f"g.v{i}" for i in range(21)]
     lines += ["on:notAnEvent", "on:lhAngle", "badvariable"]
-    problems = [str(p) for p in validate(parse("\n".join(lines)),
+    problems = [str(p) for p in validate(loads("\n".join(lines)),
                                          known_variables={f"g.v{i}" for i in range(20)})]
     assert any("mode 3" in p for p in problems)
     assert any("21 variables, at most 20" in p for p in problems)
@@ -59,7 +59,7 @@ def test_unknown_and_over_limit_entries_are_reported():
 
 
 def test_comments_and_whitespace_are_stripped():
-    config = parse("1 # v\n 512\t#b\nl og\n1\non:lhAngle\n  acc. x  # spaced\n")
+    config = loads("1 # v\n 512\t#b\nl og\n1\non:lhAngle\n  acc. x  # spaced\n")
     assert (config.buffer_size, config.file_stem, config.enable_on_startup) == (512, "log", True)
     assert config.block("lhAngle").variables == ["acc.x"]
 
@@ -69,5 +69,5 @@ def test_comments_and_whitespace_are_stripped():
                                         ("1\n2\nlog\n0\non:fixedFrequency\n100\n", 5)])
 def test_unreadable_lines_are_named(text, line):
     with pytest.raises(ConfigFormatError) as e:
-        parse(text)
+        loads(text)
     assert e.value.line == line

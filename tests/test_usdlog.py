@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from conftest import FIXTURES, dataset_logs, log_id, needs_dataset, smallest_log
 from lhlink.protocol.errors import LogFormatError
 from lhlink.protocol.usdlog import (FIXED_FREQUENCY_ID, TYPE_DTYPES, EventType, Field, LogWriter,
-                             decode, encode, encode_header)
+                                    dumps, encode_header, load, loads)
 import usdlog_oracle
 
 VALUES = {
@@ -66,7 +66,7 @@ def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
 def test_encode_then_decode_is_identity(case):
     version, types, records = case
     data = write(version, types, records)
-    log = decode(data)
+    log = loads(data)
     assert (log.version, log.event_types, log.crc_ok, log.truncated) == (version, types, True, False)
     assert [log.event_types[i] for i in log.record_event] == [r[0] for r in records]
     for et in types:
@@ -76,7 +76,7 @@ def test_encode_then_decode_is_identity(case):
         for j, f in enumerate(et.fields):
             expected = np.array([r[2][j] for r in mine], dtype=f.dtype)
             assert same_bits(event.fields[f.name], expected)
-    assert encode(log) == data
+    assert dumps(log) == data
 
 
 @settings(max_examples=100, deadline=None)
@@ -86,7 +86,7 @@ def test_every_prefix_yields_its_complete_records(case, data):
     full = write(version, types, records)
     header = len(encode_header(version, types))
     cut = data.draw(st.integers(header, len(full) - 1))
-    log = decode(full[:cut])
+    log = loads(full[:cut])
     sizes = [r[0].record_size(version) for r in records]
     complete = int(np.searchsorted(np.cumsum(sizes) + header, cut, side="right"))
     assert log.record_count == complete
@@ -99,15 +99,15 @@ def _four_trailing_bytes(first_id: int) -> bytes:
     et = EventType(1, "ev", (Field("x", "f"),))
     writer = LogWriter(2, (et,))
     writer.add("ev", 10, [1.0])
-    return writer.body() + struct.pack("<H", first_id) + b"\x00\x00"
+    return writer.finish()[:-4] + struct.pack("<H", first_id) + b"\x00\x00"
 
 
 def test_four_bytes_that_may_be_a_cut_record_are_not_called_complete(capsys, tmp_path):
     from lhlink.cli.main import main
-    ambiguous = decode(_four_trailing_bytes(1))  # could be a CRC or the start of a record of id 1
+    ambiguous = loads(_four_trailing_bytes(1))  # could be a CRC or the start of a record of id 1
     assert (ambiguous.crc_ok, ambiguous.truncated, ambiguous.record_count) == (False, None, 1)
     assert "CRC mismatch, or cut inside a record" in ambiguous.ending
-    plain = decode(_four_trailing_bytes(7))  # no record starts with id 7: only a bad CRC
+    plain = loads(_four_trailing_bytes(7))  # no record starts with id 7: only a bad CRC
     assert (plain.crc_ok, plain.truncated) == (False, False) and plain.ending == "CRC MISMATCH"
     path = tmp_path / "log00"
     path.write_bytes(_four_trailing_bytes(1))
@@ -121,9 +121,9 @@ def test_four_bytes_that_may_be_a_cut_record_are_not_called_complete(capsys, tmp
 def test_crc_mismatch_is_reported_not_hidden():
     data = bytearray((FIXTURES / "sample_log").read_bytes())
     data[-1] ^= 0xFF
-    log = decode(bytes(data))
+    log = loads(bytes(data))
     assert log.crc_ok is False and not log.truncated
-    assert log.record_count == decode(FIXTURES / "sample_log").record_count
+    assert log.record_count == load(FIXTURES / "sample_log").record_count
 
 
 @pytest.mark.parametrize("mutate, offset, words", [
@@ -134,7 +134,7 @@ def test_crc_mismatch_is_reported_not_hidden():
 def test_bad_header_names_offset(mutate, offset, words):
     data = (FIXTURES / "sample_log").read_bytes()
     with pytest.raises(LogFormatError) as e:
-        decode(mutate(data))
+        loads(mutate(data))
     assert e.value.offset == offset and words in str(e.value)
 
 
@@ -144,21 +144,21 @@ def test_impossible_variable_type_names_offset():
     at = data.index(b"x(f)")
     data[at + 2] = ord("q")
     with pytest.raises(LogFormatError, match="bad variable spec") as e:
-        decode(bytes(data))
+        loads(bytes(data))
     assert e.value.offset == at
 
 
 def test_unknown_event_id_in_stream_names_offset():
     et = EventType(1, "ev", (Field("x", "f"),))
     writer = LogWriter(2, (et,))
-    first = len(writer.body())
+    first = len(encode_header(2, (et,)))
     writer.add("ev", 10, [1.0])
     writer.add("ev", 20, [2.0])
     data = bytearray(writer.finish())
     second = first + et.record_size(2)
     data[second:second + 2] = struct.pack("<H", 9)
     with pytest.raises(LogFormatError, match="unknown event id 9") as e:
-        decode(bytes(data))
+        loads(bytes(data))
     assert e.value.offset == second
 
 
@@ -166,7 +166,7 @@ def test_version_1_stamps_are_milliseconds():
     et = EventType(5, "tick", (Field("n", "H"),))
     writer = LogWriter(1, (et,))
     writer.add("tick", 1234, [7])
-    log = decode(writer.finish())
+    log = loads(writer.finish())
     assert log["tick"].timestamp_raw.dtype == np.uint32
     assert log["tick"]["timestamp"].tolist() == [1234.0]
 
@@ -175,7 +175,7 @@ def test_version_1_stamps_are_milliseconds():
 @pytest.mark.parametrize("path", dataset_logs(), ids=log_id)
 def test_dataset_log_matches_oracle_and_reencodes(path):
     data = path.read_bytes()
-    log = decode(data)
+    log = loads(data)
     ref = usdlog_oracle.read(data)
     assert log.crc_ok is True and not log.truncated and log.bytes_decoded == len(data) - 4
     assert [log.event_types[i].name for i in log.record_event] == ref["order"]
@@ -187,7 +187,7 @@ def test_dataset_log_matches_oracle_and_reencodes(path):
             if field.startswith("timestamp"):
                 continue
             assert np.array_equal(event[field], values, equal_nan=True), (name, field)
-    assert encode(log) == data
+    assert dumps(log) == data
 
 
 @needs_dataset
@@ -195,10 +195,10 @@ def test_dataset_log_prefixes_keep_every_complete_record():
     path = smallest_log()
     data = path.read_bytes()
     rng = np.random.default_rng(1)
-    full = decode(data)
+    full = loads(data)
     sizes = np.array([et.record_size(2) for et in full.event_types])[full.record_event]
     ends = len(data) - 4 - sizes[::-1].cumsum()[::-1] + sizes
     for cut in rng.integers(len(data) // 2, len(data) - 4, 20):
-        log = decode(data[:cut])
+        log = loads(data[:cut])
         assert log.record_count == int((ends <= cut).sum())
-        assert zlib.crc32(data[:log.bytes_decoded]) == zlib.crc32(encode(log, with_crc=False))
+        assert zlib.crc32(data[:log.bytes_decoded]) == zlib.crc32(dumps(log, with_crc=False))

@@ -10,7 +10,7 @@ import pytest
 
 from conftest import DATASET, FIXTURES, smallest_log
 from lhlink.protocol.errors import LogFormatError
-from lhlink.protocol.usdlog import decode, encode
+from lhlink.protocol.usdlog import dumps, loads
 
 CASES = 3000
 HEAD_BYTES = 12_000
@@ -22,9 +22,9 @@ def _base_logs() -> list[tuple[str, bytes]]:
         real = smallest_log()
         data = real.read_bytes()
         bases.append(("head", data[:HEAD_BYTES]))  # a real log cut short
-        log = decode(data)
+        log = loads(data)
         last = log.slice_records(log.record_count - 500, log.record_count)
-        bases.append(("tail", encode(last)))  # the real log's last records, with a CRC
+        bases.append(("tail", dumps(last)))  # the real log's last records, with a CRC
     return bases
 
 
@@ -57,12 +57,12 @@ def test_fuzzed_logs_raise_only_log_format_errors(name, base):
     for _ in range(CASES // len(_base_logs())):
         data = _mutate(base, rng)
         try:
-            log = decode(data)
+            log = loads(data)
         except LogFormatError as e:
             assert 0 <= e.offset <= len(data)
             errors += 1
             continue
         decoded += 1
         assert log.bytes_decoded <= len(data)
-        assert encode(log, with_crc=False) == data[:log.bytes_decoded]
+        assert dumps(log, with_crc=False) == data[:log.bytes_decoded]
     assert decoded and errors  # both paths were exercised

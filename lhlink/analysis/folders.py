@@ -90,7 +90,7 @@ def estimates_for(log: usdlog.UsdLog, estimator: str, system: LighthouseSystem |
 def analyze_file(path: Path, estimator: str, system: LighthouseSystem | None,
                  problems: list[str]) -> FileResult | None:
     try:
-        log = usdlog.decode(path)
+        log = usdlog.load(path)
         series = estimates_for(log, estimator, system)
     except (FormatError, LhlinkError) as e:
         problems.append(f"{path}: {e}")

@@ -71,7 +71,7 @@ def split(recs: list[Recording]) -> tuple[list[Recording], list[Recording]]:
 
 
 def score(rec: Recording, params: EkfParams) -> Score:
-    log = usdlog.decode(rec.log)
+    log = usdlog.load(rec.log)
     system = LighthouseSystem.from_config(system_config.load(rec.config))
     est = replay_ekf(log, system, params)
     track = mocap_format.load(rec.mocap)

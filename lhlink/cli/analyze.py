@@ -119,4 +119,4 @@ def _export_tum(results: list[FolderResult], folder: Path, force: bool) -> None:
             v = a.valid
             for kind, positions in (("estimate", a.estimate), ("groundtruth", a.truth)):
                 write_atomic(folder / f"{r.name}_{f.name}_{kind}.tum",
-                             tum.dumps(a.t_s[v], positions[v]).encode(), force=force)
+                             tum.dumps(tum.Trajectory(a.t_s[v], positions[v])).encode(), force=force)

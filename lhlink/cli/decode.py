@@ -41,7 +41,7 @@ def summary(log: usdlog.UsdLog) -> dict:
 
 def run(args) -> int:
     try:
-        log = usdlog.decode(args.log)
+        log = usdlog.load(args.log)
     except FormatError as e:
         raise CliError(f"{args.log}: {e}") from None
     info = summary(log)

@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
 
 def load_inputs(log_path: Path, config_path: Path):
     try:
-        log = usdlog.decode(log_path)
+        log = usdlog.load(log_path)
     except FormatError as e:
         raise CliError(f"{log_path}: {e}") from None
     return log, LighthouseSystem.from_config(system_config.load(config_path))

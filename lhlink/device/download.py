@@ -161,7 +161,7 @@ def download_log(device: Device, path: Path, force: bool = False, resume: bool =
     seconds = time.monotonic() - t0
     data = part.read_bytes()
     try:
-        log = usdlog.decode(data)
+        log = usdlog.loads(data)
     except FormatError as e:
         raise DeviceError(f"downloaded log does not decode ({e}); kept in {part}") from None
     if not log.crc_ok:

@@ -54,7 +54,7 @@ class ReplayLighthouseDeck(LighthouseDeck):
 
 def attach_replay(cf: SimCrazyflie, log_path: Path, config_path: Path) -> ReplayLighthouseDeck:
     """Make ``cf`` play ``log_path``: its Lighthouse memory takes the recording's configuration."""
-    log = usdlog.decode(log_path)
+    log = usdlog.load(log_path)
     config = system_config.load(config_path)
     cf.lighthouse_memory.clear()
     cf.lighthouse_memory.load(config.geometries, config.calibrations)

@@ -15,8 +15,14 @@ from .walk import BAD_ID, find_records
 CRC_BYTES = 4
 
 
-def decode(source: bytes | bytearray | memoryview | str | os.PathLike) -> UsdLog:
-    """Decode a log from bytes or a path.
+def load(path: str | os.PathLike) -> UsdLog:
+    """Read and decode a log file (see :func:`loads`)."""
+    with open(path, "rb") as f:
+        return loads(f.read())
+
+
+def loads(data: bytes | bytearray | memoryview) -> UsdLog:
+    """Decode a log from its bytes.
 
     A log cut short (no CRC, or a last record incomplete) yields every complete
     record with ``truncated`` set; a CRC mismatch sets ``crc_ok`` False. When
@@ -24,13 +30,11 @@ def decode(source: bytes | bytearray | memoryview | str | os.PathLike) -> UsdLog
     they could start a record, the two cannot be told apart: ``crc_ok`` is
     False and ``truncated`` None (see :attr:`UsdLog.ending`). A bad
     header or an unknown event id in the record stream raises
-    :class:`~protocol.errors.LogFormatError` naming the byte offset.
+    :class:`~lhlink.protocol.errors.LogFormatError` naming the byte offset.
     """
-    if isinstance(source, (str, os.PathLike)):
-        with open(source, "rb") as f:
-            data = f.read()
-    else:
-        data = bytes(source)
+    if isinstance(data, (str, os.PathLike)):
+        raise TypeError("loads() takes the log's bytes; load() takes a path")
+    data = bytes(data)
     version, event_types, first_record = parse_header(data)
     buf = np.frombuffer(data, np.uint8)
 

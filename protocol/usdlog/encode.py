@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import struct
 import zlib
-from typing import Mapping, Sequence
+import os
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -11,7 +12,7 @@ from .log import UsdLog
 from .schema import EventType, encode_header
 
 
-def encode(log: UsdLog, *, with_crc: bool = True) -> bytes:
+def dumps(log: UsdLog, *, with_crc: bool = True) -> bytes:
     """Encode a decoded (or built) log; a complete decoded log comes back byte for byte."""
     header = encode_header(log.version, log.event_types)
     sizes = np.array([et.record_size(log.version) for et in log.event_types], np.int64)
@@ -38,30 +39,55 @@ def encode(log: UsdLog, *, with_crc: bool = True) -> bytes:
     return data + struct.pack("<I", zlib.crc32(data)) if with_crc else data
 
 
+def dump(log: UsdLog, path: str | os.PathLike, *, with_crc: bool = True) -> None:
+    """Write a log file (see :func:`dumps`)."""
+    with open(path, "wb") as f:
+        f.write(dumps(log, with_crc=with_crc))
+
+
 def encode_record(event_type: EventType, version: int, timestamp_raw: int,
                   values: Sequence[float | int]) -> bytes:
-    """One record, for writers that stream (the mock's uSD deck)."""
+    """One record's bytes: event id, timestamp, the fields packed in header order."""
     return struct.pack(event_type.struct_format(version), event_type.id, timestamp_raw, *values)
 
 
 class LogWriter:
-    """Build a log incrementally, keeping the running CRC, as the deck does."""
+    """Write a log as the deck does: the header at once, records as they come, the CRC last.
 
-    def __init__(self, version: int, event_types: Sequence[EventType]):
+    ``sink(data)`` receives every byte written, in order (a file's ``write``);
+    without one the writer keeps them, and :meth:`finish` returns the whole
+    file. The running CRC covers exactly what went to the sink, so a writer
+    that holds records back (the deck's ring buffer) encodes them with
+    :meth:`record` and writes them later with :meth:`write`.
+    """
+
+    def __init__(self, version: int, event_types: Sequence[EventType],
+                 sink: Callable[[bytes], object] | None = None):
         self.version = version
         self.types: Mapping[str, EventType] = {et.name: et for et in event_types}
-        self._chunks = [encode_header(version, tuple(event_types))]
-        self._crc = zlib.crc32(self._chunks[0])
+        self._kept = bytearray() if sink is None else None
+        self._sink = sink if sink is not None else self._kept.extend
+        self._crc = 0
+        self.write(encode_header(version, tuple(event_types)))
+
+    def record(self, event: str, timestamp_raw: int, values: Sequence[float | int]) -> bytes:
+        """One record of ``event``, encoded but not written."""
+        return encode_record(self.types[event], self.version, timestamp_raw, values)
+
+    def write(self, data: bytes) -> None:
+        """Bytes that follow what was written so far (whole records, or a run of them)."""
+        self._crc = zlib.crc32(data, self._crc)
+        self._sink(data)
 
     def add(self, event: str, timestamp_raw: int, values: Sequence[float | int]) -> bytes:
-        record = encode_record(self.types[event], self.version, timestamp_raw, values)
-        self._chunks.append(record)
-        self._crc = zlib.crc32(record, self._crc)
-        return record
-
-    def body(self) -> bytes:
-        return b"".join(self._chunks)
+        """Encode and write one record; returns its bytes."""
+        data = self.record(event, timestamp_raw, values)
+        self.write(data)
+        return data
 
     def finish(self) -> bytes:
-        """The whole file, CRC included."""
-        return self.body() + struct.pack("<I", self._crc)
+        """Write the CRC of everything before it. Returns the whole file when the writer keeps
+        it (no sink), else the four CRC bytes."""
+        trailer = struct.pack("<I", self._crc)
+        self._sink(trailer)
+        return bytes(self._kept) if self._kept is not None else trailer

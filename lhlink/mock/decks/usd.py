@@ -7,26 +7,20 @@ dropped, as onboard. ``usd.logging`` 0 flushes the buffer and writes the CRC.
 """
 from __future__ import annotations
 
-import zlib
 from pathlib import Path
 
 from lhlink.protocol import usdconfig
+from lhlink.protocol.events import TRIGGERS
 from lhlink.protocol.errors import ConfigFormatError
-from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, encode_header, encode_record
+from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
 
 from ..variables import USD_LETTER, Registry
 
-# event triggers of the dataset's firmware (id, payload fields), and a few of today's
-EVENTS = {
-    "activeMarkerModeChanged": (0, (("mode", "B"),)),
-    "lhAngle": (1, (("sensor", "B"), ("basestation", "B"), ("sweep", "B"), ("angle", "f"),
-                    ("correctedAngle", "f"))),
-    "lhUartFrame": (2, (("sensor", "B"), ("basestation", "B"), ("offset", "I"),
-                        ("timestampFPGA", "I"), ("timestamp2FPGA", "I"))),
-    "lhCrossingBeam": (3, (("x", "f"), ("y", "f"), ("z", "f"), ("delta", "f"))),
-    "estSweepAngle": (4, (("sensorId", "B"), ("baseStationId", "B"), ("sweepId", "B"), ("t", "f"),
-                          ("sweepAngle", "f"))),
-}
+BUILD_EVENTS = ("activeMarkerModeChanged", "lhAngle", "lhUartFrame", "lhCrossingBeam",
+                "estSweepAngle")
+"""The triggers this mock's firmware build links, in its order: their ids (as in the dataset's
+crossing-beam logs, where these first four are 0-3)."""
+EVENT_IDS = {name: i for i, name in enumerate(BUILD_EVENTS)}
 CARD_WRITE_BYTES_PER_S = 150_000
 VERSION = 2
 
@@ -54,9 +48,9 @@ class UsdDeck:
         if not path.exists():
             return None
         try:
-            config = usdconfig.parse(path.read_text())
+            config = usdconfig.load(path)
         except ConfigFormatError as e:
-            self.console(f"uSD: config.txt {e}\n")
+            self.console(f"uSD: config.txt line {e.line}: {e.reason}\n")
             return None
         for problem in usdconfig.validate(config):
             self.console(f"uSD: config.txt {problem}\n")
@@ -93,8 +87,8 @@ class UsdDeck:
                 event_id, payload = FIXED_FREQUENCY_ID, ()
                 self.period_us = int(1e6 / max(block.frequency_hz, 1))
                 self.next_sample_us = now_us
-            elif block.event in EVENTS:
-                event_id, payload = EVENTS[block.event]
+            elif block.event in EVENT_IDS:
+                event_id, payload = EVENT_IDS[block.event], TRIGGERS[block.event]
             else:
                 self.console(f"uSD: unknown event {block.event}, skipped\n")
                 continue
@@ -106,21 +100,22 @@ class UsdDeck:
         self.name = self._next_name()
         self.file = open(self.card / self.name, "xb")  # the first free name: never an overwrite
         self.opened.append(self.name)
-        header = encode_header(VERSION, types)
-        self.file.write(header)
-        self._crc = zlib.crc32(header)
+        self._written = bytearray()
+        self._writer = LogWriter(VERSION, types, sink=self._to_card)
         self._ring = bytearray()
-        self._written = bytearray(header)
         self.dropped = 0
         self.logging = True
         self.console(f"uSD: logging to {self.name}\n")
 
+    def _to_card(self, data: bytes) -> None:
+        self.file.write(data)
+        self._written += data
+
     def _stop(self) -> None:
         self._drain(len(self._ring))
-        trailer = self._crc.to_bytes(4, "little")
-        self.file.write(trailer)
+        self._writer.finish()
         self.file.close()
-        self.last_closed = bytes(self._written + trailer)
+        self.last_closed = bytes(self._written)
         self.last_name = self.name
         self.logging = False
         self.console(f"uSD: closed {self.name}, {len(self.last_closed)} bytes, "
@@ -130,8 +125,8 @@ class UsdDeck:
         """Log an event if it is configured, with its extra variables' current values."""
         if not self.logging or name not in self._types:
             return
-        et, extra = self._types[name]
-        record = encode_record(et, VERSION, now_us, list(payload) + [v.get() for v in extra])
+        _, extra = self._types[name]
+        record = self._writer.record(name, now_us, list(payload) + [v.get() for v in extra])
         if len(self._ring) + len(record) > self.config.buffer_size:
             self.dropped += 1  # ring buffer full: the firmware drops the event
             return
@@ -150,6 +145,4 @@ class UsdDeck:
         chunk = bytes(self._ring[:n])
         del self._ring[:n]
         if chunk:
-            self.file.write(chunk)
-            self._crc = zlib.crc32(chunk, self._crc)
-            self._written += chunk
+            self._writer.write(chunk)
