@@ -12,14 +12,15 @@ import numpy as np
 
 from _common import best_time, dataset_root
 
-from lhlink.analysis.core.alignment import Problem
-from lhlink.analysis.folders import analyze_folder, find_logs
+from lhlink.analysis.core.alignment import AlignmentInput, sync_events
+from lhlink.analysis.folders import analyze_folder
+from lhlink.protocol import recording
 from lhlink.analysis.core.metrics import is_stationary, precision
-from lhlink.estimate.series import CROSSING_BEAM, onboard, sync_events
+from lhlink.estimate.series import CROSSING_BEAM, onboard
 from lhlink.protocol import mocap, usdlog
 
 
-def published_mean_error(p: Problem, off_start: float, off_end: float) -> float:
+def published_mean_error(p: AlignmentInput, off_start: float, off_end: float) -> float:
     t, pos = p.series.t_ms, p.series.position
     start, end = p.start_ms + off_start, p.end_ms + off_end
     scale = p.mocap_duration_ms / (end - start)
@@ -45,7 +46,7 @@ def published_mean_error(p: Problem, off_start: float, off_end: float) -> float:
     return float(np.linalg.norm(a @ r.T + (cb - r @ ca) - b, axis=1).mean())
 
 
-def published(p: Problem):
+def published(p: AlignmentInput):
     best = (np.inf, None)
     for s in np.arange(-100, 100, 5):
         for e in np.arange(-100, 100, 5):
@@ -60,7 +61,7 @@ def published_run(folders) -> dict:
     best = {}
     for folder in folders:
         times, positions = [], []
-        for path in find_logs(folder):
+        for path in recording.logs(folder):
             log = usdlog.load(path)
             track = mocap.load(path.with_name(f"mocap{path.name[3:]}.npy"))
             series = onboard(log)
@@ -68,7 +69,7 @@ def published_run(folders) -> dict:
             positions.append(series.position)
             if not is_stationary(track.position):
                 best[f"{folder.name}/{path.name}"] = published(
-                    Problem(series, track, *sync_events(log)))
+                    AlignmentInput(series, track, *sync_events(log)))
         precision(times, positions)
     return best
 

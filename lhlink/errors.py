@@ -7,3 +7,7 @@ class LhlinkError(Exception):
 
 class EstimatorInputError(LhlinkError):
     """A log or configuration cannot feed the estimator asked for."""
+
+
+class AnalysisInputError(LhlinkError):
+    """A log or mocap file lacks what the analysis needs (LED sync events, estimates)."""

@@ -13,7 +13,8 @@ from conftest import DATASET, folder_of_files, needs_dataset, present, smallest_
 from lhlink.analysis.core import alignment
 from lhlink.analysis.folders import analyze_folder
 from lhlink.analysis.core.metrics import precision
-from lhlink.estimate.series import CROSSING_BEAM, EstimateSeries, onboard, sync_events
+from lhlink.estimate.series import CROSSING_BEAM, EstimateSeries, onboard
+from lhlink.analysis.core.alignment import sync_events
 from lhlink.cli.main import main
 from lhlink.protocol import mocap, tum, usdlog
 from lhlink.protocol.mocap import Mocap
@@ -67,10 +68,10 @@ def test_table3_pools_the_files_present(folder, tmp_path):
     assert r.mocap_precision.jitter_mm == pytest.approx(mocaps.jitter_mm, abs=1e-3)
 
 
-def _problem(key: str) -> alignment.Problem:
+def _problem(key: str) -> alignment.AlignmentInput:
     decoded = usdlog.load(DATASET / key)
     track = mocap.load((DATASET / key).with_name(f"mocap{key[-2:]}.npy"))
-    return alignment.Problem(onboard(decoded), track, *sync_events(decoded))
+    return alignment.AlignmentInput(onboard(decoded), track, *sync_events(decoded))
 
 
 @needs_dataset
@@ -132,7 +133,7 @@ def synthetic_pair(drift=2e-4, latency_ms=(17.0, 12.0), seed=5):
     truth[rng.random(len(truth)) < 0.02] = np.nan
     series = EstimateSeries(CROSSING_BEAM, cf_clock(t_est), est, np.zeros(len(t_est)), np.zeros(0))
     mocap = Mocap(t_mc * 1000 + 7.5e6, truth)
-    return alignment.Problem(series, mocap, cf_clock(on_s), cf_clock(off_s)), rot, trans
+    return alignment.AlignmentInput(series, mocap, cf_clock(on_s), cf_clock(off_s)), rot, trans
 
 
 def test_alignment_recovers_frame_drift_and_offsets():

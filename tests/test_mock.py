@@ -198,8 +198,9 @@ def test_same_seed_same_log(tmp_path):
 def _simulated_session(folder, latency_ms: float):
     """A hand-held sweep with the LEDs on from start to end, logged and seen by the mocap."""
     import shutil
-    from lhlink.analysis.core.alignment import Problem, align, search_offsets
-    from lhlink.estimate.series import onboard, sync_events
+    from lhlink.analysis.core.alignment import AlignmentInput, align, search_offsets
+    from lhlink.estimate.series import onboard
+    from lhlink.analysis.core.alignment import sync_events
     from lhlink.mock.motion import Sweep
     scene = load(DEFAULT_SCENE)
     scene.mocap.latency_ms = latency_ms
@@ -217,14 +218,14 @@ def _simulated_session(folder, latency_ms: float):
     cf.usd.set_logging(0, cf.cf_us(cf.t))
     log = usdlog.loads(cf.usd.last_closed)
     mocap = cf.mocap_recordings["log00"]
-    problem = Problem(onboard(log), mocap, *sync_events(log))
+    problem = AlignmentInput(onboard(log), mocap, *sync_events(log))
     offsets, _ = search_offsets(problem)
     return scene, log, mocap, offsets, align(problem, offsets)
 
 
 def test_analysis_recovers_the_scene(tmp_path):
     from scipy.spatial.transform import Rotation
-    from lhlink.estimate.series import sync_events
+    from lhlink.analysis.core.alignment import sync_events
     scene, log, mocap, offsets, result = _simulated_session(tmp_path / "a", 15.0)
     angle = Rotation.from_matrix(result.rotation @ scene.mocap.rotation.T).magnitude()
     assert np.degrees(angle) < 0.1

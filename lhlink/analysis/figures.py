@@ -1,4 +1,9 @@
-"""The paper's figures as PNG files: Fig. 6's accuracy box plot, and per-file aligned tracks."""
+"""The paper's figures as PNG files: Fig. 6's accuracy box plot, and per-file aligned tracks.
+
+Drawn on matplotlib ``Figure`` objects with the Agg canvas, never through
+pyplot: importing or calling this changes no global plotting state (a
+notebook's backend stays what it was).
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,11 +13,12 @@ import numpy as np
 from .folders import FileResult, FolderResult
 
 
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")  # files only, no display needed
-    import matplotlib.pyplot as plt
-    return plt
+def _figure(**kwargs):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def accuracy_boxplot(results: list[FolderResult], path: Path) -> Path | None:
@@ -21,8 +27,8 @@ def accuracy_boxplot(results: list[FolderResult], path: Path) -> Path | None:
             for r in results if any(f.alignment for f in r.files)]
     if not data:
         return None
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(data)), 4.5))
+    fig = _figure(figsize=(max(6, 1.3 * len(data)), 4.5))
+    ax = fig.subplots()
     ax.boxplot([d[1] * 100 for d in data], whis=(0, 100))
     ax.set_xticks(range(1, len(data) + 1), [d[0].replace("_", "\n") for d in data], fontsize=8)
     ax.set_ylabel("Euclidean error [cm]")
@@ -30,7 +36,6 @@ def accuracy_boxplot(results: list[FolderResult], path: Path) -> Path | None:
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -39,8 +44,8 @@ def aligned_track(folder: FolderResult, file: FileResult, path: Path) -> Path | 
     a = file.alignment
     if a is None:
         return None
-    plt = _pyplot()
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(9, 8))
+    fig = _figure(figsize=(9, 8))
+    axes = fig.subplots(4, 1, sharex=True)
     mocap_t = (file.mocap.t_ms - file.mocap.t_ms[0]) / 1000
     for k, axis in enumerate("xyz"):
         ax = axes[k]
@@ -55,5 +60,4 @@ def aligned_track(folder: FolderResult, file: FileResult, path: Path) -> Path | 
                  f"{a.offsets_ms[0]:+.2f} / {a.offsets_ms[1]:+.2f} ms")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -1,30 +1,26 @@
-"""Analyse dataset folders (``logNN`` + ``mocapNN.npy`` + ``system-config.yaml``) into the paper's tables.
+"""Analyse recording folders (``logNN`` + ``mocapNN.npy`` + ``system-config.yaml``) into the paper's tables.
 
-Problems with one file (a missing mocap file, no LED sync events, a bad log)
-are collected as one-line messages and the other files are still analysed.
+The folder I/O around :mod:`lhlink.analysis.core`: a file that cannot be
+analysed (a missing mocap file, no LED sync events, a bad log) is named in
+the result's ``problems``, one line each, and the other files are still
+analysed.
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from lhlink.protocol import mocap as mocap_format
-from lhlink.protocol import system_config, usdlog
+from lhlink.protocol import recording, system_config, usdlog
 from lhlink.protocol.errors import FormatError
 
 from ..errors import LhlinkError
-from ..estimate import crossing_beam_replay
-from ..estimate.ekf_replay import replay_ekf
+from ..estimate.series import EstimateSeries, estimates
 from ..estimate.system import LighthouseSystem
-from ..estimate import series as series_mod
-from .core.alignment import Alignment, Problem, align, search_offsets
+from .core.alignment import Alignment, AlignmentInput, align, search_offsets, sync_events
 from .core.metrics import Accuracy, Precision, accuracy, is_stationary, precision
-
-LOG_NAME = re.compile(r"^log(\d\d)$")
-ESTIMATORS = ("onboard", "replay-cb", "replay-ekf")
 
 
 @dataclass
@@ -32,11 +28,15 @@ class FileResult:
     """One log: its estimates, mocap, and (for a moving track) alignment and accuracy."""
 
     name: str
-    series: series_mod.EstimateSeries
+    series: EstimateSeries
     mocap: mocap_format.Mocap | None
     alignment: Alignment | None
-    accuracy: Accuracy | None
     duration_s: float
+    problems: list[str] = field(default_factory=list)  # why it was not aligned, if it was not
+
+    @property
+    def accuracy(self) -> Accuracy | None:
+        return self.alignment.accuracy if self.alignment is not None else None
 
 
 @dataclass
@@ -55,50 +55,31 @@ class FolderResult:
         return float(sum(f.duration_s for f in self.files))
 
 
-def find_logs(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if LOG_NAME.match(p.name))
-
-
 def scenario_folders(path: Path) -> list[Path]:
     """The recording folders at ``path``: itself if it holds ``logNN`` files, else each of its
     sub-folders that does, looked for in ``data/`` first (the public dataset's repository
     keeps its scenario folders there, and ``config.txt`` beside ``data/``)."""
     path = Path(path)
-    if not path.is_dir() or find_logs(path):
+    if not path.is_dir() or recording.logs(path):
         return [path]
     base = path / "data" if (path / "data").is_dir() else path
-    found = sorted(p for p in base.iterdir() if p.is_dir() and find_logs(p))
+    found = sorted(p for p in base.iterdir() if p.is_dir() and recording.logs(p))
     return found or [path]
 
 
-def estimates_for(log: usdlog.UsdLog, estimator: str, system: LighthouseSystem | None):
-    if estimator == "onboard":
-        return series_mod.onboard(log)
-    if system is None:
-        raise series_mod.AnalysisInputError(f"{estimator} needs the folder's system-config.yaml")
-    if estimator == "replay-cb":
-        e = crossing_beam_replay.replay(log, system).estimates
-        return series_mod.from_crossing_beam(log, e.t_ms, e.position, e.delta)
-    if estimator == "replay-ekf":
-        crossing_beam_replay.check_system_type(log, system)
-        e = replay_ekf(log, system)
-        return series_mod.EstimateSeries(series_mod.EKF, e.t_ms, e.position, None,
-                                         log["lhAngle"].timestamp_ms)
-    raise ValueError(f"unknown estimator {estimator!r}")
-
-
-def analyze_file(path: Path, estimator: str, system: LighthouseSystem | None,
-                 problems: list[str]) -> FileResult | None:
+def analyze_file(path: Path, estimator: str = "onboard",
+                 system: LighthouseSystem | None = None) -> FileResult:
+    """One log and its mocap file. A log that yields no estimates raises (FormatError or
+    LhlinkError); a missing mocap file or sync event only leaves it unaligned, with the reason
+    in ``problems``."""
+    path = Path(path)
+    log = usdlog.load(path)
+    series = estimates(log, estimator, system)
+    problems = []
+    mocap_path = recording.mocap_for(path)
+    mocap = alignment = None
     try:
-        log = usdlog.load(path)
-        series = estimates_for(log, estimator, system)
-    except (FormatError, LhlinkError) as e:
-        problems.append(f"{path}: {e}")
-        return None
-    mocap_path = path.with_name(f"mocap{path.name[3:]}.npy")
-    mocap = alignment = acc = None
-    try:
-        start, end = series_mod.sync_events(log)
+        start, end = sync_events(log)
         duration_s = (end - start) / 1000
     except LhlinkError as e:
         problems.append(f"{path}: {e}; not aligned")
@@ -115,34 +96,37 @@ def analyze_file(path: Path, estimator: str, system: LighthouseSystem | None,
         duration_s = (mocap.t_ms[-1] - mocap.t_ms[0]) / 1000
         # a stationary track pins no rotation down: its "accuracy" would measure only noise
         if start is not None and not is_stationary(mocap.position):
-            problem = Problem(series, mocap, start, end)
-            offsets, _ = search_offsets(problem)
-            alignment = align(problem, offsets)
-            acc = accuracy(alignment.error_m)
-    return FileResult(path.name, series, mocap, alignment, acc, duration_s)
+            pair = AlignmentInput(series, mocap, start, end)
+            alignment = align(pair, search_offsets(pair)[0])
+    return FileResult(path.name, series, mocap, alignment, duration_s, problems)
 
 
 def analyze_folder(folder: Path, estimator: str = "onboard") -> FolderResult:
+    """Table II, Table III and accuracy of one folder's recordings."""
     folder = Path(folder)
     result = FolderResult(folder.name, folder)
     if not folder.is_dir():
         result.problems.append(f"{folder}: not a folder")
         return result
     system = None
-    config_path = folder / "system-config.yaml"
+    config_path = folder / recording.SYSTEM_CONFIG
     if estimator != "onboard" and config_path.exists():
         try:
             system = LighthouseSystem.from_config(system_config.load(config_path))
         except FormatError as e:
             result.problems.append(str(e))
-    logs = find_logs(folder)
+    logs = recording.logs(folder)
     if not logs:
         result.problems.append(f"{folder}: no logNN files")
         return result
     for path in logs:
-        file_result = analyze_file(path, estimator, system, result.problems)
-        if file_result is not None:
-            result.files.append(file_result)
+        try:
+            file_result = analyze_file(path, estimator, system)
+        except (FormatError, LhlinkError) as e:
+            result.problems.append(f"{path}: {e}")
+            continue
+        result.files.append(file_result)
+        result.problems.extend(file_result.problems)
     if not result.files:
         return result
     mocaps = [f.mocap for f in result.files if f.mocap is not None]

@@ -18,14 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from lhlink.protocol import mocap as mocap_format
-from lhlink.protocol import system_config, usdlog
+from lhlink.protocol import recording, system_config, usdlog
 
 from ..estimate.ekf import EkfParams
 from ..estimate.ekf_replay import replay_ekf
 from ..estimate.system import LighthouseSystem
-from .core.alignment import Problem, align, search_offsets
+from .core.alignment import AlignmentInput, align, search_offsets, sync_events
 from .core.metrics import is_stationary, precision
-from ..estimate.series import EKF, EstimateSeries, sync_events
+from ..estimate.series import EKF, EstimateSeries
 
 FACTORS = (0.5, 2.0)
 
@@ -51,10 +51,10 @@ class Score:
 def recordings(folders: list[Path]) -> list[Recording]:
     out = []
     for folder in folders:
-        for log in sorted(folder.glob("log[0-9][0-9]")):
-            mocap = folder / f"mocap{log.name[3:]}.npy"
+        for log in recording.logs(folder):
+            mocap = recording.mocap_for(log)
             if mocap.exists():
-                out.append(Recording(log, mocap, folder / "system-config.yaml"))
+                out.append(Recording(log, mocap, folder / recording.SYSTEM_CONFIG))
     return out
 
 
@@ -78,8 +78,8 @@ def score(rec: Recording, params: EkfParams) -> Score:
     if is_stationary(track.position):
         return Score(rec.name, True, precision([est.t_ms], [est.position]).jitter_mm)
     series = EstimateSeries(EKF, est.t_ms, est.position, None, log["lhAngle"].timestamp_ms)
-    problem = Problem(series, track, *sync_events(log))
-    return Score(rec.name, False, align(problem, search_offsets(problem)[0]).mean_error_m)
+    pair = AlignmentInput(series, track, *sync_events(log))
+    return Score(rec.name, False, align(pair, search_offsets(pair)[0]).mean_error_m)
 
 
 def _score_all(args) -> list[Score]:

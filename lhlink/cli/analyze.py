@@ -7,8 +7,8 @@ from pathlib import Path
 
 from lhlink.protocol import tum
 
-from ..analysis.folders import (ESTIMATORS, FolderResult, analyze_folder, scenario_folders,
-                                to_json)
+from ..analysis.folders import FolderResult, analyze_folder, scenario_folders, to_json
+from ..estimate.series import ESTIMATORS
 from .common import CliError, json_text, progress, refuse_overwrite, write_atomic
 
 

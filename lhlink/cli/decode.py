@@ -1,11 +1,7 @@
 """``lhlink decode LOG``: what a uSD log holds, as text, JSON, CSV or npz."""
 from __future__ import annotations
 
-import functools
-import io
 from pathlib import Path
-
-import numpy as np
 
 from lhlink.protocol import usdlog
 from lhlink.protocol.errors import FormatError
@@ -24,27 +20,12 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def summary(log: usdlog.UsdLog) -> dict:
-    events = {}
-    for name, event in log.events.items():
-        t = event.timestamp_ms
-        entry = {"fields": [f.name for f in event.type.fields], "count": len(event),
-                 "t_first_ms": float(t[0]) if len(t) else None,
-                 "t_last_ms": float(t[-1]) if len(t) else None}
-        span_s = (t[-1] - t[0]) / 1000 if len(t) > 1 else 0
-        entry["rate_hz"] = (len(t) - 1) / span_s if span_s > 0 else None
-        events[name] = entry
-    return {"version": log.version, "crc_ok": log.crc_ok, "truncated": log.truncated,
-            "ending": log.ending,
-            "bytes_decoded": log.bytes_decoded, "size": log.size, "events": events}
-
-
 def run(args) -> int:
     try:
         log = usdlog.load(args.log)
     except FormatError as e:
         raise CliError(f"{args.log}: {e}") from None
-    info = summary(log)
+    info = log.summary()
     if args.json:
         print_json(info)
     else:
@@ -69,28 +50,14 @@ def _print_summary(path: Path, info: dict) -> None:
 
 def _write_csv(log: usdlog.UsdLog, folder: Path, force: bool) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    targets = {name: folder / f"{name}.csv" for name in log.events}
+    tables = usdlog.csv_tables(log)
+    targets = {name: folder / f"{name}.csv" for name in tables}
     for path in targets.values():
         refuse_overwrite(path, force)
-    for name, event in log.events.items():
-        columns = [event.timestamp_ms, event.timestamp_raw] + list(event.fields.values())
-        lines = [",".join(["timestamp_ms", "timestamp_raw"] + list(event.fields))]
-        if len(event):
-            # numpy's str() of a float32 is its shortest float32 repr, so no digits are invented
-            rows = functools.reduce(lambda a, b: np.char.add(np.char.add(a, ","), b),
-                                    [c.astype(str) for c in columns])
-            lines += rows.tolist()
-        write_atomic(targets[name], ("\n".join(lines) + "\n").encode(), force=True)
+    for name, text in tables.items():
+        write_atomic(targets[name], text.encode(), force=True)
 
 
 def _write_npz(log: usdlog.UsdLog, path: Path, force: bool) -> None:
     refuse_overwrite(path, force)
-    arrays = {}
-    for name, event in log.events.items():
-        arrays[f"{name}/timestamp"] = event.timestamp_ms
-        arrays[f"{name}/timestamp_raw"] = event.timestamp_raw
-        for field, values in event.fields.items():
-            arrays[f"{name}/{field}"] = values
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    write_atomic(path, buffer.getvalue(), force=True)
+    write_atomic(path, usdlog.npz_bytes(log), force=True)

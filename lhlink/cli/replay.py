@@ -1,7 +1,6 @@
 """``lhlink replay LOG --config SYSTEM_CONFIG``: the onboard pipeline, offline, against what it logged."""
 from __future__ import annotations
 
-import io
 import sys
 from pathlib import Path
 
@@ -10,9 +9,9 @@ import numpy as np
 from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.errors import FormatError
 
-from ..estimate import series
-from ..estimate.ekf_replay import replay_ekf
-from ..estimate.crossing_beam_replay import Estimates, check_system_type, compare, replay
+from ..estimate.crossing_beam_replay import check_system_type, compare, replay
+from ..estimate.ekf_replay import compare_to_onboard, replay_ekf
+from ..estimate.series import CROSSING_BEAM, EKF, EstimateSeries
 from ..estimate.system import LighthouseSystem
 from .common import CliError, print_json, refuse_overwrite, write_atomic
 
@@ -64,19 +63,16 @@ def run(args) -> int:
     else:
         _print_report(args.log, report)
     if args.out:
-        write_atomic(args.out, _encode(result.estimates, args.out.suffix), force=True)
+        e = result.estimates
+        series = EstimateSeries(CROSSING_BEAM, e.t_ms, e.position, e.delta, np.zeros(0))
+        write_atomic(args.out, series.dumps(args.out.suffix), force=True)
     return 0
 
 
 def _run_ekf(args, log, system, dtype) -> int:
     check_system_type(log, system)
     est = replay_ekf(log, system, dtype=dtype)
-    onboard = series.onboard(log)
-    logged = np.stack([np.interp(est.t_ms, onboard.t_ms, onboard.position[:, k]) for k in range(3)], -1)
-    diff = np.linalg.norm(est.position - logged, axis=1)
-    report = {"ekf": {"n": int(len(est.t_ms)), "onboard_kind": onboard.kind,
-                      "median_diff_to_onboard_m": float(np.median(diff)),
-                      "max_diff_to_onboard_m": float(diff.max())}}
+    report = compare_to_onboard(est, log)
     if args.json:
         print_json(report)
     else:
@@ -85,9 +81,8 @@ def _run_ekf(args, log, system, dtype) -> int:
               f"stateEstimate ({r['onboard_kind']}): median {r['median_diff_to_onboard_m']:.2e} m, "
               f"max {r['max_diff_to_onboard_m']:.2e} m")
     if args.out:
-        zero = np.zeros(len(est.t_ms))
-        write_atomic(args.out, _encode(Estimates(est.t_ms, est.position, zero), args.out.suffix),
-                     force=True)
+        series = EstimateSeries(EKF, est.t_ms, est.position, None, np.zeros(0))
+        write_atomic(args.out, series.dumps(args.out.suffix), force=True)
     return 0
 
 
@@ -104,15 +99,3 @@ def _print_report(path: Path, report: dict) -> None:
     if oracle:
         print(f"  at onboard events {oracle['frac_within_1e-5']:.2%} within 1e-5 m, median error "
               f"{oracle['median_err_m']:.2e} m, max {oracle['max_err_m']:.2e} m")
-
-
-def _encode(est: Estimates, suffix: str) -> bytes:
-    columns = {"t_ms": est.t_ms, "x": est.position[:, 0], "y": est.position[:, 1],
-               "z": est.position[:, 2], "delta": est.delta}
-    buffer = io.BytesIO()
-    if suffix == ".npz":
-        np.savez(buffer, **columns)
-        return buffer.getvalue()
-    lines = [",".join(columns)]
-    lines += [",".join(map(str, row)) for row in zip(*(c.tolist() for c in columns.values()))]
-    return ("\n".join(lines) + "\n").encode()

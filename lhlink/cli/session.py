@@ -6,7 +6,8 @@ import sys
 import threading
 from pathlib import Path
 
-from ..device.session import METHODS, SessionOptions, run_session
+from ..device.session import SessionOptions, run_session
+from ..protocol.firmware import LIGHTHOUSE_METHODS
 from .common import add_link_options, byte_progress, open_device, say
 
 
@@ -20,7 +21,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--duration", type=float, metavar="S",
                    help="seconds to record (default 10, or the whole pattern when flying)")
-    p.add_argument("--method", choices=sorted(METHODS), default="crossing-beam")
+    p.add_argument("--method", choices=sorted(LIGHTHOUSE_METHODS), default="crossing-beam")
     p.add_argument("--fly", choices=["sweep", "random"], help="fly this pattern while recording")
     p.add_argument("--velocity", type=float, default=0.25, metavar="V", help="m/s (default 0.25)")
     p.add_argument("--mocap", choices=["auto", "none"], default="auto",

@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from lhlink.protocol import system_config
+from lhlink.protocol import recording
 from lhlink.protocol.crtp import Mem
+from lhlink.protocol.firmware import DECK_PARAMS, LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS
 
 from . import base_stations, download, usd
 from .link import Device, DeviceError
-from .status import DECKS, LIGHTHOUSE_STATUS
 from .telemetry import Stream
 
-METHODS = {"crossing-beam": 0, "ekf": 1}
 MIN_BATTERY_V = 3.6
 TAKEOFF_S = 2.0
 LAND_S = 2.5
@@ -49,13 +49,6 @@ class SessionOptions:
     seed: int = 0
 
 
-def next_free_number(folder: Path) -> int:
-    n = 0
-    while (folder / f"log{n:02d}").exists() or (folder / f"mocap{n:02d}.npy").exists():
-        n += 1
-    return n
-
-
 def pattern(kind: str, box, rng: np.random.Generator, count: int = 12) -> list[np.ndarray]:
     """Set points: the paper's sweeping pattern (rows across the box at two heights) or random."""
     lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
@@ -71,11 +64,11 @@ def pattern(kind: str, box, rng: np.random.Generator, count: int = 12) -> list[n
 
 def preflight(device: Device) -> None:
     """Refuse to record without the decks, the card, or the parameters a session sets."""
-    device.require(params=list(DECKS.values()) + ["usd.canLog", "usd.logging", "activeMarker.mode",
+    device.require(params=list(DECK_PARAMS.values()) + ["usd.canLog", "usd.logging", "activeMarker.mode",
                                                   "lighthouse.method"],
                    logs=["pm.vbat", "lighthouse.status", "stateEstimate.x"],
                    memories=[Mem.TYPE_USD])
-    missing = [name for name, p in DECKS.items() if int(device.get(p)) != 1]
+    missing = [name for name, p in DECK_PARAMS.items() if int(device.get(p)) != 1]
     if missing:
         raise DeviceError(f"{device.uri}: deck missing: {', '.join(missing)}")
     if not int(device.get("usd.canLog")):
@@ -84,16 +77,16 @@ def preflight(device: Device) -> None:
 
 
 def run_session(device: Device, options: SessionOptions, stop: threading.Event | None = None,
-                say=lambda text: None, progress=None, recording=None) -> dict:
+                say=lambda text: None, progress=None, on_clock=None) -> dict:
     """Record one session into ``options.out``; returns what ``session.json`` gets.
 
-    ``progress`` makes byte progress bars for the downloads; ``recording(ms)``,
+    ``progress`` makes byte progress bars for the downloads; ``on_clock(ms)``,
     if given, hears the Crazyflie's clock while recording.
     """
     stop = stop or threading.Event()
     out = Path(options.out)
     out.mkdir(parents=True, exist_ok=True)
-    number = next_free_number(out)
+    number = recording.next_free_number(out)
     record = {"uri": device.uri, "method": options.method, "fly": options.fly,
               "velocity_m_s": options.velocity_m_s if options.fly else None,
               "protocol_version": device.cf.platform.get_protocol_version(),
@@ -106,7 +99,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
 
     logging_started = leds_on = flying = False
     started = threading.Event()  # the recording clock runs once the LEDs are on
-    heard = (lambda t_ms: recording(t_ms) if started.is_set() else None) if recording else None
+    heard = (lambda t_ms: on_clock(t_ms) if started.is_set() else None) if on_clock else None
     try:
         with Stream(device, ["pm.vbat", "lighthouse.status", "stateEstimate.x",
                              "stateEstimate.y", "stateEstimate.z"], period_ms=50,
@@ -120,7 +113,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
                 raise DeviceError(f"{device.uri}: Lighthouse is {LIGHTHOUSE_STATUS.get(lh, lh)}: "
                                   "check the base stations and the uploaded geometry")
             record.update(system_type=int(device.get("lighthouse.systemType")), battery_start_v=vbat)
-            set_param("lighthouse.method", METHODS[options.method])
+            set_param("lighthouse.method", LIGHTHOUSE_METHODS[options.method])
             if device.has_param("kalman.resetEstimation"):
                 set_param("kalman.resetEstimation", 1)
             record.update(start=_now())
@@ -141,7 +134,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     finally:
         _leave_safe(device, flying, leds_on, logging_started, say)
         record.update(end=_now())
-    name = f"log{number:02d}"
+    name = recording.log_name(number)
     result = download.download_log(device, out / name, progress=progress, say=say)
     record["files"][name] = {"bytes": result.size, "crc": _crc_of(result.path), "crc_ok": True}
     if options.mocap == "auto":
@@ -149,10 +142,10 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
         if mocap_mem is not None and mocap_mem.size:
             chunks = bytearray()
             download.read_memory(device, mocap_mem, sink=lambda offset, data: chunks.extend(data))
-            mocap_name = f"mocap{number:02d}.npy"
+            mocap_name = recording.mocap_name(number)
             (out / mocap_name).write_bytes(bytes(chunks))
             record["files"][mocap_name] = {"bytes": len(chunks)}
-    config_path = out / "system-config.yaml"
+    config_path = out / recording.SYSTEM_CONFIG
     if not config_path.exists():  # what the Crazyflie estimated with: lets replay-cb analyse it
         try:
             config_path.write_text(system_config.dumps(base_stations.read(device)))

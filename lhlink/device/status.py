@@ -2,22 +2,22 @@
 from __future__ import annotations
 
 from lhlink.protocol.crtp import Mem
+from lhlink.protocol.firmware import DECK_PARAMS, LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS
+from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 
 from .link import Device
 from .telemetry import sample
 
-DECKS = {"lighthouse": "deck.bcLighthouse4", "usd": "deck.bcUSD", "active_marker": "deck.bcActiveMarker"}
-LIGHTHOUSE_STATUS = {0: "not receiving", 1: "missing data", 2: "feeding the estimator"}
-METHODS = {0: "crossing-beam", 1: "ekf"}
+METHOD_NAMES = {value: name for name, value in LIGHTHOUSE_METHODS.items()}
 
 
 def bitmap_stations(bits: int) -> list[int]:
-    return [i for i in range(16) if int(bits) >> i & 1]
+    return [i for i in range(MAX_STATIONS) if int(bits) >> i & 1]
 
 
 def read_status(device: Device) -> dict:
     cf = device.cf
-    decks = {name: device.has_param(p) and device.get(p) == 1 for name, p in DECKS.items()}
+    decks = {name: device.has_param(p) and device.get(p) == 1 for name, p in DECK_PARAMS.items()}
     logs = [n for n in ("pm.vbat", "lighthouse.status", "lighthouse.bsGeoVal", "lighthouse.bsCalVal")
             if device.has_log(n)]
     values = sample(device, logs) if logs else {}
@@ -34,7 +34,7 @@ def read_status(device: Device) -> dict:
             "status": None if status is None else int(status),
             "status_text": LIGHTHOUSE_STATUS.get(None if status is None else int(status)),
             "system_type": param("lighthouse.systemType"),
-            "method": METHODS.get(param("lighthouse.method")),
+            "method": METHOD_NAMES.get(param("lighthouse.method")),
             "stations_geometry": None if geo is None else bitmap_stations(geo),
             "stations_calibration": None if cal is None else bitmap_stations(cal),
         },

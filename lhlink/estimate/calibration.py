@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from lhlink.protocol.lighthouse_mem import SWEEP_FIELDS, Calibration
+from lhlink.protocol.lighthouse_mem import MAX_STATIONS, SWEEP_FIELDS, Calibration
 
 from .arm_math import arm_cos_f32, arm_sin_f32, arm_sin_scalar
 from .constants import (CALIBRATION_ITERATIONS, CALIBRATION_MAX_DELTA_RAD, LH1, LH2,
@@ -29,7 +29,8 @@ def _cos(x, dtype):
     return arm_cos_f32(x) if dtype == np.float32 else np.cos(x)
 
 
-def calibration_table(calibrations: dict[int, Calibration], n_stations: int = 16) -> np.ndarray:
+def calibration_table(calibrations: dict[int, Calibration],
+                      n_stations: int = MAX_STATIONS) -> np.ndarray:
     """Stations' sweep parameters as an array ``[station, sweep, field]`` (float64, exact f32 values)."""
     table = np.zeros((n_stations, 2, len(SWEEP_FIELDS)))
     for sid, cal in calibrations.items():

@@ -14,6 +14,9 @@ N_SWEEPS = 2
 
 LH1, LH2 = 1, 2
 
+GRAVITY = 9.81
+"""m/s^2, the firmware's GRAVITY_MAGNITUDE: the accelerometer's 1 g, the EKF's model."""
+
 
 def lh2_plane_tilt(dtype=np.float32):
     """The LH2 light planes are tilted -t (sweep 0) and +t (sweep 1): t = M_PI_F / 6 onboard."""

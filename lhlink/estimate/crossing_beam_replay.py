@@ -16,6 +16,7 @@ from itertools import combinations
 
 import numpy as np
 
+from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
@@ -82,7 +83,7 @@ def correct_angles(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> n
     # a lone sweep is not corrected: the firmware logs the value its slot last held
     lone = np.flatnonzero(~has)
     if len(lone):
-        slot = (sensor * 16 + station) * N_SWEEPS + sweep
+        slot = (sensor * MAX_STATIONS + station) * N_SWEEPS + sweep
         for k in np.unique(slot[lone]):
             mine = np.flatnonzero(slot == k)
             filled = np.where(has[mine], mine, -1)

@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .arm_math import arm_sin_scalar
+from .constants import GRAVITY
 
 X, Y, Z, PX, PY, PZ, D0, D1, D2 = range(9)
-GRAVITY = 9.81
 MAX_COVARIANCE = 100.0
 MIN_COVARIANCE = 1e-6
 EPS = 1e-6

@@ -20,18 +20,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
 from .calibration import lh2_to_lh1, scalar_model
-from .constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
+from .constants import GRAVITY, LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .ekf import Ekf, EkfParams, OutlierFilter
 from .rays import ray_directions
 from .measurement import plane_tilt, rotor_rotation
 from .crossing_beam_replay import _latest, angle_events, correct_angles, processing_cycles
 from .system import LighthouseSystem
 
-GRAVITY = 9.81
 FLYING_ACC_STD_G = 0.008
 FLYING_WINDOW_SAMPLES = 50
 SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
@@ -41,6 +41,18 @@ SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
 class EkfEstimates:
     t_ms: np.ndarray
     position: np.ndarray  # (n, 3) at every prediction (100 Hz)
+
+
+def compare_to_onboard(est: EkfEstimates, log: UsdLog) -> dict:
+    """How far the replayed EKF is from the estimates the Crazyflie logged (interpolated at the
+    replay's times): the report of ``lhlink replay --estimator ekf``."""
+    from .series import onboard
+    logged = onboard(log)
+    at = np.stack([np.interp(est.t_ms, logged.t_ms, logged.position[:, k]) for k in range(3)], -1)
+    diff = np.linalg.norm(est.position - at, axis=1)
+    return {"ekf": {"n": int(len(est.t_ms)), "onboard_kind": logged.kind,
+                    "median_diff_to_onboard_m": float(np.median(diff)),
+                    "max_diff_to_onboard_m": float(diff.max())}}
 
 
 def imu_samples(log: UsdLog):
@@ -178,17 +190,17 @@ def _station_rays(log: UsdLog, system: LighthouseSystem, cycle: np.ndarray, dtyp
     a = log["lhAngle"]
     corrected = correct_angles(log, system, dtype)
     station = a["basestation"].astype(np.int64)
-    group = cycle * 16 + station
+    group = cycle * MAX_STATIONS + station
     slot = a["sensor"].astype(np.int64) * 2 + a["sweep"].astype(np.int64)
     keys, inverse = np.unique(group, return_inverse=True)
     values, seen = _latest(corrected, inverse, len(keys), slot, 2 * N_SENSORS, dtype)
     full = seen.all(axis=1) & ~np.isnan(values).any(axis=1)
     pairs = values[full].reshape(-1, N_SENSORS, 2)
-    stations = (keys[full] % 16).astype(np.int64)
+    stations = (keys[full] % MAX_STATIONS).astype(np.int64)
     if system.system_type == LH2:
         pairs = lh2_to_lh1(pairs, dtype)
     out = ray_directions(pairs, system.rotations[stations][:, None], dtype).astype(np.float64)
-    return {(int(k // 16), int(k % 16)): r for k, r in zip(keys[full], out)}
+    return {(int(k // MAX_STATIONS), int(k % MAX_STATIONS)): r for k, r in zip(keys[full], out)}
 
 
 def _yaw_update(ekf: Ekf, rays: np.ndarray, origin, std: float) -> None:

@@ -1,31 +1,54 @@
-"""The position estimates a log holds (or a replay makes), in one shape for the analysis."""
+"""Position estimates in one shape, whoever made them: the Crazyflie's log, or a replay.
+
+An :class:`EstimateSeries` carries what the analysis needs: times on the
+Crazyflie's clock, positions in the Lighthouse frame, the crossing beam's
+delta, and the ``lhAngle`` times (the EKF is judged only where Lighthouse data
+came in). :func:`estimates` picks the estimator by name, as the commands do.
+"""
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 
 import numpy as np
 
 from lhlink.protocol.usdlog import UsdLog
 
-from ..errors import LhlinkError
+from ..errors import EstimatorInputError
+from .system import LighthouseSystem
 
 CROSSING_BEAM, EKF = "crossing-beam", "ekf"
-
-
-class AnalysisInputError(LhlinkError):
-    """A log or mocap file lacks what the analysis needs."""
+ESTIMATORS = ("onboard", "replay-cb", "replay-ekf")
+"""The logged onboard estimates, or an offline replay of the crossing beam or the EKF."""
 
 
 @dataclass
 class EstimateSeries:
-    kind: str  # CROSSING_BEAM or EKF: which filtering rule applies
+    kind: str  # CROSSING_BEAM or EKF: which filtering rule the analysis applies
     t_ms: np.ndarray  # Crazyflie clock
     position: np.ndarray  # (n, 3) m, Lighthouse frame
-    delta: np.ndarray | None  # crossing beam only
+    delta: np.ndarray | None  # crossing beam only: mean distance of the rays, m
     angle_t_ms: np.ndarray  # lhAngle timestamps: the EKF's "no Lighthouse data" gaps
 
     def __len__(self) -> int:
         return len(self.t_ms)
+
+    def dumps(self, suffix: str) -> bytes:
+        """The estimates as ``.npz`` arrays or ``.csv`` rows: ``t_ms, x, y, z`` and, for the
+        crossing beam, ``delta``."""
+        columns = {"t_ms": self.t_ms, "x": self.position[:, 0], "y": self.position[:, 1],
+                   "z": self.position[:, 2]}
+        if self.delta is not None:
+            columns["delta"] = self.delta
+        if suffix == ".npz":
+            buffer = io.BytesIO()
+            np.savez(buffer, **columns)
+            return buffer.getvalue()
+        if suffix == ".csv":
+            lines = [",".join(columns)]
+            lines += [",".join(map(str, row)) for row in zip(*(c.tolist() for c in columns.values()))]
+            return ("\n".join(lines) + "\n").encode()
+        raise ValueError(f"estimates are written as .npz or .csv, not {suffix!r}")
 
 
 def _angle_times(log: UsdLog) -> np.ndarray:
@@ -43,27 +66,29 @@ def onboard(log: UsdLog) -> EstimateSeries:
         ff = log["fixedFrequency"]
         pos = np.stack([ff[f"stateEstimate.{a}"] for a in "xyz"], axis=-1).astype(np.float64)
         return EstimateSeries(EKF, ff.timestamp_ms, pos, None, _angle_times(log))
-    raise AnalysisInputError("the log has neither lhCrossingBeam events nor stateEstimate in "
-                             "fixedFrequency")
+    raise EstimatorInputError("the log has neither lhCrossingBeam events nor stateEstimate in "
+                              "fixedFrequency")
 
 
-def from_crossing_beam(log: UsdLog, t_ms, position, delta) -> EstimateSeries:
-    """Replayed crossing-beam estimates, analysed under the crossing-beam rules."""
-    return EstimateSeries(CROSSING_BEAM, np.asarray(t_ms, np.float64),
-                          np.asarray(position, np.float64), np.asarray(delta, np.float64),
-                          _angle_times(log))
+def estimates(log: UsdLog, estimator: str = "onboard", system: LighthouseSystem | None = None,
+              dtype=np.float32) -> EstimateSeries:
+    """The estimates ``estimator`` (one of :data:`ESTIMATORS`) gives for a log.
 
-
-def sync_events(log: UsdLog) -> tuple[float, float]:
-    """Crazyflie times (ms) the active-marker LEDs went on and off: the clock-sync events."""
-    if "activeMarkerModeChanged" not in log:
-        raise AnalysisInputError("the log has no activeMarkerModeChanged events (LED sync)")
-    amm = log["activeMarkerModeChanged"]
-    mode, t = np.asarray(amm["mode"]), amm.timestamp_ms
-    on = np.flatnonzero(mode == 1)
-    if not len(on):
-        raise AnalysisInputError("the log never switched the active-marker LEDs on")
-    off = np.flatnonzero((mode == 0) & (np.arange(len(mode)) > on[0]))
-    if not len(off):
-        raise AnalysisInputError("the log never switched the active-marker LEDs off after on")
-    return float(t[on[0]]), float(t[off[0]])
+    The replays need the recording's stations (``system``) and refuse a
+    config whose system type contradicts the log.
+    """
+    from . import crossing_beam_replay, ekf_replay
+    if estimator == "onboard":
+        return onboard(log)
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {estimator!r} (one of {', '.join(ESTIMATORS)})")
+    if system is None:
+        raise EstimatorInputError(f"{estimator} needs the folder's system-config.yaml")
+    if estimator == "replay-cb":
+        e = crossing_beam_replay.replay(log, system, dtype).estimates
+        return EstimateSeries(CROSSING_BEAM, np.asarray(e.t_ms, np.float64),
+                              np.asarray(e.position, np.float64), np.asarray(e.delta, np.float64),
+                              _angle_times(log))
+    crossing_beam_replay.check_system_type(log, system)
+    e = ekf_replay.replay_ekf(log, system, dtype=dtype)
+    return EstimateSeries(EKF, e.t_ms, e.position, None, _angle_times(log))

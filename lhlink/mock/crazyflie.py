@@ -17,11 +17,13 @@ from lhlink.protocol.crtp import HighLevel, Localization, Packet, Port
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
 from lhlink.protocol import mocap as mocap_format
+from lhlink.protocol import recording
 
 from .memories import LighthouseMemory, MocapMemory, UsdMemory
 from ..estimate.ekf import Ekf, EkfParams, OutlierFilter
 from ..estimate.ekf_replay import SENSOR_BODY, ekf_models
-from .motion import GRAVITY, Flight, accelerometer_g
+from ..estimate.constants import GRAVITY
+from .motion import Flight, accelerometer_g
 from .scene import MocapRecorder, Scene
 from .services import link, param
 from .services.log import LogService
@@ -251,12 +253,12 @@ class SimCrazyflie:
                 # the logs that the room's recording will pair with: the open one, and later ones
                 self._logs_before_leds = len(self.usd.opened) - int(self.usd.logging)
                 return
-            recording = self.mocap.recording()
-            if recording is not None:
-                self.mocap_memory.data = mocap_format.dumps(recording)
-                self._save_mocap(recording)
+            track = self.mocap.recording()
+            if track is not None:
+                self.mocap_memory.data = mocap_format.dumps(track)
+                self._save_mocap(track)
 
-    def _save_mocap(self, recording) -> None:
+    def _save_mocap(self, track) -> None:
         """Beside the log recorded while the LEDs were lit, as ``mocapNN.npy`` with its number.
 
         Without such a log there is nothing to pair it with (it stays in the
@@ -267,8 +269,8 @@ class SimCrazyflie:
             self.console("mocap: no log was recorded while the LEDs were lit; not saved\n")
             return
         name = logs[-1]
-        self.mocap_recordings[name] = recording
-        path = self.usd.card / f"mocap{name[-2:]}.npy"
+        self.mocap_recordings[name] = track
+        path = self.usd.card / recording.mocap_name(recording.number_of(name))
         if path.exists() and path not in self._mocap_written:
             self.console(f"mocap: {path.name} exists on the card; not replaced\n")
             return

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-GRAVITY = 9.81
+from ..estimate.constants import GRAVITY
 
 
 class Stationary:

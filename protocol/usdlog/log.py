@@ -76,6 +76,21 @@ class UsdLog:
     def record_count(self) -> int:
         return len(self.record_event)
 
+    def summary(self) -> dict:
+        """What the log holds: version, how it ends, and per event its fields, count, first and
+        last time (ms) and mean rate (the ``lhlink decode --json`` document)."""
+        events = {}
+        for name, event in self.events.items():
+            t = event.timestamp_ms
+            span_s = (t[-1] - t[0]) / 1000 if len(t) > 1 else 0
+            events[name] = {"fields": [f.name for f in event.type.fields], "count": len(event),
+                            "t_first_ms": float(t[0]) if len(t) else None,
+                            "t_last_ms": float(t[-1]) if len(t) else None,
+                            "rate_hz": (len(t) - 1) / span_s if span_s > 0 else None}
+        return {"version": self.version, "crc_ok": self.crc_ok, "truncated": self.truncated,
+                "ending": self.ending, "bytes_decoded": self.bytes_decoded, "size": self.size,
+                "events": events}
+
     def slice_records(self, start: int, stop: int) -> "UsdLog":
         """Records ``start:stop`` in file order, as a complete log of their own."""
         keep = self.record_event[start:stop]

@@ -21,7 +21,11 @@ import numpy as np
 
 from lhlink.protocol.mocap import Mocap
 
+from lhlink.protocol.usdlog import UsdLog
+
+from ...errors import AnalysisInputError
 from ...estimate.series import CROSSING_BEAM, EKF, EstimateSeries
+from .metrics import Accuracy, accuracy
 
 DELTA_MAX_M = 0.1
 """Crossing beam: a point is valid only while the rays' delta is below this."""
@@ -34,32 +38,31 @@ PUBLISHED_GRID_MS = np.arange(-100, 100, 5)
 _BATCH_POINTS = 100_000  # offsets x points evaluated per numpy batch
 
 
-@dataclass
-class Problem:
-    """Everything about one log and its mocap file that does not depend on the offsets."""
+class AlignmentInput:
+    """One log's estimates and its mocap track, with everything that does not depend on the offsets.
 
-    series: EstimateSeries
-    mocap: Mocap
-    start_ms: float  # LEDs on, Crazyflie clock
-    end_ms: float  # LEDs off
+    ``series`` is kept as given; ``window`` is the part of it that some offset
+    pair can put inside the LED window, which is all the search evaluates.
+    """
 
-    def __post_init__(self):
-        # only estimates that some offset pair can put inside the LED window matter
+    def __init__(self, series: EstimateSeries, mocap: Mocap, start_ms: float, end_ms: float):
+        self.series, self.mocap = series, mocap
+        self.start_ms, self.end_ms = start_ms, end_ms  # LEDs on and off, Crazyflie clock
         lo, hi = OFFSET_RANGE_MS
-        t = self.series.t_ms
-        first = max(int(np.searchsorted(t, self.start_ms + lo)) - 1, 0)
-        last = int(np.searchsorted(t, self.end_ms + hi, side="right")) + 1
-        s = self.series
-        self.series = EstimateSeries(s.kind, s.t_ms[first:last], s.position[first:last],
-                                     None if s.delta is None else s.delta[first:last], s.angle_t_ms)
-        self.mocap_t_s = (self.mocap.t_ms - self.mocap.t_ms[0]) / 1000
+        t = series.t_ms
+        first = max(int(np.searchsorted(t, start_ms + lo)) - 1, 0)
+        last = int(np.searchsorted(t, end_ms + hi, side="right")) + 1
+        self.window = EstimateSeries(series.kind, t[first:last], series.position[first:last],
+                                     None if series.delta is None else series.delta[first:last],
+                                     series.angle_t_ms)
+        self.mocap_t_s = (mocap.t_ms - mocap.t_ms[0]) / 1000
         self.mocap_duration_ms = self.mocap_t_s[-1] * 1000
-        self.always_invalid = np.zeros(len(self.series), bool)
-        if self.series.kind == CROSSING_BEAM and self.series.delta is not None:
-            self.always_invalid |= ~(self.series.delta < DELTA_MAX_M)
+        self.always_invalid = np.zeros(len(self.window), bool)
+        if self.window.kind == CROSSING_BEAM and self.window.delta is not None:
+            self.always_invalid |= ~(self.window.delta < DELTA_MAX_M)
         tm = self.mocap_t_s
         self.knot_dt = np.diff(tm)
-        self.knot_slope = np.diff(self.mocap.position, axis=0)
+        knot_slope = np.diff(mocap.position, axis=0)
         # lookup table: for a time bin, the first knot index j with tm[j] > bin start
         self.lut_per_s = min(2.0 / self.knot_dt.min(), 20_000.0)
         bins = np.arange(int((tm[-1] - tm[0]) * self.lut_per_s) + 2) / self.lut_per_s + tm[0]
@@ -67,19 +70,18 @@ class Problem:
         # a bin holds at most this many knots, so as many comparisons find the right one
         self.lut_corrections = int(np.diff(self.knot_lut).max(initial=0))
         self.knot_t = np.append(tm, np.inf)
-        self.mocap_axes = [np.ascontiguousarray(self.mocap.position[:, i]) for i in range(3)]
-        self.slope_axes = [np.ascontiguousarray(self.knot_slope[:, i]) for i in range(3)]
-        gaps = np.diff(self.series.angle_t_ms) if self.series.kind == EKF else np.zeros(0)
+        self.mocap_axes = [np.ascontiguousarray(mocap.position[:, i]) for i in range(3)]
+        self.slope_axes = [np.ascontiguousarray(knot_slope[:, i]) for i in range(3)]
+        gaps = np.diff(series.angle_t_ms) if series.kind == EKF else np.zeros(0)
         # gaps that could exceed 0.25 s in rescaled time for any plausible clock scale
         self.gap_at = np.flatnonzero(gaps > EKF_GAP_S * 1000 * 0.9)
 
-
-    def thinned(self, stride: int) -> "Problem":
+    def thinned(self, stride: int) -> "AlignmentInput":
         """Every ``stride``-th estimate, sharing the mocap tables: a cheap map of the error surface."""
         view = copy.copy(self)
-        s = self.series
-        view.series = EstimateSeries(s.kind, s.t_ms[::stride], s.position[::stride],
-                                     None if s.delta is None else s.delta[::stride], s.angle_t_ms)
+        w = self.window
+        view.window = EstimateSeries(w.kind, w.t_ms[::stride], w.position[::stride],
+                                     None if w.delta is None else w.delta[::stride], w.angle_t_ms)
         view.always_invalid = self.always_invalid[::stride]
         return view
 
@@ -99,10 +101,30 @@ class Alignment:
     def mean_error_m(self) -> float:
         return float(self.error_m.mean())
 
+    @property
+    def accuracy(self) -> Accuracy:
+        """Eq. (16) statistics of the valid points: mean, median, 95th percentile, max."""
+        return accuracy(self.error_m)
 
-def _window(problem: Problem, offsets: np.ndarray):
+
+def sync_events(log: UsdLog) -> tuple[float, float]:
+    """Crazyflie times (ms) the active-marker LEDs went on and off: the clock-sync events."""
+    if "activeMarkerModeChanged" not in log:
+        raise AnalysisInputError("the log has no activeMarkerModeChanged events (LED sync)")
+    amm = log["activeMarkerModeChanged"]
+    mode, t = np.asarray(amm["mode"]), amm.timestamp_ms
+    on = np.flatnonzero(mode == 1)
+    if not len(on):
+        raise AnalysisInputError("the log never switched the active-marker LEDs on")
+    off = np.flatnonzero((mode == 0) & (np.arange(len(mode)) > on[0]))
+    if not len(off):
+        raise AnalysisInputError("the log never switched the active-marker LEDs off after on")
+    return float(t[on[0]]), float(t[off[0]])
+
+
+def _window(problem: AlignmentInput, offsets: np.ndarray):
     """Per offset pair: time scale, rescaled times, and the estimates inside the LED window."""
-    t = problem.series.t_ms
+    t = problem.window.t_ms
     start = problem.start_ms + offsets[:, 0]
     end = problem.end_ms + offsets[:, 1]
     scale = problem.mocap_duration_ms / (end - start)
@@ -117,7 +139,7 @@ def _window(problem: Problem, offsets: np.ndarray):
     return scale, start, t_s, inside
 
 
-def _interp(problem: Problem, t_s: np.ndarray) -> np.ndarray:
+def _interp(problem: AlignmentInput, t_s: np.ndarray) -> np.ndarray:
     """Mocap positions interpolated at ``t_s`` ``(k, n)``, as ``(3, k, n)``, clamped like np.interp.
 
     The knot index comes from a uniform lookup table finer than the mocap
@@ -141,10 +163,10 @@ def _interp(problem: Problem, t_s: np.ndarray) -> np.ndarray:
     return out
 
 
-def _valid(problem: Problem, scale, start, t_s, inside, truth) -> np.ndarray:
+def _valid(problem: AlignmentInput, scale, start, t_s, inside, truth) -> np.ndarray:
     valid = inside & ~np.isnan(truth[0]) & ~problem.always_invalid
     if len(problem.gap_at):
-        ta = problem.series.angle_t_ms
+        ta = problem.window.angle_t_ms
         begin = (ta[problem.gap_at][None, :] - start[:, None]) / 1000 * scale[:, None]
         finish = (ta[problem.gap_at + 1][None, :] - start[:, None]) / 1000 * scale[:, None]
         for g in range(len(problem.gap_at)):
@@ -178,15 +200,15 @@ def rigid_transform(a: np.ndarray, b: np.ndarray, weight: np.ndarray):
     return r, t
 
 
-def _evaluate(problem: Problem, offsets: np.ndarray, keep: bool = False):
+def _evaluate(problem: AlignmentInput, offsets: np.ndarray, keep: bool = False):
     scale, start, t_s, inside = _window(problem, offsets)
     truth = _interp(problem, t_s)
     valid = _valid(problem, scale, start, t_s, inside, truth)
     truth0 = truth.copy() if keep else truth
     np.copyto(truth0, 0.0, where=~valid)
-    r, t = rigid_transform(problem.series.position, truth0, valid)
+    r, t = rigid_transform(problem.window.position, truth0, valid)
     # aligned estimates, coordinate-major: est[j, k, n] = sum_i R[k, j, i] a[n, i] + t[k, j]
-    a = problem.series.position
+    a = problem.window.position
     diff = np.stack([r[:, j, :] @ a.T + t[:, j, None] for j in range(3)]) - truth0
     err = np.sqrt(diff[0] ** 2 + diff[1] ** 2 + diff[2] ** 2)
     est = diff + truth0 if keep else None
@@ -197,16 +219,16 @@ def _evaluate(problem: Problem, offsets: np.ndarray, keep: bool = False):
     return mean, None
 
 
-def mean_errors(problem: Problem, offsets) -> np.ndarray:
+def mean_errors(problem: AlignmentInput, offsets) -> np.ndarray:
     """Mean aligned error (m) for each ``(start, end)`` offset pair in ms."""
     offsets = np.atleast_2d(np.asarray(offsets, np.float64))
-    per_batch = max(1, _BATCH_POINTS // max(1, len(problem.series)))
+    per_batch = max(1, _BATCH_POINTS // max(1, len(problem.window)))
     out = [_evaluate(problem, offsets[i:i + per_batch])[0]
            for i in range(0, len(offsets), per_batch)]
     return np.concatenate(out) if out else np.zeros(0)
 
 
-def align(problem: Problem, offsets_ms: tuple[float, float]) -> Alignment:
+def align(problem: AlignmentInput, offsets_ms: tuple[float, float]) -> Alignment:
     """The full alignment at one offset pair."""
     _, (r, t, t_s, est, truth, valid, inside, err) = _evaluate(
         problem, np.array([offsets_ms], np.float64), keep=True)
@@ -220,7 +242,7 @@ def _grid(values_a, values_b) -> np.ndarray:
     return np.column_stack([a.ravel(), b.ravel()])
 
 
-def grid_search(problem: Problem, grid=PUBLISHED_GRID_MS) -> tuple[tuple[float, float], float]:
+def grid_search(problem: AlignmentInput, grid=PUBLISHED_GRID_MS) -> tuple[tuple[float, float], float]:
     """The published brute force: every pair of the grid. Returns (best offsets, mean error)."""
     pairs = _grid(grid, grid)
     errors = mean_errors(problem, pairs)
@@ -236,7 +258,7 @@ FLAT_SURFACE = 0.2
 from the coarse grid (a stationary track): every pair of the published grid is tried."""
 
 
-def search_offsets(problem: Problem, resolution_ms: float = 0.25) -> tuple[tuple[float, float], float]:
+def search_offsets(problem: AlignmentInput, resolution_ms: float = 0.25) -> tuple[tuple[float, float], float]:
     """Best offsets in the published window (±100 ms), coarse to fine.
 
     A 20 ms grid from -100 to +100 ms maps the error surface (on a quarter of

@@ -1,0 +1,54 @@
+"""How a recording folder names its files: the deck's ``logNN``, the room's ``mocapNN.npy``.
+
+The uSD deck names a log from ``config.txt``'s stem plus a two-digit counter,
+taking the first free number; the motion capture of the same recording takes
+the log's number; the folder's ``system-config.yaml`` holds the stations the
+Crazyflie estimated with. One place for the pairing, so the analysis, the
+tuning, the session and the mock cannot disagree about it.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+LOG_STEM = "log"
+SYSTEM_CONFIG = "system-config.yaml"
+_LOG = re.compile(r"^(?P<stem>.+?)(?P<number>\d\d)$")
+
+
+def log_name(number: int, stem: str = LOG_STEM) -> str:
+    return f"{stem}{number:02d}"
+
+
+def mocap_name(number: int) -> str:
+    return f"mocap{number:02d}.npy"
+
+
+def number_of(log: str | Path) -> int:
+    """The two-digit number a log's name ends with (``log07`` -> 7)."""
+    match = _LOG.match(Path(log).name)
+    if not match:
+        raise ValueError(f"{Path(log).name!r} is not a <stem>NN log name")
+    return int(match["number"])
+
+
+def mocap_for(log: str | Path) -> Path:
+    """The motion-capture file that belongs to a log: same folder, same number."""
+    log = Path(log)
+    return log.with_name(mocap_name(number_of(log)))
+
+
+def logs(folder: str | Path, stem: str = LOG_STEM) -> list[Path]:
+    """The folder's ``<stem>NN`` files, by number."""
+    folder = Path(folder)
+    pattern = re.compile(rf"^{re.escape(stem)}\d\d$")
+    return sorted(p for p in folder.iterdir() if pattern.match(p.name) and p.is_file())
+
+
+def next_free_number(folder: str | Path, stem: str = LOG_STEM) -> int:
+    """The first number with neither a log nor a mocap file in ``folder``, as the deck picks."""
+    folder = Path(folder)
+    n = 0
+    while (folder / log_name(n, stem)).exists() or (folder / mocap_name(n)).exists():
+        n += 1
+    return n

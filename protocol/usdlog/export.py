@@ -1,0 +1,41 @@
+"""A decoded log in the forms other tools read: one CSV table per event, or named npz arrays."""
+from __future__ import annotations
+
+import functools
+import io
+
+import numpy as np
+
+from .log import UsdLog
+
+
+def csv_tables(log: UsdLog) -> dict[str, str]:
+    """Per event, a CSV text: ``timestamp_ms, timestamp_raw`` then its fields, one row a record.
+
+    Floats are written as numpy prints them, the shortest text that reads
+    back to the same float32, so no digits are invented.
+    """
+    tables = {}
+    for name, event in log.events.items():
+        columns = [event.timestamp_ms, event.timestamp_raw] + list(event.fields.values())
+        lines = [",".join(["timestamp_ms", "timestamp_raw"] + list(event.fields))]
+        if len(event):
+            rows = functools.reduce(lambda a, b: np.char.add(np.char.add(a, ","), b),
+                                    [c.astype(str) for c in columns])
+            lines += rows.tolist()
+        tables[name] = "\n".join(lines) + "\n"
+    return tables
+
+
+def npz_bytes(log: UsdLog) -> bytes:
+    """Every field as an array named ``event/field`` (and ``event/timestamp`` in ms,
+    ``event/timestamp_raw`` as stored), in numpy's ``.npz`` format."""
+    arrays = {}
+    for name, event in log.events.items():
+        arrays[f"{name}/timestamp"] = event.timestamp_ms
+        arrays[f"{name}/timestamp_raw"] = event.timestamp_raw
+        for field, values in event.fields.items():
+            arrays[f"{name}/{field}"] = values
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
