@@ -1,14 +1,24 @@
-"""Pure codecs for the formats a Crazyflie speaks: no I/O beyond bytes and paths, no cflib.
+"""The protocol shelf: pure codecs for the formats a Crazyflie speaks; no I/O beyond bytes and
+paths, no cflib, nothing else of lhlink. Installed as ``lhlink.protocol``.
 
-- :mod:`protocol.usdlog`: the uSD-card deck's binary event log.
-- :mod:`protocol.usdconfig`: the uSD-card deck's ``config.txt``.
-- :mod:`protocol.lighthouse_mem`: Lighthouse geometry/calibration memory records.
-- :mod:`protocol.system_config`: cfclient's ``system-config.yaml``.
+Every format has the same verbs: ``loads(data)`` / ``dumps(obj)`` for bytes or
+text, ``load(path)`` / ``dump(obj, path)`` for files.
 
-Byte layouts are collected in ``protocol/SPEC.md``.
+- `usdlog`: the uSD-card deck's binary event log (and :class:`usdlog.LogWriter`);
+- `usdconfig`: the uSD-card deck's ``config.txt``;
+- `lighthouse_mem`: Lighthouse geometry and calibration memory records;
+- `system_config`: cfclient's ``system-config.yaml``;
+- `mocap`: the dataset's ``mocapNN.npy`` motion capture;
+- `tum`: TUM trajectories, as evo reads them;
+- `crtp`: CRTP packets, ports and commands, and a capture file of them;
+- `events`, `firmware`, `recording`: the firmware's event triggers, its parameter
+  values and table of contents, and how a recording folder names its files.
+
+Byte layouts are collected in ``SPEC.md`` beside this file.
 """
 from .errors import (ConfigFormatError, FormatError, LighthouseMemError,
                      LogFormatError, SystemConfigError)
 
-__all__ = ["FormatError", "LogFormatError", "ConfigFormatError",
-           "SystemConfigError", "LighthouseMemError"]
+__all__ = ["FormatError", "LogFormatError", "ConfigFormatError", "SystemConfigError",
+           "LighthouseMemError", "usdlog", "usdconfig", "lighthouse_mem", "system_config",
+           "mocap", "tum", "crtp", "events", "firmware", "recording"]

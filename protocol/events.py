@@ -35,5 +35,9 @@ TRIGGERS: dict[str, tuple[tuple[str, str], ...]] = {
 }
 """Every trigger either firmware declares, with its payload fields (name, struct letter)."""
 
+FIRMWARE_2021_ONLY = frozenset({"lhAngle", "lhUartFrame", "lhCrossingBeam"})
+"""Triggers of the dataset's firmware that the current release no longer has (its raw
+Lighthouse angles are ``estSweepAngle``)."""
+
 FIXED_FREQUENCY = "fixedFrequency"
 """Not a trigger: the deck's periodic event, with no payload, only configured variables."""

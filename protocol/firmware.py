@@ -1,10 +1,16 @@
 """What the firmware's parameter and log values mean, where lhlink reads or sets them.
 
 These are the values of the Crazyflie firmware's Lighthouse, deck and uSD
-parameters (the table of every parameter and log variable with types and
-flags is the mock's data file ``lhlink/mock/firmware/toc.csv``).
+parameters and the table of every parameter and log variable of the current release,
+with C types and flags (``firmware_toc.csv``, read by :func:`toc`).
 """
 from __future__ import annotations
+
+import csv
+import functools
+import io
+from dataclasses import dataclass
+from importlib import resources
 
 LIGHTHOUSE_METHODS = {"crossing-beam": 0, "ekf": 1}
 """``lighthouse.method``: 0 crossing beam, 1 sweep angles into the EKF."""
@@ -18,3 +24,40 @@ DECK_PARAMS = {"lighthouse": "deck.bcLighthouse4", "usd": "deck.bcUSD",
 
 ACTIVE_MARKER_OFF, ACTIVE_MARKER_ON = 0, 1
 """``activeMarker.mode``: switching it logs ``activeMarkerModeChanged``, the clock-sync event."""
+
+
+FIRMWARE_RELEASE = "2026.08"
+"""The crazyflie-firmware release whose parameter and log table ``firmware_toc.csv`` holds."""
+
+
+@dataclass(frozen=True)
+class TocEntry:
+    """One parameter or log variable as a Crazyflie 2.1 on the default build presents it."""
+
+    kind: str  # "param" or "log"
+    group: str
+    name: str
+    ctype: str  # C type: uint8_t ... double
+    read_only: bool = False  # parameters only
+    persistent: bool = False  # parameters only: storable in the EEPROM
+    core: bool = False  # part of the firmware's stable interface
+    source: str = ""  # the file that defines it, in the firmware repository
+
+    @property
+    def full_name(self) -> str:
+        return f"{self.group}.{self.name}"
+
+
+@functools.lru_cache(maxsize=None)
+def toc(kind: str | None = None) -> tuple[TocEntry, ...]:
+    """Every parameter (``kind="param"``) or log variable (``"log"``), or both, in table order."""
+    text = resources.files(__package__).joinpath("firmware_toc.csv").read_text(encoding="utf-8")
+    rows = csv.DictReader(io.StringIO(text))
+    entries = tuple(TocEntry(r["kind"], r["group"], r["name"], r["ctype"], r["read_only"] == "1",
+                             r["persistent"] == "1", r["core"] == "1", r["source"]) for r in rows)
+    return tuple(e for e in entries if kind is None or e.kind == kind)
+
+
+def log_variable_names() -> frozenset[str]:
+    """``group.name`` of every log variable: what ``config.txt`` may name."""
+    return frozenset(e.full_name for e in toc("log"))

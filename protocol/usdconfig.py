@@ -30,6 +30,7 @@ class EventBlock:
     frequency_hz: int | None = None  # fixedFrequency only
     mode: int | None = None  # fixedFrequency only
     line: int = 0  # where the block starts, for messages
+    variable_lines: list[int] = field(default_factory=list)  # each variable's line, if parsed
 
 
 @dataclass
@@ -107,6 +108,7 @@ def loads(text: str) -> UsdConfig:
             i += 2
         while i < len(rest) and not rest[i][1].startswith("on:"):
             block.variables.append(rest[i][1])
+            block.variable_lines.append(rest[i][0])
             i += 1
         config.blocks.append(block)
     return config
@@ -162,12 +164,13 @@ def validate(config: UsdConfig, known_events=KNOWN_EVENTS,
         if len(block.variables) > MAX_VARIABLES:
             problems.append(Problem(block.line, f"event {block.event!r} has {len(block.variables)} "
                                                 f"variables, at most {MAX_VARIABLES} are logged"))
-        for var in block.variables:
+        lines = block.variable_lines or [block.line] * len(block.variables)
+        for var, at in zip(block.variables, lines):
             group, _, name = var.partition(".")
             if not group or not name:
-                problems.append(Problem(block.line, f"variable {var!r} is not group.name"))
+                problems.append(Problem(at, f"variable {var!r} is not group.name"))
             elif known_variables is not None and var not in known_variables:
-                problems.append(Problem(block.line, f"unknown variable {var!r} (skipped by the firmware)"))
+                problems.append(Problem(at, f"unknown variable {var!r} (skipped by the firmware)"))
     return problems
 
 

@@ -66,7 +66,7 @@ def test_usd_start_stop_and_refusal(mock, capsys):
     assert run(capsys, "usd", "start", mock.uri)[0] == 0 and mock.cf.usd.logging
     assert run(capsys, "usd", "stop", mock.uri)[0] == 0 and not mock.cf.usd.logging
     (mock.card / "config.txt").write_text("2\n")  # unreadable config: the deck cannot log
-    mock.cf.usd.config = mock.cf.usd._read_config()
+    mock.cf.usd.mount()  # the card taken out and put back
     code, _, err = run(capsys, "usd", "start", mock.uri)
     assert code == 2 and "usd.canLog is 0" in err
 

@@ -109,7 +109,7 @@ def test_mock_method_1_runs_the_ekf_live(tmp_path):
 @needs_dataset
 def test_tuning_improves_held_out_jitter(monkeypatch):
     from lhlink.analysis import tuning
-    # one parameter, one candidate: the mechanics, quickly (the full search is in the notes)
+    # one parameter, one candidate: the mechanics, quickly (``lhlink tune`` runs the full search)
     monkeypatch.setattr(EkfParams, "tunable", lambda self: {"sweep_std_lh1": self.sweep_std_lh1})
     recs = tuning.recordings([DATASET / "lh1_kalman_jitter"])
     if len(recs) < 2:

@@ -239,9 +239,18 @@ def test_live_arrival_rule_matches_the_logged_estimates(folder):
 def test_live_lh2_thinning_caps_the_rate():
     from lhlink.estimate.live import LiveCrossingBeam
     system = make_system(LH2, calibrated=False)
-    live = LiveCrossingBeam(system, max_rate_hz=50, rng=np.random.default_rng(1))
-    kept = sum(live._keep(t * 5.0, 0) for t in range(2000))  # 200 frames/s for 10 s
-    assert 400 <= kept <= 600
+    sensors = np.array([0.1, -0.1, 0.5]) + SENSOR_POSITIONS_M.astype(np.float64)
+    frames = {sid: np.stack([measurement.predict(sensors, np.zeros(3), system, sid, sweep,
+                                                 dtype=np.float64)[0] for sweep in (0, 1)], -1)
+              for sid in (0, 1)}
+
+    def estimates_per_s(max_rate_hz) -> float:
+        live = LiveCrossingBeam(system, max_rate_hz=max_rate_hz, rng=np.random.default_rng(1))
+        t = np.arange(4000) * 2.5  # two stations taking turns, 200 frames/s each, for 10 s
+        return sum(live.feed(t_ms, k % 2, frames[k % 2]) is not None for k, t_ms in enumerate(t)) / 10
+
+    assert estimates_per_s(None) == pytest.approx(200, abs=1)  # every frame pairs with the last
+    assert 25 <= estimates_per_s(50) <= 50  # frames thinned to 50/s per station: at most 50
 
 
 @pytest.mark.parametrize("system_type", [LH1, LH2])

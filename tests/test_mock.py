@@ -187,7 +187,7 @@ def test_same_seed_same_log(tmp_path):
         (tmp_path / str(k)).mkdir()
         import shutil
         shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path / str(k))
-        cf.usd.config = cf.usd._read_config()
+        cf.usd.mount()
         cf.usd.set_logging(1, cf.cf_us(0))
         _run(cf, 2.0)
         cf.usd.set_logging(0, cf.cf_us(cf.t))
@@ -211,9 +211,9 @@ def _simulated_session(folder, latency_ms: float):
     cf = SimCrazyflie(scene, folder)
     cf.usd.set_logging(1, cf.cf_us(0))
     _run(cf, 0.5)
-    cf._set_led_mode(1)
+    cf.set_param("activeMarker.mode", 1)
     _run(cf, 15.0)
-    cf._set_led_mode(0)
+    cf.set_param("activeMarker.mode", 0)
     _run(cf, 0.5)
     cf.usd.set_logging(0, cf.cf_us(cf.t))
     log = usdlog.loads(cf.usd.last_closed)
@@ -291,9 +291,9 @@ def test_the_mock_never_replaces_a_file_on_its_card(tmp_path):
     for logging in (False, True):  # LEDs on and off, without and then with a log recorded
         if logging:
             cf.usd.set_logging(1, cf.cf_us(cf.t))
-        cf._set_led_mode(1)
+        cf.set_param("activeMarker.mode", 1)
         _run(cf, 0.5)
-        cf._set_led_mode(0)
+        cf.set_param("activeMarker.mode", 0)
         if logging:
             cf.usd.set_logging(0, cf.cf_us(cf.t))
     assert foreign.read_bytes() == b"the user's own file"
@@ -301,12 +301,12 @@ def test_the_mock_never_replaces_a_file_on_its_card(tmp_path):
     assert "no log was recorded while the LEDs were lit" in console
     assert "mocap00.npy exists on the card; not replaced" in console
     cf.usd.set_logging(1, cf.cf_us(cf.t))  # the next log pairs with a new mocap file
-    cf._set_led_mode(1)
+    cf.set_param("activeMarker.mode", 1)
     _run(cf, 0.5)
-    cf._set_led_mode(0)
-    cf._set_led_mode(1)  # a second lit stretch in the same log replaces only its own file
+    cf.set_param("activeMarker.mode", 0)
+    cf.set_param("activeMarker.mode", 1)  # a second lit stretch in the same log replaces only its own file
     _run(cf, 0.2)
-    cf._set_led_mode(0)
+    cf.set_param("activeMarker.mode", 0)
     assert len(mocap_format.load(tmp_path / "mocap01.npy").t_ms) < 0.3 * 300
 
 
@@ -341,7 +341,7 @@ def test_uploaded_geometry_takes_effect(tmp_path):
     assert np.linalg.norm(after - before) > 0.05  # the Crazyflie believes the station moved
 
 
-def test_two_mocks_at_once_and_the_mocap_memory(tmp_path):
+def test_two_mocks_at_once_each_list_their_memories(tmp_path):
     with MockServer(port=0, card=tmp_path / "a") as a, MockServer(port=0, card=tmp_path / "b") as b:
         assert a.port != b.port
         for mock in (a, b):

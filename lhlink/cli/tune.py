@@ -15,7 +15,6 @@ def add_parser(sub) -> None:
                                    "to the firmware defaults. Alternate files are held out and "
                                    "reported separately.")
     p.add_argument("folders", nargs="+", type=Path, metavar="DIR")
-    p.add_argument("--estimator", choices=["ekf"], default="ekf")
     p.add_argument("--passes", type=int, default=1, help="coordinate-search passes (default 1)")
     p.add_argument("--json", type=Path, metavar="FILE", help="write the result as JSON")
     p.add_argument("--force", action="store_true", help="overwrite --json FILE")

@@ -33,8 +33,7 @@ STALL_S = 4.0  # no reply at all for this long: the link is gone
 @dataclass
 class Result:
     path: Path
-    size: int
-    crc_ok: bool
+    size: int  # bytes, CRC verified (a download that fails it raises)
     seconds: float
     resumed_from: int = 0
 
@@ -169,4 +168,4 @@ def download_log(device: Device, path: Path, force: bool = False, resume: bool =
     part.replace(path)  # verified: the partial file becomes the file, atomically
 
     meta_path.unlink()
-    return Result(path, len(data), True, seconds, start)
+    return Result(path, len(data), seconds, start)

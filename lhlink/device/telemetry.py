@@ -7,8 +7,6 @@ from cflib.crazyflie.log import LogConfig
 
 from .link import Device, DeviceError
 
-LOG_TYPES = {"float": "float", "uint8_t": "uint8_t", "uint16_t": "uint16_t", "uint32_t": "uint32_t",
-             "int8_t": "int8_t", "int16_t": "int16_t", "int32_t": "int32_t", "FP16": "FP16"}
 
 
 class Stream:
@@ -20,8 +18,8 @@ class Stream:
         self.config = LogConfig(name, period_in_ms=period_ms)
         for n in names:
             group, short = n.split(".")
-            ctype = device.cf.log.toc.toc[group][short].ctype
-            self.config.add_variable(n, LOG_TYPES.get(ctype, "float"))
+            # fetched as its own type: the TOC's C type names are LogConfig's type names
+            self.config.add_variable(n, device.cf.log.toc.toc[group][short].ctype)
         self.values: dict[str, float] = {}
         self.t_ms = None
         self.on_sample = on_sample  # called with each sample's Crazyflie time (ms)

@@ -8,4 +8,5 @@ shared with the offline replay (``lhlink.estimate``).
 """
 from .server import MockServer
 
-__all__ = ["MockServer"]
+__all__ = ["MockServer", "server", "crazyflie", "services", "decks", "scene", "motion",
+           "memories", "variables", "playback"]

@@ -147,6 +147,13 @@ class SimCrazyflie:
     def _on_estimate(self, position: np.ndarray, delta: float) -> None:
         self.estimate, self.delta = position, delta
 
+    def set_param(self, name: str, value) -> None:
+        """Write a parameter as a client's write request would (read-only ones refuse)."""
+        var = self.params.by_name(name)
+        if var is None or var.read_only:
+            raise KeyError(f"no writable parameter {name}")
+        var.set(value)
+
     # requests from the link
     def handle(self, pk: Packet) -> list[Packet]:
         if pk.port == Port.LINKCTRL:
@@ -196,7 +203,7 @@ class SimCrazyflie:
         except struct.error:
             self.console("HL: malformed command ignored\n")
 
-    # the parameters and log variables of facts section 3, and the usual system ones
+    # the parameters and log variables a recording session uses, and the usual system ones
     def _register(self) -> None:
         p, lv = self.params.add, self.logvars.add
         for name in ("bcUSD", "bcLighthouse4", "bcActiveMarker"):

@@ -37,13 +37,19 @@ class UsdDeck:
         self.opened: list[str] = []  # every file this deck created on the card, in order
         self.dropped = 0
         self._types: dict[str, tuple[EventType, list]] = {}
-        self.config = self._read_config()
+        self.mount()
 
     @property
     def can_log(self) -> bool:
         return self.config is not None
 
-    def _read_config(self):
+    def mount(self) -> usdconfig.UsdConfig | None:
+        """Read the card's ``config.txt`` as the deck does when it starts (or a card is put in):
+        ``usd.canLog`` is 1 only when it reads. Problems go to the console, as onboard."""
+        self.config = self._read_card()
+        return self.config
+
+    def _read_card(self) -> usdconfig.UsdConfig | None:
         path = self.card / "config.txt"
         if not path.exists():
             return None
@@ -70,8 +76,7 @@ class UsdDeck:
         return f"{stem}{n:02d}"
 
     def _start(self, now_us: int) -> None:
-        self.config = self._read_config()
-        if self.config is None:
+        if self.mount() is None:
             return
         types = []
         self._types = {}

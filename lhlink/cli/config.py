@@ -1,0 +1,61 @@
+"""``lhlink config check|write``: the uSD card's ``config.txt``, checked or written before a recording."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from lhlink.protocol import usdconfig
+
+from ..analysis.recording_setup import capabilities, check, notes, paper_setup
+from ..protocol.firmware import FIRMWARE_RELEASE
+from .common import print_json, write_atomic
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("config", help="check or write the uSD card's config.txt",
+                       description="Check a uSD-deck config.txt as the firmware reads it, or write "
+                                   "the paper's recording set-up.")
+    actions = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    c = actions.add_parser("check", help="what the firmware would skip and what lhlink can compute",
+                           description="Report every line the firmware would skip or refuse "
+                                       f"(log variables as in firmware {FIRMWARE_RELEASE}) and which "
+                                       "analyses a recording with this config supports. Exit "
+                                       "status 1 when the firmware would skip something.")
+    c.add_argument("file", type=Path, metavar="FILE")
+    c.add_argument("--json", action="store_true", help="print the result as JSON")
+    c.set_defaults(run=run_check)
+    w = actions.add_parser("write", help="write the paper's recording set-up",
+                           description="Write the config.txt the dataset was recorded with: "
+                                       "100 Hz state and IMU, LED sync events, raw angles and "
+                                       "frames, and the crossing beam's estimates.")
+    w.add_argument("file", type=Path, metavar="FILE")
+    w.add_argument("--method", choices=["crossing-beam", "ekf"], default="crossing-beam",
+                   help="the onboard estimator the recording will use (default crossing-beam)")
+    w.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    w.set_defaults(run=run_write)
+
+
+def run_check(args) -> int:
+    config = usdconfig.load(args.file)
+    problems, remarks = check(config), notes(config)
+    caps = capabilities(config)
+    if args.json:
+        print_json({"problems": [{"line": p.line, "message": p.message} for p in problems],
+                    "notes": [{"line": p.line, "message": p.message} for p in remarks],
+                    "capabilities": {c.name: c.possible for c in caps}})
+    else:
+        for p in problems:
+            print(f"{args.file}: {p}")
+        for p in remarks:
+            print(f"{args.file}: note: {p}")
+        print(f"{args.file}: {len(problems) or 'no'} problem{'s' * (len(problems) != 1)} for firmware "
+              f"{FIRMWARE_RELEASE}; a recording with it supports:")
+        for c in caps:
+            print(f"  {'yes' if c.possible else 'NO ':<4}{c.name}" + ("" if c.possible else
+                                                                     f" (needs {c.needs})"))
+    return 1 if problems else 0
+
+
+def run_write(args) -> int:
+    write_atomic(args.file, usdconfig.dumps(paper_setup(args.method)).encode(), force=args.force)
+    print(f"{args.file}: the paper's {args.method} recording set-up")
+    return 0
