@@ -160,10 +160,13 @@ def _uart_log(offsets: np.ndarray) -> usdlog.UsdLog:
 
 @pytest.mark.parametrize("with_offset, vote", [(0, LH1), (3, LH1), (20, None), (250, LH2)])
 def test_frame_evidence_weighs_the_share_of_offsets(with_offset, vote):
-    from lhlink.estimate.crossing_beam_replay import _frame_evidence
+    from lhlink.estimate.crossing_beam_replay import infer_system_type
     offsets = np.zeros(1000, np.uint32)
     offsets[np.random.default_rng(0).choice(1000, with_offset, replace=False)] = 12345
-    assert _frame_evidence(_uart_log(offsets)) == (1000, with_offset, vote)
+    evidence = infer_system_type(_uart_log(offsets), make_system(LH1))
+    assert (evidence.frames, evidence.frames_with_offset, evidence.frame_vote) == (
+        1000, with_offset, vote)
+    assert evidence.system_type == vote and evidence.calibration_vote is None  # no angles logged
 
 
 @needs_dataset

@@ -156,9 +156,9 @@ def _frame_evidence(log: UsdLog) -> tuple[int, int, int | None]:
 
 
 def _calibration_evidence(log: UsdLog, system: LighthouseSystem) -> tuple[dict | None, int | None]:
-    a = angle_events(log)
-    if "correctedAngle" not in a.fields or len(a) == 0:
+    if "lhAngle" not in log or "correctedAngle" not in log["lhAngle"].fields:
         return None, None
+    a = log["lhAngle"]
     logged = a["correctedAngle"].astype(np.float64)
     error = {}
     for st in (LH1, LH2):
