@@ -41,6 +41,10 @@ class Platform:
     COMMAND = 0
     VERSION = 1
     APP = 2
+    SET_CONT_WAVE = 0
+    REQUEST_ARMING = 1
+    REQUEST_CRASH_RECOVERY = 2
+    USER_NOTIFICATION = 3
     VERSION_GET_PROTOCOL = 0
     VERSION_GET_FIRMWARE = 1
     VERSION_GET_DEVICE_TYPE = 2
@@ -94,14 +98,21 @@ class Mem:
     INFO_COUNT = 1
     INFO_DETAILS = 2
     MAX_READ = 24  # data bytes one read reply carries
+    TYPE_EEPROM = 0x00
+    TYPE_ONE_WIRE = 0x01
+    TYPE_TRAJECTORY = 0x12
     TYPE_LIGHTHOUSE = 0x14
+    TYPE_MEMORY_TESTER = 0x15
     TYPE_USD = 0x16
+    TYPE_DECK = 0x19
     TYPE_SIM_MOCAP = 0xF0  # lhlink's mock only: its simulated motion capture (mocapNN.npy)
 
 
 class Localization:
     POSITION = 0
     GENERIC = 1
+    EMERGENCY_STOP = 3
+    EMERGENCY_STOP_WATCHDOG = 4
     LH_PERSIST_DATA = 11
 
 
@@ -114,6 +125,7 @@ class HighLevel:
     TAKEOFF_2 = 7
     LAND_2 = 8
     GO_TO_2 = 12
+    START_TRAJECTORY_2 = 13
 
 
 @dataclass(frozen=True)

@@ -125,7 +125,7 @@ def test_session_folder_is_analysable(mock, capsys, tmp_path):
     out = tmp_path / "session"
     code, text, err = run(capsys, "session", mock.uri, "--out", out, "--duration", "4")
     assert code == 0, err
-    assert not mock.cf.usd.logging and mock.cf.led["mode"] == 0
+    assert not mock.cf.usd.logging and mock.cf.led_mode == 0
     log = usdlog.load(out / "log00")
     assert log.crc_ok and log["activeMarkerModeChanged"]["mode"].tolist() == [1, 0]
     meta = json.loads((out / "session.json").read_text())["sessions"][0]
@@ -160,7 +160,7 @@ def test_ctrl_c_mid_session_leaves_the_crazyflie_safe(mock, tmp_path):
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0 and "interrupted" in out
-    assert not mock.cf.usd.logging and mock.cf.led["mode"] == 0
+    assert not mock.cf.usd.logging and mock.cf.led_mode == 0
     assert usdlog.load(tmp_path / "s" / "log00").crc_ok
 
 

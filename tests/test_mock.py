@@ -121,6 +121,8 @@ def test_usd_log_read_over_memory_holds_the_configured_events(tmp_path):
     with connected(tmp_path, speed=4.0) as (mock, scf):
         cf = scf.cf
         assert cf.param.get_value("usd.canLog") == "1"
+        set_param(cf, "lighthouse.method", 0)  # the crossing beam (the firmware's default is the EKF)
+        set_param(cf, "activeMarker.mode", 0)
         assert set_param(cf, "usd.logging", 1) == "1"
         set_param(cf, "activeMarker.mode", 1)
         config = LogConfig("wait", period_in_ms=10)
@@ -144,21 +146,29 @@ def test_usd_log_read_over_memory_holds_the_configured_events(tmp_path):
     assert (tmp_path / "card" / "log00").read_bytes() == data
 
 
+def _recv(s) -> Packet:
+    """The next packet that is not console text (the boot messages come first)."""
+    while True:
+        pk = Packet.from_bytes(s.recv(64))
+        if pk.port != Port.CONSOLE:
+            return pk
+
+
 def test_bad_packets_get_error_replies_and_the_mock_goes_on(tmp_path):
     with MockServer(port=0, card=tmp_path) as mock:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.settimeout(5)
         s.connect((mock.host, mock.port))
-        lh_size = mock.cf.memories.memories[0].size
-        s.send(Packet(Port.MEM, Mem.READ, struct.pack("<BIB", 0, lh_size - 4, 20)).to_bytes())
-        reply = Packet.from_bytes(s.recv(64))
+        lh_id, lh = mock.cf.memories.of_type(Mem.TYPE_LIGHTHOUSE)
+        s.send(Packet(Port.MEM, Mem.READ, struct.pack("<BIB", lh_id, lh.size - 4, 20)).to_bytes())
+        reply = _recv(s)
         assert reply.data[5] != 0  # read past the end: an error status, no data
-        s.send(Packet(Port.MEM, Mem.READ, struct.pack("<BIB", 9, 0, 4)).to_bytes())
-        assert Packet.from_bytes(s.recv(64)).data[5] != 0  # no such memory
+        s.send(Packet(Port.MEM, Mem.READ, struct.pack("<BIB", 99, 0, 4)).to_bytes())
+        assert _recv(s).data[5] != 0  # no such memory
         for junk in (b"\x4d", b"\x2d\x01", b"\xe3\x00\x01", bytes([0x52, 0xFF, 0xFF])):
             s.send(junk)  # short and unknown requests are ignored
         s.send(Packet(Port.LINKCTRL, 0, b"still there?").to_bytes())
-        assert Packet.from_bytes(s.recv(64)).data == b"still there?"
+        assert _recv(s).data == b"still there?"
         s.close()
 
 
@@ -171,11 +181,16 @@ def test_crossing_beam_matches_truth_without_noise(tmp_path):
     scene.noise.angle_std_rad = 0.0
     scene.noise.occlusion_prob = 0.0
     cf = SimCrazyflie(scene, tmp_path)
+    cf.set_param("lighthouse.method", 0)
     truth, estimates = [], []
     cf.lighthouse.on_estimate = lambda p, d: (estimates.append(p), truth.append(cf.pose(cf.t)))
-    cf.motion.takeoff(0.5, 1.0, 2.0)
-    cf.motion.go_to(3.0, [0.6, 0.4, 1.2], 3.0)
-    _run(cf, 7.0)
+    _run(cf, 0.5)
+    cf.stabilizer.planner.takeoff(cf.t, 1.0, 0.0, False, 2.0)  # the high-level commander's
+    _run(cf, 2.5)
+    cf.stabilizer.planner.go_to(cf.t, False, False, [0.6, 0.4, 1.2], 0.0, 3.0)
+    _run(cf, 4.0)
+    # flown there by the PID controller (its position integrator overshoots a few cm, as onboard)
+    assert np.abs(cf.pose(cf.t) - [0.6, 0.4, 1.2]).max() < 0.1
     err = np.linalg.norm(np.array(estimates) - np.array(truth), axis=1)
     assert len(err) > 200 and np.median(err) < 1e-3
 
@@ -209,6 +224,8 @@ def _simulated_session(folder, latency_ms: float):
     folder.mkdir()
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", folder)
     cf = SimCrazyflie(scene, folder)
+    cf.set_param("lighthouse.method", 0)
+    cf.set_param("activeMarker.mode", 0)
     cf.usd.set_logging(1, cf.cf_us(0))
     _run(cf, 0.5)
     cf.set_param("activeMarker.mode", 1)
@@ -231,12 +248,13 @@ def test_analysis_recovers_the_scene(tmp_path):
     assert np.degrees(angle) < 0.1
     assert np.abs(result.translation - scene.mocap.translation_m).max() < 2e-3
     assert result.mean_error_m < 5e-3  # what is left is the crossing beam's own delay in motion
-    # the rescaling took out the two clocks' drift (2.5e-3), to the mocap's last-frame quantum
+    # the rescaling took out the two clocks' drift (2.5e-3), to within what the two offsets can
+    # tell apart (the crossing beam lags the motion by up to a rotor period, 20 ms in 15 s)
     drift = 1 + scene.clock_drift_ppm * 1e-6
     start, end = sync_events(log)
     ratio = ((mocap.t_ms[-1] - mocap.t_ms[0]) / (end - start + offsets[1] - offsets[0])
              / ((1 + scene.mocap.clock_drift_ppm * 1e-6) / drift))
-    assert ratio == pytest.approx(1.0, abs=4e-4)
+    assert ratio == pytest.approx(1.0, abs=1e-3)
     # the offsets also hold the crossing beam's own delay (its two stations' frames are up to
     # a rotation apart), so the latency shows as the difference of two otherwise equal runs
     *_, later, _ = _simulated_session(tmp_path / "b", 45.0)
@@ -254,6 +272,7 @@ def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
     path = min(logs, key=lambda p: p.stat().st_size)
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
     cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
+    cf.set_param("lighthouse.method", 0)
     deck = attach_replay(cf, path, path.parent / "system-config.yaml")
     cf.usd.set_logging(1, cf.cf_us(0))
     while not deck.finished:
@@ -269,7 +288,7 @@ def test_usd_memory_follows_the_firmware_rules(tmp_path):
     import shutil
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
     cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
-    usd = cf.memories.memories[1]
+    _, usd = cf.memories.of_type(Mem.TYPE_USD)
     assert usd.size == 0 and usd.read(0, 4) is None  # nothing closed since boot
     cf.usd.set_logging(1, cf.cf_us(0))
     _run(cf, 1.0)
@@ -327,6 +346,7 @@ def test_uploaded_geometry_takes_effect(tmp_path):
     scene = load(DEFAULT_SCENE)
     scene.noise.angle_std_rad = 0.0
     cf = SimCrazyflie(scene, tmp_path)
+    cf.set_param("lighthouse.method", 0)
     est = []
     cf.lighthouse.on_estimate = lambda p, d: est.append(p)
     _run(cf, 1.0)
@@ -348,7 +368,9 @@ def test_two_mocks_at_once_each_list_their_memories(tmp_path):
             with SyncCrazyflie(mock.uri, cf=Crazyflie(rw_cache=str(tmp_path / "cache"))) as scf:
                 assert scf.cf.param.get_value("usd.canLog") == "1"
                 types = [m.type for m in scf.cf.mem.mems]
-                assert types == [Mem.TYPE_LIGHTHOUSE, Mem.TYPE_USD, Mem.TYPE_SIM_MOCAP]
+                assert types.count(Mem.TYPE_ONE_WIRE) == 3  # one per attached deck
+                assert {Mem.TYPE_LIGHTHOUSE, Mem.TYPE_USD, Mem.TYPE_SIM_MOCAP, Mem.TYPE_TRAJECTORY,
+                        Mem.TYPE_MEMORY_TESTER, Mem.TYPE_DECK, Mem.TYPE_EEPROM} <= set(types)
 
 
 def test_mock_command_serves_until_interrupted(tmp_path):

@@ -23,6 +23,9 @@ def add_parser(sub) -> None:
                    help="with --replay: the recording's system-config.yaml")
     p.add_argument("--card", type=Path, metavar="DIR",
                    help="folder standing in for the uSD card (default: a temporary one)")
+    p.add_argument("--state", type=Path, metavar="DIR",
+                   help="the Crazyflie's storage (persistent parameters, flashed geometry, radio "
+                        "config); default DIR.state beside --card, none for a temporary card")
     p.add_argument("--rate", type=float, metavar="PKT_PER_S", help="cap on packets sent per second")
     p.add_argument("--latency-ms", type=float, default=0.0, help="link latency each way")
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
@@ -40,7 +43,7 @@ def run(args) -> int:
     if args.replay and not args.config:
         raise CliError("--replay needs --config SYSTEM_CONFIG")
     link = LinkSettings(args.rate, args.latency_ms, args.loss, seed=scene.seed)
-    server = MockServer(scene, args.card, args.port, args.host, link, args.speed)
+    server = MockServer(scene, args.card, args.port, args.host, link, args.speed, args.state)
     if args.replay:
         from ..mock.playback import attach_replay
         attach_replay(server.cf, args.replay, args.config)

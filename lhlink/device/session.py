@@ -23,7 +23,8 @@ import numpy as np
 from lhlink.protocol import system_config
 from lhlink.protocol import recording
 from lhlink.protocol.crtp import Mem
-from lhlink.protocol.firmware import DECK_PARAMS, LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS
+from lhlink.protocol.firmware import (ACTIVE_MARKER_OFF, ACTIVE_MARKER_ON, DECK_PARAMS,
+                                     LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS)
 
 from . import base_stations, download, usd
 from .link import Device, DeviceError
@@ -116,10 +117,14 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
             set_param("lighthouse.method", LIGHTHOUSE_METHODS[options.method])
             if device.has_param("kalman.resetEstimation"):
                 set_param("kalman.resetEstimation", 1)
+            if int(device.get("activeMarker.mode")) != ACTIVE_MARKER_OFF:
+                # the clock sync is the LEDs switching on: they must be off before it (the
+                # current firmware boots with them lit, in its Qualisys marker mode)
+                set_param("activeMarker.mode", ACTIVE_MARKER_OFF)
             record.update(start=_now())
             usd.start_logging(device)
             logging_started = True
-            set_param("activeMarker.mode", 1)
+            set_param("activeMarker.mode", ACTIVE_MARKER_ON)
             leds_on = True
             say(f"recording ({'flying ' + options.fly if options.fly else 'stationary'}); "
                 "Ctrl-C to stop")
@@ -174,6 +179,9 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say) -> No
     hl = device.cf.high_level_commander
     rng = np.random.default_rng(options.seed)
     t_end = tele.t_ms + 1000 * options.duration_s if options.duration_s else None
+    # any low-level setpoint (cflib sends a zero one when it closes a link) outranks the
+    # high-level commander until the firmware is told the low-level stream has stopped
+    device.cf.commander.send_notify_setpoint_stop()
     hl.takeoff(options.height_m, TAKEOFF_S)
     if not tele.wait_until(tele.t_ms + 1000 * TAKEOFF_S, stop):
         return
@@ -207,7 +215,8 @@ def _leave_safe(device: Device, flying: bool, leds_on: bool, logging_started: bo
     if flying:
         steps.append(("landing", lambda: device.cf.high_level_commander.land(0.0, LAND_S)))
     if leds_on:
-        steps.append(("switching the LEDs off", lambda: device.set("activeMarker.mode", 0)))
+        steps.append(("switching the LEDs off",
+                      lambda: device.set("activeMarker.mode", ACTIVE_MARKER_OFF)))
     if logging_started:
         steps.append(("stopping logging", lambda: usd.stop_logging(device)))
     for what, step in steps:

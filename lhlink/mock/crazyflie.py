@@ -1,112 +1,252 @@
-"""The simulated Crazyflie: parameters, log variables, memories, decks and motion on one clock.
+"""The simulated Crazyflie: firmware interface, decks, flight stack and body on one clock.
 
 ``advance(t)`` moves simulated time forward, firing every scheduled thing
-(station frames, motion-capture frames, uSD sampling, log blocks) in time
-order, so a run is deterministic for a seed whatever drives the clock: the
-UDP server in real time, or a test as fast as it can.
+(stabilizer steps, station frames, motion-capture frames, uSD sampling, log
+blocks) in time order, so a run is deterministic for a seed whatever drives
+the clock: the UDP server in real time, or a test as fast as it can.
+
+What a reboot resets is built in :meth:`_boot` (parameters at their
+defaults, then the persisted ones; logging, setpoints, supervisor, EKF);
+what survives it is the world (the body where it is, the room and its
+motion capture, the card) and the Crazyflie's storage.
 """
 from __future__ import annotations
 
+import math
 import struct
 from pathlib import Path
 
 import numpy as np
 
-from lhlink.protocol.crtp import HighLevel, Localization, Packet, Port
-
-from .decks.lighthouse import LighthouseDeck
-from .decks.usd import UsdDeck
 from lhlink.protocol import mocap as mocap_format
 from lhlink.protocol import recording
+from lhlink.protocol.crtp import Localization, Packet, Port
+from lhlink.protocol.firmware import ACTIVE_MARKER_OFF, FIRMWARE_RELEASE
+from lhlink.protocol.lighthouse_mem import Calibration, Geometry, geometry_address, calibration_address
 
-from .memories import LighthouseMemory, MocapMemory, UsdMemory
+from ..estimate.constants import GRAVITY
 from ..estimate.ekf import Ekf, EkfParams, OutlierFilter
 from ..estimate.ekf_replay import SENSOR_BODY, ekf_models
-from ..estimate.constants import GRAVITY
-from .motion import Flight, accelerometer_g
+from .decks.lighthouse import LighthouseDeck
+from .decks.usd import UsdDeck
+from .flight.stabilizer import RATE_HZ, Stabilizer
+from .memories import (DeckMemory, EepromMemory, LighthouseMemory, MocapMemory, OneWireMemory,
+                       TesterMemory, TrajectoryMemory, UsdMemory)
+from .motion import ScriptedBody
 from .scene import MocapRecorder, Scene
-from .services import link, param
+from .services import high_level, link, supervisor as supervisor_port
 from .services.log import LogService
 from .services.mem import MemoryService
+from .services.param import ParamService
+from .storage import Storage
 from .variables import Registry
 
 TICK_S = 0.005
-"""uSD draining, log blocks and status updates run on this tick; sweeps and mocap frames at their own times."""
+"""uSD draining, log blocks and status updates run on this tick; the rest at their own rates."""
 BOOT_CLOCK_S = 5.0  # the Crazyflie clock reads this at simulated time 0
+BOOT_S = 1.0  # a reboot's silence: the STM32 starting again
 FLIGHT_DRAIN_V_PER_S = 0.004
 EKF_PREDICT_S = 0.010
+ATTITUDE_NOISE_DEG = 0.02  # the attitude estimate's jitter, as logged
+ON, STM_OFF, BOOTING, BOOTLOADER, OFF = "on", "stm off", "booting", "bootloader", "off"
+DECKS = (  # (1-wire vid, pid, driver name, deck parameter, deck memory capabilities)
+    (0xBC, 0x11, "bcActiveM", "deck.bcActiveMarker", 0),
+    (0xBC, 0x10, "bcLighthouse4", "deck.bcLighthouse4", 1 | 2 | 4 | 16),  # valid, started, read, upgrade
+    (0xBC, 0x08, "bcUSD", "deck.bcUSD", 0),
+)
+LH_STORAGE = "lh/"
+EKF_NOISE_PARAMS = {"kalman.pNAcc_xy": "proc_noise_acc_xy", "kalman.pNAcc_z": "proc_noise_acc_z",
+                    "kalman.pNVel": "proc_noise_vel", "kalman.pNPos": "proc_noise_pos",
+                    "kalman.pNAtt": "proc_noise_att",
+                    "kalman.mNGyro_rollpitch": "meas_noise_gyro_rollpitch",
+                    "kalman.mNGyro_yaw": "meas_noise_gyro_yaw"}
+"""The EKF's noise parameters: the mock's filter starts from these at a reset."""
 
 
 class SimCrazyflie:
-    def __init__(self, scene: Scene, card: Path):
+    def __init__(self, scene: Scene, card: Path, state: Path | None = None):
         self.scene = scene
+        self.card = Path(card)
+        self.storage = Storage(state)
         self.rng = np.random.default_rng(scene.seed)
         self.t = 0.0
         self.outbox: list[Packet] = []
-        self.motion = scene.motion
-        self.estimate = np.zeros(3)  # the estimator starts at kalman.initialX/Y/Z
-        self.delta = 0.0
-        self.led = {"mode": 0, "front": 100, "back": 100, "left": 100, "right": 100}
-        self.kalman = {"reset": 0, "x": 0.0, "y": 0.0, "z": 0.0}
-        self.persisted: list[tuple[int, int]] = []
-        self.flight_s = 0.0
-        self.params = Registry("param")
-        self.logvars = Registry("log")
-        self.lighthouse_memory = LighthouseMemory()
-        if scene.preload_geometry:
-            self.lighthouse_memory.load(scene.system.geometries, scene.system.calibrations)
-        self.usd = UsdDeck(card, self.logvars, self.console)
-        self.lighthouse = LighthouseDeck(scene.system, self.lighthouse_memory, scene.noise,
-                                         self.rng, self._emit, self._on_estimate)
+        self.body = scene.motion if getattr(scene.motion, "dynamic", None) is not None \
+            else ScriptedBody(scene.motion)
         self.mocap = MocapRecorder(scene.mocap, self.rng)
         self.mocap_recordings: dict[str, object] = {}
-        self._mocap_written: set[Path] = set()
-        self._logs_before_leds = 0
         self.mocap_memory = MocapMemory()
-        self.memories = MemoryService([self.lighthouse_memory, UsdMemory(self.usd), self.mocap_memory])
-        self.log = LogService(self.logvars)
-        self._register()
-        self._next_tick = 0.0
-        self._ekf, self._ekf_gates, self._since_predict = Ekf(), {}, 0.0
-        self._models, self._models_for = {}, None
+        self._mocap_written: set[Path] = set()
+        self.persisted: list[tuple[int, int]] = []
+        self.flight_s = 0.0
+        self.power = ON
+        self._boot_at = -BOOT_CLOCK_S  # simulated time the Crazyflie's clock started
+        self._powered_at = None
+        self._boot()
 
-    # clocks and truth
+    # the world's clocks and truth
     def cf_us(self, t_s: float) -> int:
-        return int(round((t_s + BOOT_CLOCK_S) * (1 + self.scene.clock_drift_ppm * 1e-6) * 1e6))
+        """The Crazyflie's microsecond clock (it restarts at a reboot) at simulated time ``t_s``."""
+        return int(round((t_s - self._boot_at) * (1 + self.scene.clock_drift_ppm * 1e-6) * 1e6))
 
     def pose(self, t_s: float) -> np.ndarray:
-        return self.motion.position(t_s)
+        return self.body.position(t_s)
 
     def console(self, text: str) -> None:
         self.outbox.extend(link.console_lines(text))
 
+    # what a boot builds
+    def _boot(self) -> None:
+        self.params = Registry.firmware("param")
+        self.logvars = Registry.firmware("log")
+        self._param_cache = {}
+        self.estimate = np.zeros(3)  # the estimator starts at kalman.initialX/Y/Z
+        self.delta = 0.0
+        self.stabilizer = Stabilizer(self.body, self._param_value, self.console)
+        self.lighthouse_memory = LighthouseMemory()
+        self._load_lighthouse()
+        self.usd = UsdDeck(self.card, self.logvars, self.console)
+        self.lighthouse = LighthouseDeck(self.scene.system, self.lighthouse_memory, self.scene.noise,
+                                         self.rng, self._emit, self._on_estimate)
+        if self.storage.get(LH_STORAGE + "systemType") is not None:
+            self.lighthouse.system_type = self.storage.get(LH_STORAGE + "systemType")[0]
+        elif self.scene.preload_geometry:
+            self.lighthouse.system_type = self.scene.system.system_type
+        self.tester = TesterMemory()
+        serial = self.rng.integers(0, 256, 12, dtype=np.uint8).tobytes()
+        self.cpu_id = serial
+        self.eeprom = EepromMemory(self.storage)
+        decks = [OneWireMemory(vid, pid, name, bytes([k + 1]) + serial[:7])
+                 for k, (vid, pid, name, _, _) in enumerate(DECKS)]
+        self.memories = MemoryService([self.eeprom, *decks, TrajectoryMemory(self.stabilizer.planner),
+                                       self.lighthouse_memory, self.tester, UsdMemory(self.usd),
+                                       DeckMemory([(d[2], d[4]) for d in DECKS]), self.mocap_memory])
+        self.log = LogService(self.logvars)
+        self.param_service = ParamService(self.params, self.storage)
+        self._bind()
+        self.param_service.load_persisted()
+        self._set_method(self.lighthouse.method)
+        self._led_mode = self.led_mode
+        self._led_lit = self._led_mode != ACTIVE_MARKER_OFF
+        self.mocap.leds(self._led_lit, self.t)
+        self._logs_before_leds = 0
+        self._next_tick = self._next_step = self.t
+        self._step_count = 0
+        self._ekf, self._ekf_gates, self._since_predict = Ekf(self._ekf_params()), {}, 0.0
+        self._models, self._models_for = {}, None
+        self._boot_console = (
+            "SYS: ----------------------------\n"
+            "SYS: Crazyflie 2.1 is up and running!\n"
+            f"SYS: Build {FIRMWARE_RELEASE} (lhlink mock) CLEAN\n"
+            f"SYS: I am 0x{self.cpu_id.hex().upper()} and I have 1024KB of flash!\n"
+            "DECK_CORE: 3 deck(s) found\n"
+            "DECK_CORE: Calling INIT on driver bcActiveM for deck 0\n"
+            "DECK_CORE: Calling INIT on driver bcLighthouse4 for deck 1\n"
+            "DECK_CORE: Calling INIT on driver bcUSD for deck 2\n"
+            "SYS: Self test passed!\n")
+
+    def _load_lighthouse(self) -> None:
+        """Geometry and calibration persisted to flash, else (a ready Crazyflie) the scene's."""
+        geos = {int(k.rsplit("/", 1)[1]): Geometry.from_bytes(self.storage.get(k))
+                for k in self.storage.keys(LH_STORAGE + "geo/")}
+        cals = {int(k.rsplit("/", 1)[1]): Calibration.from_bytes(self.storage.get(k))
+                for k in self.storage.keys(LH_STORAGE + "cal/")}
+        if not geos and not cals and self.scene.preload_geometry:
+            geos, cals = self.scene.system.geometries, self.scene.system.calibrations
+        self.lighthouse_memory.load(geos, cals)
+
+    # power: the radio chip's commands, reboots
+    def _power_command(self, target: int, command: int, args: bytes) -> list[Packet]:
+        if target == link.NRF51:
+            if command == link.ALL_OFF:
+                self._cut_power(OFF)
+            elif command == link.SYS_OFF:
+                self._cut_power(STM_OFF)
+            elif command == link.SYS_ON and self.power == STM_OFF:
+                self._reboot()
+            elif command == link.RESET_INIT:
+                address = self.cpu_id[:4]
+                return [link.radio_reply(target, command, address + b"\0")]
+            elif command == link.RESET:
+                if args[:1] == b"\x00":
+                    self._cut_power(BOOTLOADER)
+                else:
+                    self._reboot()
+            return [link.radio_reply(target, command)]
+        if self.power == BOOTLOADER and command == link.BOOTLOADER_GET_INFO:
+            return [link.bootloader_info(target, self.cpu_id)]
+        if self.power == BOOTLOADER and command == link.RESET_INIT:
+            return [link.radio_reply(target, command, self.cpu_id[:4] + b"\0")]
+        return []
+
+    def _cut_power(self, state: str) -> None:
+        """The STM32 stops: logging cut without its CRC (as on power loss), motors off."""
+        if self.usd.logging:
+            self.usd.cut()
+        self.power = state
+        self.outbox.clear()
+
+    def _reboot(self) -> None:
+        self._cut_power(BOOTING)
+        self._powered_at = self.t
+
+    def _finish_boot(self) -> None:
+        self._boot_at = self.t
+        self.power = ON
+        self._boot()
+
     # simulation
     def advance(self, t_end: float) -> None:
         while True:
-            t_lh, t_mc = self.lighthouse.next_time(), self.mocap.next_time()
-            t_next = min(t_lh, t_mc, self._next_tick)
+            if self.power == BOOTING and self.t >= self._powered_at + BOOT_S:
+                self._finish_boot()
+            on = self.power == ON
+            t_lh = self.lighthouse.next_time() if on else math.inf
+            t_mc = self.mocap.next_time()
+            t_tick = self._next_tick if on else math.inf
+            t_step = self._next_step
+            t_next = min(t_lh, t_mc, t_tick, t_step)
             if t_next > t_end:
                 break
             self.t = t_next
-            if t_next == t_lh:
-                self.lighthouse.fire(t_next, self.cf_us, self.pose)
+            if t_next == t_step:
+                self._step(t_next, on)
+            elif t_next == t_lh:
+                self.lighthouse.fire(t_next, self.cf_us, self.body)
             elif t_next == t_mc:
                 self.mocap.fire(t_next, self.pose)
             else:
                 self._tick(t_next)
         self.t = max(self.t, t_end)
 
+    def _step(self, t: float, on: bool) -> None:
+        """One stabilizer step (the body moves whether or not the STM32 runs: unpowered, it falls)."""
+        if on:
+            self.stabilizer.step(t)
+        else:
+            self.stabilizer.motors = (0.0, 0.0, 0.0, 0.0)
+            for _ in range(2):
+                self.body.step(0.5 / RATE_HZ, self.stabilizer.motors)
+        if any(m > 0 for m in self.stabilizer.motors):
+            self.flight_s += 1.0 / RATE_HZ
+        self._next_step = t + 1.0 / RATE_HZ
+
     def _tick(self, t: float) -> None:
         now_us = self.cf_us(t)
         self._ekf_tick(t)
         self.lighthouse.update_status(t)
-        if isinstance(self.motion, Flight) and self.motion.flying:
-            self.flight_s += TICK_S
         self.usd.advance(now_us, TICK_S)
         self.outbox.extend(self.log.tick(now_us / 1000))
         self._next_tick = t + TICK_S
 
     # the EKF, for lighthouse.method 1: the offline replay's filter, run live
+    def _ekf_params(self) -> EkfParams:
+        v = self._param_value
+        return EkfParams(initial_x=v("kalman.initialX"), initial_y=v("kalman.initialY"),
+                         initial_z=v("kalman.initialZ"), initial_yaw=v("kalman.initialYaw"),
+                         sweep_std_lh1=v("lighthouse.sweepStd"), sweep_std_lh2=v("lighthouse.sweepStd2"),
+                         **{field: v(name) for name, field in EKF_NOISE_PARAMS.items()})
+
     def _ekf_tick(self, t: float) -> None:
         if self.lighthouse.method != 1:
             return
@@ -114,11 +254,9 @@ class SimCrazyflie:
         ekf.add_process_noise(int(round(TICK_S * 1000)))
         self._since_predict += TICK_S
         if self._since_predict >= EKF_PREDICT_S - 1e-9:
-            acc = accelerometer_g(self.motion.acceleration(t)) * GRAVITY
-            gyro = np.radians(self.rng.normal(0, self.scene.gyro_std_dps, 3)) \
-                if self.scene.gyro_std_dps else np.zeros(3)
-            flying = isinstance(self.motion, Flight) and self.motion.flying
-            ekf.predict(acc, gyro, self._since_predict, flying)
+            acc = np.asarray(self._accelerometer_g()) * GRAVITY
+            gyro = np.radians(self._gyro_dps())
+            ekf.predict(acc, gyro, self._since_predict, self.body.flying)
             self._since_predict = 0.0
         ekf.finalize()
         self.estimate = ekf.position.astype(float)
@@ -131,8 +269,7 @@ class SimCrazyflie:
         std = self._ekf.params.sweep_std_lh1 if self.lighthouse.system_type == 1 \
             else self._ekf.params.sweep_std_lh2
         gate = self._ekf_gates.setdefault(station, OutlierFilter())
-        self._ekf.update_sweep(SENSOR_BODY[sensor], origin, rot, model, tilt, raw, std,
-                               gate, t_ms)
+        self._ekf.update_sweep(SENSOR_BODY[sensor], origin, rot, model, tilt, raw, std, gate, t_ms)
 
     def _ekf_models(self):
         onboard = self.lighthouse.onboard()
@@ -147,123 +284,194 @@ class SimCrazyflie:
     def _on_estimate(self, position: np.ndarray, delta: float) -> None:
         self.estimate, self.delta = position, delta
 
+    # the IMU and the attitude the estimator reports
+    def _accelerometer_g(self) -> tuple:
+        return tuple(a + self.rng.normal(0, self.scene.acc_std_g) if self.scene.acc_std_g else a
+                     for a in self.body.accelerometer_g())
+
+    def _gyro_dps(self) -> np.ndarray:
+        rates = np.degrees(self.body.state.omega)
+        return rates + self.rng.normal(0, self.scene.gyro_std_dps, 3) if self.scene.gyro_std_dps else rates
+
+    def _attitude_deg(self, i: int) -> float:
+        state = self.stabilizer.state()
+        value = (state.roll_deg, state.pitch_deg, state.yaw_deg)[i]
+        return value + float(self.rng.normal(0, ATTITUDE_NOISE_DEG))
+
+    # requests from the link
+    def handle(self, pk: Packet) -> list[Packet]:
+        if self.power == OFF:
+            return []
+        command = link.radio_command(pk)
+        if command is not None:
+            return self._power_command(*command)
+        if self.power != ON:
+            return [Packet(Port.LINKCTRL, 3)] if pk.port == Port.LINKCTRL and pk.channel == 3 else []
+        replies = self._boot_console_lines()
+        if pk.port == Port.LINKCTRL:
+            return replies + link.handle_linkctrl(pk)
+        if pk.port == Port.PLATFORM:
+            return replies + link.handle_platform(pk, self.stabilizer.supervisor)
+        if pk.port == Port.PARAM:
+            return replies + self.param_service.handle(pk)
+        if pk.port == Port.LOGGING:
+            return replies + self.log.handle(pk)
+        if pk.port == Port.MEM:
+            return replies + self.memories.handle(pk)
+        if pk.port == Port.LOCALIZATION:
+            return replies + self._localization(pk)
+        if pk.port == Port.SUPERVISOR:
+            return replies + supervisor_port.handle(self.stabilizer.supervisor, pk, self.t)
+        commander = self.stabilizer.commander
+        if pk.port == Port.COMMANDER and pk.channel == 0:
+            commander.rpyt(pk.data, self.t)
+        elif pk.port == Port.COMMANDER_GENERIC:
+            commander.generic(pk.channel, pk.data, self.t, self.stabilizer.state())
+        elif pk.port == Port.SETPOINT_HL:
+            high_level.handle(self.stabilizer.planner, pk.data, self.t)
+        return replies
+
+    def _boot_console_lines(self) -> list[Packet]:
+        """The boot messages, given to the first client that talks to this boot of the Crazyflie."""
+        if not self._boot_console:
+            return []
+        text, self._boot_console = self._boot_console, ""
+        return link.console_lines(text)
+
+    def _localization(self, pk: Packet) -> list[Packet]:
+        d = pk.data
+        if pk.channel != Localization.GENERIC or not d:
+            return []
+        if d[0] == Localization.LH_PERSIST_DATA and len(d) >= 5:
+            geo, cal = struct.unpack_from("<HH", d, 1)
+            self.persisted.append((geo, cal))
+            for sid in range(16):
+                if geo >> sid & 1:
+                    self.storage.store(f"{LH_STORAGE}geo/{sid}",
+                                       self.lighthouse_memory.geometries[sid].to_bytes())
+                if cal >> sid & 1:
+                    self.storage.store(f"{LH_STORAGE}cal/{sid}",
+                                       self.lighthouse_memory.calibrations[sid].to_bytes())
+            self.storage.store(LH_STORAGE + "systemType", bytes([self.lighthouse.system_type]))
+            return [Packet(Port.LOCALIZATION, Localization.GENERIC,
+                           bytes([Localization.LH_PERSIST_DATA, 1]))]
+        if d[0] == Localization.EMERGENCY_STOP:
+            self.stabilizer.supervisor.emergency_stop = True
+        elif d[0] == Localization.EMERGENCY_STOP_WATCHDOG:
+            self.stabilizer.supervisor.emergency_watchdog_s = self.t
+        return []
+
     def set_param(self, name: str, value) -> None:
         """Write a parameter as a client's write request would (read-only ones refuse)."""
         var = self.params.by_name(name)
         if var is None or var.read_only:
             raise KeyError(f"no writable parameter {name}")
-        var.set(value)
+        var.set(type(var.value)(value))
 
-    # requests from the link
-    def handle(self, pk: Packet) -> list[Packet]:
-        if pk.port == Port.LINKCTRL:
-            return link.handle_linkctrl(pk)
-        if pk.port == Port.PLATFORM:
-            return link.handle_platform(pk)
-        if pk.port == Port.PARAM:
-            return param.handle(self.params, pk)
-        if pk.port == Port.LOGGING:
-            return self.log.handle(pk)
-        if pk.port == Port.MEM:
-            return self.memories.handle(pk)
-        if pk.port == Port.LOCALIZATION:
-            return self._localization(pk)
-        if pk.port == Port.SETPOINT_HL:
-            self._high_level(pk)
-        return []
+    def _param_value(self, name: str):
+        var = self._param_cache.get(name)
+        if var is None:
+            var = self._param_cache[name] = self.params.by_name(name)
+        return var.get()
 
-    def _localization(self, pk: Packet) -> list[Packet]:
-        if pk.channel == Localization.GENERIC and len(pk.data) >= 5 \
-                and pk.data[0] == Localization.LH_PERSIST_DATA:
-            geo, cal = struct.unpack_from("<HH", pk.data, 1)
-            self.persisted.append((geo, cal))
-            return [Packet(Port.LOCALIZATION, Localization.GENERIC,
-                           bytes([Localization.LH_PERSIST_DATA, 1]))]
-        return []
+    @property
+    def led_mode(self) -> int:
+        return int(self._param_value("activeMarker.mode"))
 
-    def _high_level(self, pk: Packet) -> None:
-        if not isinstance(self.motion, Flight) or not pk.data:
-            return
-        d, t = pk.data, self.t
-        try:
-            if d[0] == HighLevel.TAKEOFF_2:
-                _, _, height, _, _, duration = struct.unpack_from("<BBff?f", d)
-                self.motion.takeoff(t, height, duration)
-            elif d[0] == HighLevel.LAND_2:
-                _, _, height, _, _, duration = struct.unpack_from("<BBff?f", d)
-                self.motion.land(t, height, duration)
-            elif d[0] == HighLevel.STOP:
-                self.motion.stop(t)
-            elif d[0] in (HighLevel.GO_TO, HighLevel.GO_TO_2):
-                fmt = "<BBBfffff" if d[0] == HighLevel.GO_TO else "<BBBBfffff"
-                values = struct.unpack_from(fmt, d)
-                relative, (x, y, z, _, duration) = values[2], values[-5:]
-                target = np.array([x, y, z]) + (self.pose(t) if relative else 0)
-                self.motion.go_to(t, target, duration)
-        except struct.error:
-            self.console("HL: malformed command ignored\n")
-
-    # the parameters and log variables a recording session uses, and the usual system ones
-    def _register(self) -> None:
-        p, lv = self.params.add, self.logvars.add
-        for name in ("bcUSD", "bcLighthouse4", "bcActiveMarker"):
-            p("deck", name, "uint8_t", lambda: 1)
-        p("firmware", "revision0", "uint32_t", lambda: 0x6C686C6B)
-        p("firmware", "revision1", "uint16_t", lambda: 0)
-        p("firmware", "modified", "uint8_t", lambda: 0)
-        p("cpu", "flash", "uint16_t", lambda: 1024)
+    # the parameters and log variables the simulation computes or listens to
+    def _bind(self) -> None:
+        p, lv = self.params.bind, self.logvars.bind
+        sup = self.stabilizer.supervisor
+        planner = self.stabilizer.planner
+        for _, _, _, name, _ in DECKS:
+            p(name, get=lambda: 1)
+        p("cpu.flash", get=lambda: 1024)
         for i in range(3):
-            p("cpu", f"id{i}", "uint32_t", lambda i=i: 0x1000 + i)
-        p("usd", "canLog", "uint8_t", lambda: int(self.usd.can_log))
-        p("usd", "logging", "uint8_t", lambda: int(self.usd.logging),
-          lambda v: self.usd.set_logging(int(v), self.cf_us(self.t)))
-        for name in ("front", "back", "left", "right"):
-            p("activeMarker", name, "uint8_t", lambda n=name: self.led[n],
-              lambda v, n=name: self.led.__setitem__(n, int(v)))
-        p("activeMarker", "mode", "uint8_t", lambda: self.led["mode"], self._set_led_mode)
-        p("lighthouse", "method", "uint8_t", lambda: self.lighthouse.method, self._set_method)
-        p("lighthouse", "systemType", "uint8_t", lambda: self.lighthouse.system_type,
-          self._set_system_type)
-        p("lighthouse", "lh2maxRate", "uint8_t", lambda: 50)
-        p("kalman", "resetEstimation", "uint8_t", lambda: self.kalman["reset"], self._reset_estimation)
-        for axis in "xyz":
-            p("kalman", f"initial{axis.upper()}", "float", lambda a=axis: self.kalman[a],
-              lambda v, a=axis: self.kalman.__setitem__(a, float(v)))
-        p("stabilizer", "estimator", "uint8_t", lambda: 2)
-        p("commander", "enHighLevel", "uint8_t", lambda: 1)
+            p(f"cpu.id{i}", get=lambda i=i: int.from_bytes(self.cpu_id[4 * i:4 * i + 4], "little"))
+        p("firmware.revision0", get=lambda: 0x6C686C6B)
+        p("system.selftestPassed", get=lambda: 1)
+        p("usd.canLog", get=lambda: int(self.usd.can_log))
+        p("usd.logging", get=lambda: int(self.usd.logging),
+          set=lambda v: self.usd.set_logging(int(v), self.cf_us(self.t)))
+        p("activeMarker.mode", set=self._led_mode_changed)
+        p("lighthouse.method", get=lambda: self.lighthouse.method, set=self._set_method)
+        p("lighthouse.systemType", get=lambda: self.lighthouse.system_type, set=self._set_system_type)
+        p("lighthouse.lh2maxRate", set=self._set_lh2_max_rate)
+        p("kalman.resetEstimation", get=lambda: 0, set=self._reset_estimation)
+        p("stabilizer.estimator").value = 2  # the Kalman filter, which the Lighthouse deck selects
+        p("stabilizer.controller").value = 1  # the PID controller
+        p("stabilizer.stop", set=lambda v: setattr(sup, "param_emergency_stop", int(v)))
+        p("supervisor.tmblChckEn", set=lambda v: setattr(sup, "tumble_check_enabled", int(v)))
+        p("hlCommander.groupmask", get=lambda: planner.group_mask,
+          set=lambda v: setattr(planner, "group_mask", int(v)))
+        p("memTst.resetW", get=lambda: self.tester.reset_requested,
+          set=lambda v: setattr(self.tester, "reset_requested", int(v)))
+        defaults = EkfParams()
+        for name, field in EKF_NOISE_PARAMS.items():  # set at the filter's init, not defaults
+            p(name).value = getattr(defaults, field)
+
+        state = self.stabilizer.state
+        truth = self.body
         for i, axis in enumerate("xyz"):
-            lv("stateEstimate", axis, "float", lambda i=i: float(self.estimate[i]))
-        lv("lighthouse", "status", "uint8_t", lambda: self.lighthouse.status)
-        lv("lighthouse", "bsGeoVal", "uint16_t", lambda: self.lighthouse.valid_bitmaps()[0])
-        lv("lighthouse", "bsCalVal", "uint16_t", lambda: self.lighthouse.valid_bitmaps()[1])
-        lv("lighthouse", "delta", "float", lambda: self.delta)
-        lv("pm", "vbat", "float", self._vbat)
-        for i, axis in enumerate("xyz"):
-            lv("gyro", axis, "float",
-               lambda: float(self.rng.normal(0, self.scene.gyro_std_dps)))
-            lv("acc", axis, "float", lambda i=i: float(
-                accelerometer_g(self.motion.acceleration(self.t))[i]
-                + self.rng.normal(0, self.scene.acc_std_g)))
-        for name in ("roll", "pitch", "yaw"):
-            lv("stabilizer", name, "float", lambda: 0.0)
+            lv(f"stateEstimate.{axis}", get=lambda i=i: float(self.estimate[i]))
+            lv(f"kalman.state{axis.upper()}", get=lambda i=i: float(self.estimate[i]))
+            lv(f"kalman.var{'P' + axis.upper()}", get=lambda i=i: self._variance(i))
+            lv(f"stateEstimate.v{axis}", get=lambda i=i: float(truth.state.velocity[i]))
+            lv(f"stateEstimate.a{axis}", get=lambda i=i: float(truth.state.acceleration[i]) / GRAVITY)
+            lv(f"acc.{axis}", get=lambda i=i: float(self._accelerometer_g()[i]))
+            lv(f"gyro.{axis}", get=lambda i=i: float(self._gyro_dps()[i]))
+            lv(f"lighthouse.{axis}", get=lambda i=i: float(self.estimate[i]))
+        for i, name in enumerate(("roll", "pitch", "yaw")):
+            lv(f"stabilizer.{name}", get=lambda i=i: self._attitude_deg(i))
+            lv(f"stateEstimate.{name}", get=lambda i=i: self._attitude_deg(i))
+            lv(f"controller.cmd_{name}", get=lambda i=i: float(self.stabilizer.controller.command[i]))
+        for i, name in enumerate(("qw", "qx", "qy", "qz")):
+            lv(f"stateEstimate.{name}", get=lambda i=i: float(truth.state.q[i]))
+        lv("stabilizer.thrust", get=lambda: float(self.stabilizer.controller.thrust))
+        lv("controller.cmd_thrust", get=lambda: float(self.stabilizer.controller.thrust))
+        for i in range(4):
+            lv(f"motor.m{i + 1}", get=lambda i=i: int(self.stabilizer.motors[i]))
+            lv(f"motor.m{i + 1}req", get=lambda i=i: int(self.stabilizer.motors[i]))
+        lv("supervisor.info", get=lambda: sup.info)
+        lv("sys.canfly", get=lambda: int(sup.can_fly))
+        lv("sys.isFlying", get=lambda: int(sup.is_flying))
+        lv("sys.isTumbled", get=lambda: int(sup.tumbled))
+        lv("lighthouse.status", get=lambda: self.lighthouse.status)
+        lv("lighthouse.bsGeoVal", get=lambda: self.lighthouse.valid_bitmaps()[0])
+        lv("lighthouse.bsCalVal", get=lambda: self.lighthouse.valid_bitmaps()[1])
+        lv("lighthouse.delta", get=lambda: self.delta)
+        lv("pm.vbat", get=self._vbat)
+        lv("pm.vbatMV", get=lambda: int(self._vbat() * 1000))
+        lv("pm.batteryLevel", get=lambda: int(max(0, min(100, (self._vbat() - 3.0) / 1.2 * 100))))
+        lv("memTst.errCntW", get=lambda: self.tester.error_count)
+
+    def _variance(self, i: int) -> float:
+        if self.lighthouse.method == 1:
+            return float(self._ekf.P[i, i])
+        return 1e-6 if self.lighthouse.status == 2 else 100.0
 
     def _vbat(self) -> float:
         return self.scene.battery_v - FLIGHT_DRAIN_V_PER_S * self.flight_s
 
-    def _set_led_mode(self, value) -> None:
+    def _led_mode_changed(self, value) -> None:
         value = int(value)
-        if value != self.led["mode"]:
-            self.led["mode"] = value
-            self._emit("activeMarkerModeChanged", self.cf_us(self.t), (value,))
-            self.mocap.leds(value != 0, self.t)
-            if value:
-                # the logs that the room's recording will pair with: the open one, and later ones
-                self._logs_before_leds = len(self.usd.opened) - int(self.usd.logging)
-                return
-            track = self.mocap.recording()
-            if track is not None:
-                self.mocap_memory.data = mocap_format.dumps(track)
-                self._save_mocap(track)
+        if value == self._led_mode:
+            return  # the deck's task reports changes only
+        self._led_mode = value
+        self._emit("activeMarkerModeChanged", self.cf_us(self.t), (value,))
+        lit = value != ACTIVE_MARKER_OFF
+        if lit == self._led_lit:
+            return
+        self._led_lit = lit
+        self.mocap.leds(lit, self.t)
+        if lit:
+            # the logs that the room's recording will pair with: the open one, and later ones
+            self._logs_before_leds = len(self.usd.opened) - int(self.usd.logging)
+            return
+        track = self.mocap.recording()
+        if track is not None:
+            self.mocap_memory.data = mocap_format.dumps(track)
+            self._save_mocap(track)
 
     def _save_mocap(self, track) -> None:
         """Beside the log recorded while the LEDs were lit, as ``mocapNN.npy`` with its number.
@@ -293,10 +501,13 @@ class SimCrazyflie:
             self.lighthouse.system_type = int(value)
             self.lighthouse_memory.clear()  # the firmware erases geometry and calibration
 
+    def _set_lh2_max_rate(self, value) -> None:
+        self.lighthouse.lh2_max_rate_hz = int(value)
+        self.lighthouse._onboard = None  # rebuilt with the new rate at the next frame
+
     def _reset_estimation(self, value) -> None:
         if int(value):
-            self.estimate = np.array([self.kalman["x"], self.kalman["y"], self.kalman["z"]])
-            self._ekf = Ekf(EkfParams(initial_x=self.kalman["x"], initial_y=self.kalman["y"],
-                                      initial_z=self.kalman["z"]))
+            v = self._param_value
+            self.estimate = np.array([v("kalman.initialX"), v("kalman.initialY"), v("kalman.initialZ")])
+            self._ekf = Ekf(self._ekf_params())
             self._ekf_gates = {}
-        self.kalman["reset"] = 0

@@ -1,16 +1,24 @@
-"""How the simulated Crazyflie moves: fixed points, hand-held sweeps, or flight on command.
+"""How the simulated Crazyflie moves: scripted (on a stand, hand-held) or flown by its own motors.
 
-Every motion gives position and acceleration analytically at any time, so
-the Lighthouse sweeps, the IMU and the motion capture all see one consistent
-truth.
+A scripted motion gives position and acceleration analytically at any time
+and keeps the deck level: the Crazyflie on a stand, or swept by hand with the
+calibration wand. A flown one is the quadrotor body of :mod:`.flight.body`,
+driven by the stabilizer; it keeps its recent history so the motion capture,
+which sees the truth a latency late, can look back. Both answer the same
+questions, so the Lighthouse deck, the IMU and the motion capture all see
+one consistent truth.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from collections import deque
 
 import numpy as np
 
 from ..estimate.constants import GRAVITY
+from .flight.body import Body, BodyState, rotation
+
+IDENTITY = np.eye(3)
 
 
 class Stationary:
@@ -19,6 +27,9 @@ class Stationary:
 
     def position(self, t: float) -> np.ndarray:
         return self.p.copy()
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.zeros(3)
 
     def acceleration(self, t: float) -> np.ndarray:
         return np.zeros(3)
@@ -37,89 +48,105 @@ class Sweep:
         tt = max(t - self.start, 0.0)
         return self.c + self.a * np.sin(self.w * tt)
 
+    def velocity(self, t: float) -> np.ndarray:
+        if t < self.start:
+            return np.zeros(3)
+        return self.a * self.w * np.cos(self.w * (t - self.start))
+
     def acceleration(self, t: float) -> np.ndarray:
         if t < self.start:
             return np.zeros(3)
         return -self.a * self.w ** 2 * np.sin(self.w * (t - self.start))
 
 
-@dataclass
-class _Segment:
-    t0: float
-    t1: float
-    coeffs: np.ndarray  # (6, 3) quintic in tau = t - t0
+class ScriptedBody:
+    """A scripted motion seen as a body the stabilizer steps (its motors move nothing)."""
 
+    dynamic = False
 
-def _quintic(p0, v0, a0, p1, duration):
-    """Coefficients of the quintic from (p0, v0, a0) to (p1, 0, 0) in ``duration`` seconds."""
-    T = max(duration, 1e-3)
-    c0, c1, c2 = p0, v0, a0 / 2
-    m = np.array([[T ** 3, T ** 4, T ** 5], [3 * T ** 2, 4 * T ** 3, 5 * T ** 4],
-                  [6 * T, 12 * T ** 2, 20 * T ** 3]])
-    rhs = np.stack([p1 - (c0 + c1 * T + c2 * T ** 2), -(c1 + 2 * c2 * T), -(2 * c2) * np.ones(3)])
-    c3, c4, c5 = np.linalg.solve(m, rhs)
-    return np.stack([c0, c1, c2, c3, c4, c5])
+    def __init__(self, motion):
+        self.motion = motion
+        self.t = 0.0
+        self.state = self._state(0.0)
 
+    def _state(self, t: float) -> BodyState:
+        return BodyState(list(self.motion.position(t)), list(self.motion.velocity(t)),
+                         (1.0, 0.0, 0.0, 0.0), [0.0, 0.0, 0.0], list(self.motion.acceleration(t)))
 
-@dataclass
-class Flight:
-    """Flight under the high-level commander: smooth quintic moves between set points.
-
-    The planner is the commander's: each command starts a new segment from the
-    current position, velocity and acceleration, ending at rest on the target.
-    """
-
-    start: np.ndarray
-    segments: list[_Segment] = field(default_factory=list)
-    flying: bool = False
-
-    def __post_init__(self):
-        self.start = np.asarray(self.start, float)
-
-    def _state(self, t: float, derivative: int = 0) -> np.ndarray:
-        seg = next((s for s in reversed(self.segments) if s.t0 <= t), None)
-        if seg is None:
-            return self.start.copy() if derivative == 0 else np.zeros(3)
-        tau = min(t, seg.t1) - seg.t0
-        powers = np.arange(6)
-        if derivative == 0:
-            basis = tau ** powers
-        elif derivative == 1:
-            basis = np.where(powers >= 1, powers * tau ** np.maximum(powers - 1, 0), 0.0)
-        else:
-            basis = np.where(powers >= 2, powers * (powers - 1) * tau ** np.maximum(powers - 2, 0), 0.0)
-        value = basis @ seg.coeffs
-        return value if t <= seg.t1 or derivative == 0 else np.zeros(3)
+    def step(self, dt: float, pwm) -> None:
+        self.t += dt
+        self.state = self._state(self.t)
 
     def position(self, t: float) -> np.ndarray:
-        return self._state(t, 0)
+        return np.asarray(self.motion.position(t), float)
 
-    def acceleration(self, t: float) -> np.ndarray:
-        return self._state(t, 2)
+    def attitude(self, t: float) -> np.ndarray:
+        return IDENTITY
 
-    def go_to(self, t: float, target, duration_s: float) -> None:
-        p0, v0, a0 = self._state(t, 0), self._state(t, 1), self._state(t, 2)
-        self.segments = [s for s in self.segments if s.t0 < t]
-        self.segments.append(_Segment(t, t + duration_s, _quintic(p0, v0, a0, np.asarray(target, float),
-                                                                  duration_s)))
+    def accelerometer_g(self) -> tuple[float, float, float]:
+        a = self.state.acceleration
+        return a[0] / GRAVITY, a[1] / GRAVITY, 1.0 + a[2] / GRAVITY
 
-    def takeoff(self, t: float, height_m: float, duration_s: float) -> None:
-        p = self.position(t)
-        self.flying = True
-        self.go_to(t, [p[0], p[1], height_m], duration_s)
+    @property
+    def flying(self) -> bool:
+        return False
 
-    def land(self, t: float, height_m: float, duration_s: float) -> None:
-        p = self.position(t)
-        self.go_to(t, [p[0], p[1], height_m], duration_s)
-        self.flying = False
 
-    def stop(self, t: float) -> None:
-        """Motors off: the Crazyflie drops to the floor."""
-        p = self.position(t)
-        self.go_to(t, [p[0], p[1], 0.0], 0.4)
-        self.flying = False
+class FlownBody(Body):
+    """The quadrotor body, with the last second of its states for looking back."""
+
+    dynamic = True
+    HISTORY_S = 1.0
+
+    def __init__(self, position, yaw_rad: float = 0.0, tilt_rad: tuple = (0.0, 0.0)):
+        super().__init__(position, yaw_rad, tilt_rad)
+        self.t = 0.0
+        self._history: deque = deque()
+        self._remember()
+
+    def step(self, dt: float, pwm) -> None:
+        super().step(dt, pwm)
+        self.t += dt
+        self._remember()
+
+    def _remember(self) -> None:
+        s = self.state
+        self._history.append((self.t, tuple(s.position), s.q))
+        while self._history and self._history[0][0] < self.t - self.HISTORY_S:
+            self._history.popleft()
+
+    def _at(self, t: float):
+        h = self._history
+        if t >= h[-1][0] or len(h) == 1:
+            return h[-1][1], h[-1][2]
+        if t <= h[0][0]:
+            return h[0][1], h[0][2]
+        k = int((t - h[0][0]) / max(h[1][0] - h[0][0], 1e-9))  # uniform steps: start near
+        k = max(0, min(len(h) - 2, k))
+        while k > 0 and h[k][0] > t:
+            k -= 1
+        while k < len(h) - 2 and h[k + 1][0] < t:
+            k += 1
+        (t0, p0, q0), (t1, p1, _) = h[k], h[k + 1]
+        w = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+        return tuple(a + w * (b - a) for a, b in zip(p0, p1)), q0
+
+    def position(self, t: float) -> np.ndarray:
+        return np.asarray(self._at(t)[0], float)
+
+    def attitude(self, t: float) -> np.ndarray:
+        return np.asarray(rotation(self._at(t)[1]), float)
+
+    @property
+    def flying(self) -> bool:
+        return not self.on_floor
 
 
 def accelerometer_g(acceleration: np.ndarray) -> np.ndarray:
     """What a level accelerometer reads (g) for a world-frame acceleration (m/s^2)."""
-    return (acceleration + [0.0, 0.0, GRAVITY]) / GRAVITY
+    return (np.asarray(acceleration, float) + [0.0, 0.0, GRAVITY]) / GRAVITY
+
+
+def yaw_of(q) -> float:
+    w, x, y, z = q
+    return math.atan2(2 * (x * y + w * z), w * w + x * x - y * y - z * z)

@@ -67,7 +67,6 @@ def attach_replay(cf: SimCrazyflie, log_path: Path, config_path: Path) -> Replay
         t_s = START_S + (ff.timestamp_ms - t0) / 1000
         for group in ("gyro", "acc"):
             for axis in "xyz":
-                var = cf.logvars.by_name(f"{group}.{axis}")
                 values = np.asarray(ff[f"{group}.{axis}"], float)
-                var.get = lambda v=values: float(np.interp(cf.t, t_s, v))
+                cf.logvars.bind(f"{group}.{axis}", get=lambda v=values: float(np.interp(cf.t, t_s, v)))
     return deck

@@ -6,7 +6,7 @@ every key is optional. Paths are relative to the scene file.
 ```yaml
 system_config: default-system-config.yaml   # the true stations
 preload_geometry: true      # the Crazyflie starts knowing them (else: upload first)
-motion: {kind: stationary, position: [0, 0, 0]}   # or sweep / flight
+motion: {kind: stationary, position: [0, 0, 0]}   # or sweep, or flight (flown by its motors)
 noise: {angle_std_rad: 2.0e-5, occlusion_prob: 0.0}
 clock_drift_ppm: 150        # Crazyflie clock against true time
 mocap: {rate_hz: 300, latency_ms: 15, dropout_prob: 0.002, noise_std_m: 4.0e-5, clock_drift_ppm: -40,
@@ -31,7 +31,7 @@ from lhlink.protocol.system_config import SystemConfig
 
 from ..errors import LhlinkError
 from .decks.lighthouse import Noise
-from .motion import Flight, Stationary, Sweep
+from .motion import FlownBody, Stationary, Sweep
 
 SCENES = Path(__file__).resolve().parent / "scenes"
 DEFAULT_SCENE = SCENES / "default.yaml"
@@ -101,7 +101,7 @@ def _motion(spec: dict):
         return Sweep(spec.get("center", [0.0, 0.0, 1.0]), spec.get("amplitude", [0.8, 0.8, 0.4]),
                      spec.get("period_s", (6.0, 8.5, 4.0)))
     if kind == "flight":
-        return Flight(np.asarray(spec.get("start", [0.0, 0.0, 0.0]), float))
+        return FlownBody(list(spec.get("start", [0.0, 0.0, 0.0])), float(spec.get("yaw_rad", 0.0)))
     raise ValueError(f"unknown motion kind {kind!r} (stationary, sweep or flight)")
 
 
@@ -120,6 +120,8 @@ class MocapRecorder:
         self.lit = False
         self._next = np.inf
         self.clock_offset_ms = 7.0e6
+        self._rotation = settings.rotation  # the room's frame, fixed: computed once
+        self._translation = np.asarray(settings.translation_m, float)
 
     def leds(self, on: bool, t_s: float) -> None:
         if on and not self.lit:
@@ -134,7 +136,7 @@ class MocapRecorder:
 
     def fire(self, t_s: float, pose) -> None:
         truth = pose(t_s - self.s.latency_ms / 1000)
-        p = self.s.rotation @ truth + np.asarray(self.s.translation_m)
+        p = self._rotation @ truth + self._translation
         p = p + self.rng.normal(0, self.s.noise_std_m, 3) if self.s.noise_std_m else p
         if self.rng.random() < self.s.dropout_prob:
             p = np.full(3, np.nan)

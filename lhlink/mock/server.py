@@ -44,17 +44,23 @@ class LinkSettings:
 class MockServer:
     def __init__(self, scene: Scene | None = None, card: Path | str | None = None,
                  port: int = BASE_PORT, host: str = "127.0.0.1",
-                 link: LinkSettings | None = None, speed: float = 1.0):
+                 link: LinkSettings | None = None, speed: float = 1.0,
+                 state: Path | str | None = None):
+        """``card`` stands in for the uSD card (a temporary folder if None); ``state`` holds the
+        Crazyflie's storage (persistent parameters, flashed geometry, radio config), by default
+        ``CARD.state`` beside a given card, in memory only for a temporary one."""
         self.scene = scene or load(DEFAULT_SCENE)
         self._tmp = None
         if card is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="lhlink-card-")
             card = self._tmp.name
+        elif state is None:
+            state = Path(card).with_name(Path(card).name + ".state")
         self.card = Path(card)
         self.card.mkdir(parents=True, exist_ok=True)
         if not (self.card / "config.txt").exists():
             shutil.copy(DEFAULT_CARD_CONFIG, self.card / "config.txt")  # a fresh card, ready to log
-        self.cf = SimCrazyflie(self.scene, self.card)
+        self.cf = SimCrazyflie(self.scene, self.card, state)
         self.link = link or LinkSettings()
         self.speed = speed
         self.host, self.port = host, port

@@ -108,12 +108,16 @@ class Alignment:
 
 
 def sync_events(log: UsdLog) -> tuple[float, float]:
-    """Crazyflie times (ms) the active-marker LEDs went on and off: the clock-sync events."""
+    """Crazyflie times (ms) the active-marker LEDs went on and off: the clock-sync events.
+
+    On is the first change to a lit mode (1 in the dataset's firmware; the
+    current one's markers modes are 1-3), off the first change to 0 after it.
+    """
     if "activeMarkerModeChanged" not in log:
         raise AnalysisInputError("the log has no activeMarkerModeChanged events (LED sync)")
     amm = log["activeMarkerModeChanged"]
     mode, t = np.asarray(amm["mode"]), amm.timestamp_ms
-    on = np.flatnonzero(mode == 1)
+    on = np.flatnonzero(mode != 0)
     if not len(on):
         raise AnalysisInputError("the log never switched the active-marker LEDs on")
     off = np.flatnonzero((mode == 0) & (np.arange(len(mode)) > on[0]))

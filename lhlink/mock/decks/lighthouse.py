@@ -44,8 +44,9 @@ class LighthouseDeck:
         self.emit = emit  # emit(event name, t_us, payload)
         self.on_estimate = on_estimate  # on_estimate(position, delta)
         self.system_type = truth.system_type
-        self.method = 0
+        self.method = 1  # lighthouse.method: the firmware's default feeds the sweeps to the EKF
         self.sweep_sink = None  # method 1: where sweep angles go (the EKF)
+        self.lh2_max_rate_hz = 50  # lighthouse.lh2maxRate
         self.status = 0
         self.last_frame_s = -np.inf
         self._memory_seen = -1
@@ -65,7 +66,7 @@ class LighthouseDeck:
             geos = {i: g for i, g in enumerate(self.memory.geometries) if g.valid}
             cals = {i: c for i, c in enumerate(self.memory.calibrations) if c.valid}
             self._onboard = LighthouseSystem.from_config(SystemConfig(self.system_type, geos, cals))
-            self._live = LiveCrossingBeam(self._onboard, rng=self.rng)
+            self._live = LiveCrossingBeam(self._onboard, self.lh2_max_rate_hz, rng=self.rng)
             self._memory_seen = self.memory.changed
         return self._onboard
 
@@ -77,15 +78,14 @@ class LighthouseDeck:
     def next_time(self) -> float:
         return min(self._next.values(), default=np.inf)
 
-    def fire(self, t_s: float, cf_us, pose) -> None:
-        """The next due station frame: raw angles at the true pose, then the onboard pipeline."""
+    def fire(self, t_s: float, cf_us, body) -> None:
+        """The next due station frame: raw angles at the body's true pose, then the onboard pipeline."""
         station = min(self._next, key=self._next.get)
         self._next[station] += self._period[station]
-        position = pose(t_s)
+        sensors = body.position(t_s) + SENSOR_POSITIONS_M.astype(float) @ body.attitude(t_s).T
         raw = np.full((N_SENSORS, 2), np.nan, np.float32)
         for sweep in (0, 1):
-            angle, _, _ = measurement.predict(position + SENSOR_POSITIONS_M.astype(float),
-                                              np.zeros(3), self.truth, station, sweep,
+            angle, _, _ = measurement.predict(sensors, np.zeros(3), self.truth, station, sweep,
                                               dtype=np.float64)
             angle = angle + self.rng.normal(0, self.noise.angle_std_rad, N_SENSORS) \
                 if self.noise.angle_std_rad else angle

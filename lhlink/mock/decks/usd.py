@@ -126,6 +126,11 @@ class UsdDeck:
         self.console(f"uSD: closed {self.name}, {len(self.last_closed)} bytes, "
                      f"{self.dropped} events dropped\n")
 
+    def cut(self) -> None:
+        """Power lost while logging: what reached the card stays, with no CRC; the ring is lost."""
+        self.file.close()
+        self.logging = False
+
     def event(self, name: str, now_us: int, payload=()) -> None:
         """Log an event if it is configured, with its extra variables' current values."""
         if not self.logging or name not in self._types:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from lhlink.protocol.crtp import Log, Packet, Port
 
-from ..variables import STRUCT, Registry, Variable
+from ..variables import STRUCT, Registry, Variable, c_pack
 from . import toc
 
 MAX_BLOCK_BYTES = 26  # 30 payload bytes less the block id and 3-byte timestamp
@@ -93,7 +93,7 @@ class LogService:
                 continue
             stamp = int(now_ms) & 0xFFFFFF
             data = bytes([block.id]) + stamp.to_bytes(3, "little")
-            data += b"".join(_convert(var.get(), fetch) for var, fetch in block.items)
+            data += b"".join(c_pack(var.get(), fetch) for var, fetch in block.items)
             out.append(Packet(Port.LOGGING, Log.DATA, data))
             block.next_ms += block.period_ms * (1 + int((now_ms - block.next_ms) // block.period_ms))
         return out
@@ -101,9 +101,3 @@ class LogService:
     @staticmethod
     def _reply(cmd: int, block_id: int, status: int) -> Packet:
         return Packet(Port.LOGGING, Log.SETTINGS, bytes([cmd, block_id, status]))
-
-
-def _convert(value, fetch: str) -> bytes:
-    """A value packed as the type the block fetches it as (which may differ from its own)."""
-    fmt = STRUCT[fetch]
-    return struct.pack(fmt, float(value) if fmt[-1] in "efd" else int(value))

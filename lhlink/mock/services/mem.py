@@ -24,6 +24,10 @@ class MemoryService:
     def __init__(self, memories: list[Memory]):
         self.memories = memories
 
+    def of_type(self, mem_type: int) -> tuple[int, Memory]:
+        """The first memory of a type, and its id."""
+        return next((i, m) for i, m in enumerate(self.memories) if m.type == mem_type)
+
     def handle(self, pk: Packet) -> list[Packet]:
         d = pk.data
         if pk.channel == Mem.INFO and d:
@@ -31,7 +35,8 @@ class MemoryService:
                 return [Packet(Port.MEM, Mem.INFO, bytes([Mem.INFO_COUNT, len(self.memories)]))]
             if d[0] == Mem.INFO_DETAILS and len(d) >= 2 and d[1] < len(self.memories):
                 m = self.memories[d[1]]
-                body = struct.pack("<BBBI", Mem.INFO_DETAILS, d[1], m.type, m.size) + bytes(8)
+                address = getattr(m, "address", bytes(8))  # a 1-wire memory's chip id
+                body = struct.pack("<BBBI", Mem.INFO_DETAILS, d[1], m.type, m.size) + address
                 return [Packet(Port.MEM, Mem.INFO, body)]
             if d[0] == Mem.INFO_DETAILS and len(d) >= 2:
                 return [Packet(Port.MEM, Mem.INFO, bytes([Mem.INFO_DETAILS, d[1]]))]

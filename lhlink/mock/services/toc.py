@@ -24,6 +24,7 @@ def handle(port: int, registry: Registry, data: bytes) -> list[Packet]:
         index = struct.unpack_from("<H", data, 1)[0]
         if index < n:
             return [Packet(port, Toc.CHANNEL, data[:3] + registry.toc_entry(index))]
+        return [Packet(port, Toc.CHANNEL, bytes([cmd]))]  # out of range: the command alone
     if cmd == Toc.ITEM_V1 and len(data) >= 2 and data[1] < n:
         return [Packet(port, Toc.CHANNEL, data[:2] + registry.toc_entry(data[1]))]
     return []

@@ -1,0 +1,57 @@
+"""The Crazyflie's persistent storage (its EEPROM key-value store), as a folder beside the card.
+
+The firmware keeps persistent parameters (``prm/group.name``), the Lighthouse
+geometry and calibration it was asked to persist, and the radio
+configuration across power cycles. The mock keeps the same in
+``storage.json`` in its state folder, so a mock started again on the same
+folder is the same Crazyflie; without a folder it forgets on exit, as a
+fresh Crazyflie would.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+class Storage:
+    FILE = "storage.json"
+
+    def __init__(self, folder: Path | str | None = None):
+        self.folder = Path(folder) if folder is not None else None
+        self._data: dict[str, bytes] = {}
+        path = self._path
+        if path is not None and path.exists():
+            self._data = {k: bytes.fromhex(v) for k, v in json.loads(path.read_text()).items()}
+
+    @property
+    def _path(self) -> Path | None:
+        return self.folder / self.FILE if self.folder is not None else None
+
+    def get(self, key: str) -> bytes | None:
+        return self._data.get(key)
+
+    def store(self, key: str, value: bytes) -> bool:
+        self._data[key] = bytes(value)
+        self._save()
+        return True
+
+    def delete(self, key: str) -> bool:
+        found = self._data.pop(key, None) is not None
+        if found:
+            self._save()
+        return found
+
+    def keys(self, prefix: str = "") -> list[str]:
+        return sorted(k for k in self._data if k.startswith(prefix))
+
+    def _save(self) -> None:
+        path = self._path
+        if path is None:
+            return
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".storage.", dir=self.folder)
+        with os.fdopen(fd, "w") as f:
+            json.dump({k: v.hex() for k, v in sorted(self._data.items())}, f, indent=1)
+        os.replace(tmp, path)
