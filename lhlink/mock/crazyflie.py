@@ -27,6 +27,7 @@ from lhlink.protocol.lighthouse_mem import Calibration, Geometry, geometry_addre
 from ..estimate.constants import GRAVITY
 from ..estimate.ekf import Ekf, EkfParams, OutlierFilter
 from ..estimate.ekf_replay import SENSOR_BODY, ekf_models
+from .decks import CATALOG
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
 from .flight.stabilizer import RATE_HZ, Stabilizer
@@ -49,11 +50,6 @@ FLIGHT_DRAIN_V_PER_S = 0.004
 EKF_PREDICT_S = 0.010
 ATTITUDE_NOISE_DEG = 0.02  # the attitude estimate's jitter, as logged
 ON, STM_OFF, BOOTING, BOOTLOADER, OFF = "on", "stm off", "booting", "bootloader", "off"
-DECKS = (  # (1-wire vid, pid, driver name, deck parameter, deck memory capabilities)
-    (0xBC, 0x11, "bcActiveM", "deck.bcActiveMarker", 0),
-    (0xBC, 0x10, "bcLighthouse4", "deck.bcLighthouse4", 1 | 2 | 4 | 16),  # valid, started, read, upgrade
-    (0xBC, 0x08, "bcUSD", "deck.bcUSD", 0),
-)
 LH_STORAGE = "lh/"
 EKF_NOISE_PARAMS = {"kalman.pNAcc_xy": "proc_noise_acc_xy", "kalman.pNAcc_z": "proc_noise_acc_z",
                     "kalman.pNVel": "proc_noise_vel", "kalman.pNPos": "proc_noise_pos",
@@ -116,11 +112,13 @@ class SimCrazyflie:
         serial = self.rng.integers(0, 256, 12, dtype=np.uint8).tobytes()
         self.cpu_id = serial
         self.eeprom = EepromMemory(self.storage)
-        decks = [OneWireMemory(vid, pid, name, bytes([k + 1]) + serial[:7])
-                 for k, (vid, pid, name, _, _) in enumerate(DECKS)]
-        self.memories = MemoryService([self.eeprom, *decks, TrajectoryMemory(self.stabilizer.planner),
+        decks = [CATALOG[d] for d in self.scene.decks]
+        one_wire = [OneWireMemory(d.vid, d.pid, d.driver, bytes([k + 1]) + serial[:7])
+                    for k, d in enumerate(decks)]
+        self.memories = MemoryService([self.eeprom, *one_wire, TrajectoryMemory(self.stabilizer.planner),
                                        self.lighthouse_memory, self.tester, UsdMemory(self.usd),
-                                       DeckMemory([(d[2], d[4]) for d in DECKS]), self.mocap_memory])
+                                       DeckMemory([(d.driver, d.memory_bits) for d in decks]),
+                                       self.mocap_memory])
         self.log = LogService(self.logvars)
         self.param_service = ParamService(self.params, self.storage)
         self._bind()
@@ -139,10 +137,9 @@ class SimCrazyflie:
             "SYS: Crazyflie 2.1 is up and running!\n"
             f"SYS: Build {FIRMWARE_RELEASE} (lhlink mock) CLEAN\n"
             f"SYS: I am 0x{self.cpu_id.hex().upper()} and I have 1024KB of flash!\n"
-            "DECK_CORE: 3 deck(s) found\n"
-            "DECK_CORE: Calling INIT on driver bcActiveM for deck 0\n"
-            "DECK_CORE: Calling INIT on driver bcLighthouse4 for deck 1\n"
-            "DECK_CORE: Calling INIT on driver bcUSD for deck 2\n"
+            f"DECK_CORE: {len(decks)} deck(s) found\n"
+            + "".join(f"DECK_CORE: Calling INIT on driver {d.driver} for deck {k}\n"
+                      for k, d in enumerate(decks)) +
             "SYS: Self test passed!\n")
 
     def _load_lighthouse(self) -> None:
@@ -383,8 +380,10 @@ class SimCrazyflie:
         p, lv = self.params.bind, self.logvars.bind
         sup = self.stabilizer.supervisor
         planner = self.stabilizer.planner
-        for _, _, _, name, _ in DECKS:
-            p(name, get=lambda: 1)
+        for deck in self.scene.decks:
+            p(CATALOG[deck].param, get=lambda: 1)
+        if "flow2" in self.scene.decks or "zranger2" in self.scene.decks:
+            lv("range.zrange", get=lambda: int(max(0.0, self.body.state.position[2]) * 1000))
         p("cpu.flash", get=lambda: 1024)
         for i in range(3):
             p(f"cpu.id{i}", get=lambda i=i: int.from_bytes(self.cpu_id[4 * i:4 * i + 4], "little"))

@@ -1,0 +1,118 @@
+"""cflib's own example scripts, unmodified, against the mock: each completes doing what it says.
+
+The scripts come from a clone of ``bitcraze/crazyflie-lib-python`` named by
+``$CFLIB_REPO`` (README, "cflib's examples and system tests"); without it
+these tests are skipped. Each runs in its own process with ``CFLIB_URI``
+pointing at a mock served here, so the scripts' real-time sleeps are theirs.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from lhlink.mock.scene import DEFAULT_SCENE, load
+from lhlink.mock.server import MockServer
+
+CFLIB_REPO = Path(os.environ["CFLIB_REPO"]) if os.environ.get("CFLIB_REPO") else None
+pytestmark = pytest.mark.skipif(
+    CFLIB_REPO is None or not (CFLIB_REPO / "examples").is_dir(),
+    reason="needs a clone of bitcraze/crazyflie-lib-python in $CFLIB_REPO (see README)")
+
+
+class Flight:
+    """The highest and the last height of the simulated body while a script runs."""
+
+    def __init__(self, mock):
+        self.mock, self.max_z, self.max_xy = mock, 0.0, 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+        self._thread.start()
+
+    def _watch(self):
+        start = None
+        while not self._stop.wait(0.05):
+            p = self.mock.cf.pose(self.mock.cf.t)
+            start = p if start is None else start
+            self.max_z = max(self.max_z, float(p[2]))
+            self.max_xy = max(self.max_xy, float(abs(p[:2] - start[:2]).max()))
+
+    def stop(self) -> float:
+        self._stop.set()
+        self._thread.join()
+        return float(self.mock.cf.pose(self.mock.cf.t)[2])
+
+
+def run_example(tmp_path, script: str, *args, scene=None, timeout=240):
+    with MockServer(scene=scene, port=0, card=tmp_path / "card") as mock:
+        flight = Flight(mock)
+        env = dict(os.environ, CFLIB_URI=mock.uri)
+        result = subprocess.run([sys.executable, script, *args], cwd=CFLIB_REPO / "examples",
+                                env=env, capture_output=True, text=True, timeout=timeout)
+        final_z = flight.stop()
+        return result, mock, flight, final_z
+
+
+def test_basicparam_reads_every_parameter_and_writes_one(tmp_path):
+    result, mock, _, _ = run_example(tmp_path, "parameters/basicparam.py")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Have fetched all parameter values." in result.stdout
+    assert "Read back: pid_attitude.pitch_kd=0.1234" in result.stdout
+    assert mock.cf.params.by_name("pid_attitude.pitch_kd").get() == pytest.approx(0.1234)
+
+
+def test_sbs_connect_log_param_sets_the_estimator(tmp_path):
+    result, mock, _, _ = run_example(tmp_path, "step-by-step/sbs_connect_log_param.py")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert mock.cf.params.by_name("stabilizer.estimator").get() == 1
+
+
+@pytest.mark.parametrize("script", ["logging/basiclog.py", "logging/basiclog_sync.py"])
+def test_logging_examples_stream_the_state(tmp_path, script):
+    result, _, _, _ = run_example(tmp_path, script)
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = [line for line in result.stdout.splitlines() if "stabilizer.roll" in line]
+    assert len(lines) >= 10
+
+
+def test_persistent_params_store_and_clear(tmp_path):
+    result, mock, _, _ = run_example(tmp_path, "parameters/persistent_params.py")
+    assert result.returncode == 0, result.stderr[-2000:]
+    out = result.stdout
+    assert "Persisted ring.effect!" in out and "Cleared ring.effect!" in out
+    assert "is_stored=True" in out and out.rstrip().endswith("stored_value=None)")
+    assert mock.cf.storage.get("prm/ring.effect") is None
+
+
+def test_persistent_params_from_file(tmp_path):
+    params = tmp_path / "params.yaml"
+    params.write_text("params:\n  activeMarker.back:\n    default_value: 3\n    is_stored: true\n"
+                      "    stored_value: 30\ntype: persistent_param_state\nversion: '1'\n")
+    result, mock, _, _ = run_example(tmp_path, "parameters/persistent_params_from_file.py",
+                                     "-f", str(params))
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert mock.cf.storage.get("prm/activeMarker.back") == bytes([30])
+
+
+@pytest.mark.parametrize("script, height", [("autonomy/autonomous_sequence.py", 1.1),
+                                            ("autonomy/autonomous_sequence_high_level.py", 0.9),
+                                            ("autonomy/motion_commander_demo.py", 0.4)])
+def test_flight_examples_fly_and_land(tmp_path, script, height):
+    result, _, flight, final_z = run_example(tmp_path, script)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert flight.max_z > height and final_z < 0.05
+
+
+def test_sbs_motion_commander_flies_with_a_flow_deck(tmp_path):
+    scene = load(DEFAULT_SCENE)
+    scene.decks = scene.decks + ("flow2",)  # the script refuses to fly without one
+    result, _, flight, final_z = run_example(tmp_path, "step-by-step/sbs_motion_commander.py",
+                                             scene=scene)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Deck is attached!" in result.stdout
+    # the script's main only takes off to 0.5 m, hovers and lands in place
+    assert 0.4 < flight.max_z < 0.6 and flight.max_xy < 0.1 and final_z < 0.05
