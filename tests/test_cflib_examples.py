@@ -11,17 +11,14 @@ import os
 import subprocess
 import sys
 import threading
-from pathlib import Path
 
 import pytest
 
+from cflib_clone import CFLIB_REPO, needs_cflib_clone
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.server import MockServer
 
-CFLIB_REPO = Path(os.environ["CFLIB_REPO"]) if os.environ.get("CFLIB_REPO") else None
-pytestmark = pytest.mark.skipif(
-    CFLIB_REPO is None or not (CFLIB_REPO / "examples").is_dir(),
-    reason="needs a clone of bitcraze/crazyflie-lib-python in $CFLIB_REPO (see README)")
+pytestmark = needs_cflib_clone
 
 
 class Flight:

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -175,3 +176,59 @@ def test_ekf_session_records_a_kalman_log(mock, capsys, tmp_path):
     assert np.linalg.norm(est - mock.cf.pose(mock.cf.t), axis=1).max() < 0.01
     meta = json.loads((out / "session.json").read_text())["sessions"][0]
     assert meta["method"] == "ekf" and meta["parameters_set"]["lighthouse.method"] == 1
+
+
+SQUARE_FLIGHT = '''
+from cflib.positioning.motion_commander import MotionCommander
+
+
+def fly(cf):
+    """A 1 m square at 0.5 m, sides along the room's axes."""
+    with MotionCommander(cf, default_height=0.5) as mc:
+        mc.forward(1.0, velocity=0.4)
+        mc.left(1.0, velocity=0.4)
+        mc.back(1.0, velocity=0.4)
+        mc.right(1.0, velocity=0.4)
+'''
+
+
+def test_a_motion_commander_square_is_recorded_and_accurate(tmp_path, capsys, monkeypatch):
+    """The user's own cflib flight in a session: MotionCommander flies in real time, so the mock does too."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    script = tmp_path / "square.py"
+    script.write_text(SQUARE_FLIGHT)
+    errors, path = [], []  # |stateEstimate - truth| and the truth while flying, seen by the mock
+
+    def watch(mock, stop):
+        while not stop.wait(0.05):
+            with mock.lock:
+                cf = mock.cf
+                truth = cf.pose(cf.t)
+                if truth[2] > 0.3:
+                    est = [cf.logvars.by_name(f"stateEstimate.{a}").get() for a in "xyz"]
+                    errors.append(float(np.linalg.norm(np.subtract(est, truth))))
+                    path.append(truth)
+
+    with MockServer(port=0, card=tmp_path / "card") as mock:
+        stop = threading.Event()
+        watcher = threading.Thread(target=watch, args=(mock, stop), daemon=True)
+        watcher.start()
+        code, _, err = run(capsys, "session", mock.uri, "--out", tmp_path / "square", "--fly", script)
+        stop.set()
+        watcher.join()
+        assert code == 0, err
+        assert not mock.cf.usd.logging and mock.cf.led_mode == 0 and mock.cf.pose(mock.cf.t)[2] < 0.05
+    assert len(errors) > 100 and max(errors) < 0.05
+    from lhlink.analysis.folders import analyze_folder
+    result = analyze_folder(tmp_path / "square")
+    flying = np.array(path)
+    assert np.ptp(flying[:, 0]) == pytest.approx(1.0, abs=0.1) and np.ptp(flying[:, 1]) == pytest.approx(1.0, abs=0.1)
+    assert np.median(flying[:, 2]) == pytest.approx(0.5, abs=0.05)
+    assert not result.stationary and result.files[0].accuracy.mean_m < 0.01  # as the HL flights
+
+
+def test_a_flight_script_without_fly_is_refused_before_connecting(tmp_path, capsys):
+    script = tmp_path / "nothing.py"
+    script.write_text("x = 1\n")
+    code, _, err = run(capsys, "session", "udp://127.0.0.1:9", "--out", tmp_path / "s", "--fly", script)
+    assert code == 2 and err.strip() == f"lhlink session: {script}: defines no fly(cf) function"

@@ -4,7 +4,8 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-from ..mock.scene import DEFAULT_SCENE, load
+from ..mock.decks import CATALOG
+from ..mock.scene import DEFAULT_SCENE, checked_decks, load
 from ..mock.server import BASE_PORT, LinkSettings, MockServer
 
 
@@ -19,6 +20,9 @@ def add_parser(sub) -> None:
     source.add_argument("--scene", type=Path, help="scene YAML (default: the packaged scene)")
     source.add_argument("--replay", type=Path, metavar="LOG",
                         help="play a recorded log's raw Lighthouse angles instead of simulating")
+    p.add_argument("--decks", metavar="LIST",
+                   help="comma-separated decks to carry instead of the scene's (of "
+                        f"{', '.join(CATALOG)}); 'none' for a bare Crazyflie")
     p.add_argument("--config", type=Path, metavar="SYSTEM_CONFIG",
                    help="with --replay: the recording's system-config.yaml")
     p.add_argument("--card", type=Path, metavar="DIR",
@@ -40,6 +44,12 @@ def run(args) -> int:
     scene = load(args.scene or DEFAULT_SCENE)
     if args.seed is not None:
         scene.seed = args.seed
+    if args.decks is not None:
+        names = [] if args.decks == "none" else [d.strip() for d in args.decks.split(",") if d.strip()]
+        try:
+            scene.decks = checked_decks(names)
+        except ValueError as e:
+            raise CliError(f"--decks: {e}") from None
     if args.replay and not args.config:
         raise CliError("--replay needs --config SYSTEM_CONFIG")
     link = LinkSettings(args.rate, args.latency_ms, args.loss, seed=scene.seed)

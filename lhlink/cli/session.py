@@ -6,9 +6,9 @@ import sys
 import threading
 from pathlib import Path
 
-from ..device.session import SessionOptions, run_session
+from ..device.session import PATTERNS, SessionOptions, load_flight, run_session
 from ..protocol.firmware import LIGHTHOUSE_METHODS
-from .common import add_link_options, byte_progress, open_device, say
+from .common import CliError, add_link_options, byte_progress, open_device, say
 
 
 def add_parser(sub) -> None:
@@ -22,7 +22,10 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, metavar="S",
                    help="seconds to record (default 10, or the whole pattern when flying)")
     p.add_argument("--method", choices=sorted(LIGHTHOUSE_METHODS), default="crossing-beam")
-    p.add_argument("--fly", choices=["sweep", "random"], help="fly this pattern while recording")
+    p.add_argument("--fly", metavar="PATTERN|FILE.py",
+                   help="fly while recording: the pattern sweep or random (high-level commander), "
+                        "or the fly(cf) function of a Python file (any cflib flight, such as a "
+                        "MotionCommander script)")
     p.add_argument("--velocity", type=float, default=0.25, metavar="V", help="m/s (default 0.25)")
     p.add_argument("--mocap", choices=["auto", "none"], default="auto",
                    help="auto: also save the mock's simulated motion capture")
@@ -56,19 +59,29 @@ class _RecordingBar:
             self.bar.close()
 
 
+def flight_of(fly: str | None):
+    if fly is None or fly in PATTERNS:
+        return fly
+    if not fly.endswith(".py"):
+        raise CliError(f"--fly {fly}: neither a pattern ({', '.join(PATTERNS)}) nor a Python file")
+    return load_flight(fly)
+
+
 def options_from(args) -> SessionOptions:
-    return SessionOptions(out=args.out, duration_s=args.duration, method=args.method, fly=args.fly,
+    return SessionOptions(out=args.out, duration_s=args.duration, method=args.method,
+                          fly=flight_of(args.fly),
                           velocity_m_s=args.velocity, mocap=args.mocap,
                           box=(tuple(args.box[:3]), tuple(args.box[3:])))
 
 
 def run(args) -> int:
+    options = options_from(args)  # a bad flight script is refused before connecting
     stop = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: (say("stopping..."), stop.set()))
     clock = _RecordingBar(args.duration)
     try:
         with open_device(args) as device:
-            record = run_session(device, options_from(args), stop, say, byte_progress("downloading"),
+            record = run_session(device, options, stop, say, byte_progress("downloading"),
                                  clock.update)
     finally:
         signal.signal(signal.SIGINT, previous)

@@ -2,8 +2,9 @@
 
 Check the decks, battery and Lighthouse; set the estimation method and reset
 the EKF; start uSD logging; switch the active-marker LEDs on (the clock-sync
-event); record for a while, or fly the sweeping pattern or random set points
-with the high-level commander; LEDs off; stop logging; download the log (and,
+event); record for a while, fly the sweeping pattern or random set points with the
+high-level commander, or run the user's own cflib flight (a ``fly(cf)``
+function, with ``MotionCommander`` or anything else); LEDs off; stop logging; download the log (and,
 from the mock, its motion capture) into the output folder as the next free
 ``logNN``; write ``session.json``. Whatever happens, the Crazyflie is left
 with logging stopped and LEDs off when it can be reached, and what was
@@ -14,9 +15,11 @@ from __future__ import annotations
 
 import datetime
 import json
+import runpy
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Union
 
 import numpy as np
 
@@ -27,6 +30,7 @@ from lhlink.protocol.firmware import (ACTIVE_MARKER_OFF, ACTIVE_MARKER_ON, DECK_
                                      LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS)
 
 from . import base_stations, download, usd
+from ..errors import LhlinkError
 from .link import Device, DeviceError
 from .telemetry import Stream
 
@@ -41,7 +45,7 @@ class SessionOptions:
     out: Path
     duration_s: float | None = None  # record (or fly) this long; None: fly the pattern once
     method: str = "crossing-beam"
-    fly: str | None = None  # None, "sweep" or "random"
+    fly: Union[str, Callable, None] = None  # None, "sweep", "random" or a function fly(cf)
     velocity_m_s: float = 0.25
     mocap: str = "auto"  # "auto": the mock's simulated motion capture, when it has one
     box: tuple = ((-0.6, -0.6, 0.5), (0.6, 0.6, 1.4))
@@ -61,6 +65,27 @@ def pattern(kind: str, box, rng: np.random.Generator, count: int = 12) -> list[n
             xs = (lo[0], hi[0]) if (j + k) % 2 == 0 else (hi[0], lo[0])
             points += [np.array([xs[0], y, z]), np.array([xs[1], y, z])]
     return points
+
+
+PATTERNS = ("sweep", "random")
+
+
+def load_flight(path: Path | str) -> Callable:
+    """The ``fly(cf)`` function of a Python file: a flight a session runs while it records.
+
+    ``cf`` is the connected cflib ``Crazyflie``; the function flies (for instance with
+    ``cflib.positioning.motion_commander.MotionCommander(cf)``) and returns once landed.
+    """
+    try:
+        names = runpy.run_path(str(path))
+    except OSError:
+        raise
+    except Exception as e:
+        raise LhlinkError(f"{path}: the flight script fails to load: {type(e).__name__}: {e}") from None
+    fly = names.get("fly")
+    if not callable(fly):
+        raise LhlinkError(f"{path}: defines no fly(cf) function")
+    return fly
 
 
 def preflight(device: Device) -> None:
@@ -88,7 +113,8 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     out = Path(options.out)
     out.mkdir(parents=True, exist_ok=True)
     number = recording.next_free_number(out)
-    record = {"uri": device.uri, "method": options.method, "fly": options.fly,
+    fly_name = getattr(options.fly, "__name__", options.fly)
+    record = {"uri": device.uri, "method": options.method, "fly": fly_name,
               "velocity_m_s": options.velocity_m_s if options.fly else None,
               "protocol_version": device.cf.platform.get_protocol_version(),
               "parameters_set": {}, "files": {}}
@@ -126,7 +152,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
             logging_started = True
             set_param("activeMarker.mode", ACTIVE_MARKER_ON)
             leds_on = True
-            say(f"recording ({'flying ' + options.fly if options.fly else 'stationary'}); "
+            say(f"recording ({'flying ' + fly_name if options.fly else 'stationary'}); "
                 "Ctrl-C to stop")
             started.set()
             if options.fly:
@@ -176,6 +202,9 @@ def _hold(tele: Stream, options: SessionOptions, stop: threading.Event) -> None:
 
 
 def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say) -> None:
+    if callable(options.fly):
+        options.fly(device.cf)  # the user's flight: it lands before it returns
+        return
     hl = device.cf.high_level_commander
     rng = np.random.default_rng(options.seed)
     t_end = tele.t_ms + 1000 * options.duration_s if options.duration_s else None

@@ -30,7 +30,7 @@ from ..estimate.ekf_replay import SENSOR_BODY, ekf_models
 from .decks import CATALOG
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
-from .flight.stabilizer import RATE_HZ, Stabilizer
+from .flight.stabilizer import RATE_HZ, STOPPED, Stabilizer
 from .memories import (DeckMemory, EepromMemory, LighthouseMemory, MocapMemory, OneWireMemory,
                        TesterMemory, TrajectoryMemory, UsdMemory)
 from .motion import ScriptedBody
@@ -101,7 +101,7 @@ class SimCrazyflie:
         self.stabilizer = Stabilizer(self.body, self._param_value, self.console)
         self.lighthouse_memory = LighthouseMemory()
         self._load_lighthouse()
-        self.usd = UsdDeck(self.card, self.logvars, self.console)
+        self.usd = UsdDeck(self.card, self.logvars, self.console, mounted="usd" in self.scene.decks)
         self.lighthouse = LighthouseDeck(self.scene.system, self.lighthouse_memory, self.scene.noise,
                                          self.rng, self._emit, self._on_estimate)
         if self.storage.get(LH_STORAGE + "systemType") is not None:
@@ -198,7 +198,7 @@ class SimCrazyflie:
             if self.power == BOOTING and self.t >= self._powered_at + BOOT_S:
                 self._finish_boot()
             on = self.power == ON
-            t_lh = self.lighthouse.next_time() if on else math.inf
+            t_lh = self.lighthouse.next_time() if on and "lighthouse" in self.scene.decks else math.inf
             t_mc = self.mocap.next_time()
             t_tick = self._next_tick if on else math.inf
             t_step = self._next_step
@@ -221,9 +221,12 @@ class SimCrazyflie:
         if on:
             self.stabilizer.step(t)
         else:
-            self.stabilizer.motors = (0.0, 0.0, 0.0, 0.0)
-            for _ in range(2):
-                self.body.step(0.5 / RATE_HZ, self.stabilizer.motors)
+            self.stabilizer.motors = STOPPED
+            if self.body.at_rest:
+                self.body.idle(1.0 / RATE_HZ)
+            else:
+                for _ in range(2):
+                    self.body.step(0.5 / RATE_HZ, STOPPED)
         if any(m > 0 for m in self.stabilizer.motors):
             self.flight_s += 1.0 / RATE_HZ
         self._next_step = t + 1.0 / RATE_HZ
@@ -304,9 +307,9 @@ class SimCrazyflie:
             return self._power_command(*command)
         if self.power != ON:
             return [Packet(Port.LINKCTRL, 3)] if pk.port == Port.LINKCTRL and pk.channel == 3 else []
-        replies = self._boot_console_lines()
         if pk.port == Port.LINKCTRL:
-            return replies + link.handle_linkctrl(pk)
+            return link.handle_linkctrl(pk)
+        replies = self._boot_console_lines()
         if pk.port == Port.PLATFORM:
             return replies + link.handle_platform(pk, self.stabilizer.supervisor)
         if pk.port == Port.PARAM:
@@ -329,7 +332,13 @@ class SimCrazyflie:
         return replies
 
     def _boot_console_lines(self) -> list[Packet]:
-        """The boot messages, given to the first client that talks to this boot of the Crazyflie."""
+        """The boot messages, given to the first client that talks to this boot of the Crazyflie.
+
+        The firmware queues them for whoever polls first; the mock holds them back from link-control
+        traffic (pings, echo probes, scans), so a raw echo after a reboot is answered at once, as
+        cflib's system tests expect of a real Crazyflie, and cflib's console still sees them when a
+        ``Crazyflie`` connects (its first request is to the platform or parameter port).
+        """
         if not self._boot_console:
             return []
         text, self._boot_console = self._boot_console, ""

@@ -73,6 +73,8 @@ class ScriptedBody:
         return BodyState(list(self.motion.position(t)), list(self.motion.velocity(t)),
                          (1.0, 0.0, 0.0, 0.0), [0.0, 0.0, 0.0], list(self.motion.acceleration(t)))
 
+    at_rest = False  # its motion runs on whatever the motors do
+
     def step(self, dt: float, pwm) -> None:
         self.t += dt
         self.state = self._state(self.t)
@@ -109,11 +111,20 @@ class FlownBody(Body):
         self.t += dt
         self._remember()
 
+    def idle(self, dt: float) -> None:
+        self.t += dt
+        self._remember()
+
     def _remember(self) -> None:
+        """Append the current pose; a pose held still keeps two entries, its first and last time."""
         s = self.state
-        self._history.append((self.t, tuple(s.position), s.q))
-        while self._history and self._history[0][0] < self.t - self.HISTORY_S:
-            self._history.popleft()
+        entry, h = (self.t, tuple(s.position), s.q), self._history
+        if len(h) >= 2 and h[-1][1:] == entry[1:] == h[-2][1:]:
+            h[-1] = entry
+        else:
+            h.append(entry)
+        while len(h) > 1 and h[1][0] < self.t - self.HISTORY_S:  # keep one pose older than the window
+            h.popleft()
 
     def _at(self, t: float):
         h = self._history

@@ -14,7 +14,7 @@ mocap: {rate_hz: 300, latency_ms: 15, dropout_prob: 0.002, noise_std_m: 4.0e-5, 
 imu: {gyro_std_dps: 0.05, acc_std_g: 0.002}
 battery_v: 4.1
 seed: 1
-decks: [active_marker, lighthouse, usd]   # top to bottom; others may be added (flow2, ...)
+decks: [active_marker, lighthouse, usd]   # top to bottom; any of the catalogue, [] for a bare one
 ```
 """
 from __future__ import annotations
@@ -70,7 +70,7 @@ class Scene:
     acc_std_g: float = 0.002
     battery_v: float = 4.1
     seed: int = 1
-    decks: tuple = PAPER_DECKS  # top to bottom; the paper's three, and any others added
+    decks: tuple = PAPER_DECKS  # top to bottom: the paper's three unless the scene says otherwise
 
 
 def load(path: str | Path = DEFAULT_SCENE) -> Scene:
@@ -92,19 +92,17 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
                      gyro_std_dps=float(data.get("imu", {}).get("gyro_std_dps", 0.05)),
                      acc_std_g=float(data.get("imu", {}).get("acc_std_g", 0.002)),
                      battery_v=float(data.get("battery_v", 4.1)), seed=int(data.get("seed", 1)),
-                     decks=_decks(data.get("decks", list(PAPER_DECKS))))
+                     decks=checked_decks(data.get("decks", list(PAPER_DECKS))))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None
 
 
-def _decks(names) -> tuple:
+def checked_decks(names) -> tuple:
+    """Deck names checked against the catalogue. Without the Lighthouse deck no sweeps arrive;
+    without the uSD deck nothing logs; the firmware's parameters for them stay, reading 0."""
     unknown = [n for n in names if n not in CATALOG]
     if unknown:
         raise ValueError(f"unknown deck {unknown[0]!r} (one of {', '.join(CATALOG)})")
-    missing = [n for n in PAPER_DECKS if n not in names]
-    if missing:
-        raise ValueError(f"decks: the mock always carries the Lighthouse, uSD and active-marker "
-                         f"decks; {', '.join(missing)} is missing")
     return tuple(names)
 
 

@@ -30,6 +30,7 @@ from .scene import DEFAULT_SCENE, SCENES, Scene, load
 BASE_PORT = 19850
 DEFAULT_CARD_CONFIG = SCENES / "config.txt"
 LINK_BURST = 4  # packets the rate-capped link may send back to back after a pause
+IDLE_WAKE_S = 0.005  # simulated time moves on at least this often (requests wake it at once)
 
 
 @dataclass
@@ -121,7 +122,7 @@ class MockServer:
         sel.register(self._sock, selectors.EVENT_READ)
         latency = self.link.latency_ms / 1000
         while not self._stop.is_set():
-            timeout = 0.002
+            timeout = IDLE_WAKE_S
             if self._queue:  # wake up when the next packet is due and the link may send it
                 due = self._queue[0][0] - time.monotonic()
                 if self.link.rate_pkts_s:

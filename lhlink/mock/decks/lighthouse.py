@@ -41,6 +41,7 @@ class LighthouseDeck:
         self.memory = memory
         self.noise = noise
         self.rng = rng
+        self._angles_cache: dict = {}  # station -> (pose key, true angles of both sweeps)
         self.emit = emit  # emit(event name, t_us, payload)
         self.on_estimate = on_estimate  # on_estimate(position, delta)
         self.system_type = truth.system_type
@@ -82,11 +83,8 @@ class LighthouseDeck:
         """The next due station frame: raw angles at the body's true pose, then the onboard pipeline."""
         station = min(self._next, key=self._next.get)
         self._next[station] += self._period[station]
-        sensors = body.position(t_s) + SENSOR_POSITIONS_M.astype(float) @ body.attitude(t_s).T
         raw = np.full((N_SENSORS, 2), np.nan, np.float32)
-        for sweep in (0, 1):
-            angle, _, _ = measurement.predict(sensors, np.zeros(3), self.truth, station, sweep,
-                                              dtype=np.float64)
+        for sweep, angle in enumerate(self._true_angles(station, body.position(t_s), body.attitude(t_s))):
             angle = angle + self.rng.normal(0, self.noise.angle_std_rad, N_SENSORS) \
                 if self.noise.angle_std_rad else angle
             raw[:, sweep] = angle
@@ -96,6 +94,16 @@ class LighthouseDeck:
             return  # the deck cannot decode the other system's light
         self.last_frame_s = t_s
         self.feed(cf_us(t_s), station, raw)
+
+    def _true_angles(self, station: int, position: np.ndarray, attitude: np.ndarray) -> tuple:
+        """The station's two sweep angles at each sensor; a pose held still reuses the last ones."""
+        key = (station, position.tobytes(), attitude.tobytes())
+        if self._angles_cache.get(station, (None,))[0] != key:
+            sensors = position + SENSOR_POSITIONS_M.astype(float) @ attitude.T
+            angles = tuple(measurement.predict(sensors, np.zeros(3), self.truth, station, sweep,
+                                               dtype=np.float64)[0] for sweep in (0, 1))
+            self._angles_cache[station] = (key, angles)
+        return self._angles_cache[station][1]
 
     def feed(self, t_us: int, station: int, raw: np.ndarray, live: bool = True) -> np.ndarray | None:
         """Onboard processing of one station frame; returns its corrected angles (NaN where missed).

@@ -26,8 +26,10 @@ VERSION = 2
 
 
 class UsdDeck:
-    def __init__(self, card: Path, logvars: Registry, console, write_rate=CARD_WRITE_BYTES_PER_S):
+    def __init__(self, card: Path, logvars: Registry, console, write_rate=CARD_WRITE_BYTES_PER_S,
+                 mounted: bool = True):
         self.card = Path(card)
+        self.mounted = mounted  # no deck, no card: usd.canLog stays 0 and logging never starts
         self.logvars = logvars
         self.console = console
         self.write_rate = write_rate
@@ -51,7 +53,7 @@ class UsdDeck:
 
     def _read_card(self) -> usdconfig.UsdConfig | None:
         path = self.card / "config.txt"
-        if not path.exists():
+        if not self.mounted or not path.exists():
             return None
         try:
             config = usdconfig.load(path)

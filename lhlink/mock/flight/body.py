@@ -117,6 +117,14 @@ class Body:
         if s.position[2] <= 0.0:
             self._touch_down()
 
+    @property
+    def at_rest(self) -> bool:
+        """On the floor with the rotors stopped: a step would change nothing."""
+        return self.on_floor and not any(self.motor_thrust)
+
+    def idle(self, dt: float) -> None:
+        """Time passes at rest: nothing moves."""
+
     def _touch_down(self) -> None:
         s = self.state
         impact = -s.velocity[2]

@@ -29,18 +29,21 @@ class Pid:
         self.dt, self.i_limit, self.wrap = dt, i_limit, wrap
         self.reset()
 
-    def reset(self, integ: float = 0.0) -> None:
-        self.integ, self.prev_error = integ, 0.0
+    def reset(self, measured: float = 0.0) -> None:
+        """``pidReset``: the integral cleared, the derivative restarted from ``measured``."""
+        self.integ, self.prev_measured = 0.0, measured
 
     def update(self, gains, desired: float, measured: float, output_limit: float = 0.0) -> float:
+        """``pidUpdate``: the derivative is of the measurement (no kick on a setpoint step)."""
         kp, ki, kd, kff = gains
         error = desired - measured
+        delta = self.prev_measured - measured
         if self.wrap:
             error = (error + 180.0) % 360.0 - 180.0
-        deriv = (error - self.prev_error) / self.dt
-        self.prev_error = error
+            delta = (delta + 180.0) % 360.0 - 180.0
+        self.prev_measured = measured
         self.integ = max(-self.i_limit, min(self.i_limit, self.integ + error * self.dt))
-        out = kp * error + ki * self.integ + kd * deriv + kff * desired
+        out = kp * error + ki * self.integ + kd * delta / self.dt + kff * desired
         return max(-output_limit, min(output_limit, out)) if output_limit > 0 else out
 
 
@@ -69,11 +72,12 @@ class PidController:
                 p(f"{group}.{prefix}kff"))
 
     def _reinitialize(self, state) -> None:
-        for axis in "xyz":
-            self.pos[axis].reset()
+        for axis, actual in zip("xyz", state.position):  # as controller_pid.c resets them
+            self.pos[axis].reset(actual)
             self.vel[axis].reset()
-        for pid in list(self.att.values()) + list(self.rate.values()):
-            pid.reset()
+        for axis, actual in zip(("roll", "pitch", "yaw"), (state.roll_deg, state.pitch_deg, state.yaw_deg)):
+            self.att[axis].reset(actual)
+            self.rate[axis].reset()
         self.attitude_desired[0], self.attitude_desired[1] = state.roll_deg, state.pitch_deg
 
     def step(self, setpoint: Setpoint, state, step: int) -> tuple[float, float, float, float]:
@@ -82,6 +86,8 @@ class PidController:
         if mode != self._previous_mode:
             self._reinitialize(state)
             self._previous_mode = mode
+        if setpoint.mode["z"] == DISABLE and setpoint.thrust == 0:
+            return self._idle(state)  # what the loops below end in without thrust, uncomputed
         attitude_step = True
         if attitude_step:
             if setpoint.mode["yaw"] == VELOCITY:
@@ -111,14 +117,19 @@ class PidController:
         roll, pitch, yaw = out[0], out[1], -out[2]
         thrust = self.thrust
         if thrust == 0:
-            self._reinitialize(state)
-            self.attitude_desired[2] = state.yaw_deg
-            self.command = (0.0, 0.0, 0.0)
-            return (0.0, 0.0, 0.0, 0.0)
+            return self._idle(state)
         self.command = (roll, pitch, yaw)
         r, p = roll / 2, pitch / 2
         motors = (thrust - r + p + yaw, thrust - r - p - yaw, thrust + r - p + yaw, thrust + r + p - yaw)
         return tuple(max(0.0, min(float(UINT16_MAX), m)) for m in motors)
+
+    def _idle(self, state) -> tuple[float, float, float, float]:
+        """No thrust: the loops reset and hold the current yaw, the motors stop."""
+        self.thrust = 0.0
+        self._reinitialize(state)
+        self.attitude_desired[2] = state.yaw_deg
+        self.command = (0.0, 0.0, 0.0)
+        return (0.0, 0.0, 0.0, 0.0)
 
     def _position(self, setpoint: Setpoint, state) -> None:
         p = self.param

@@ -22,6 +22,7 @@ from .supervisor import Supervisor
 RATE_HZ = 500
 BODY_SUBSTEPS = 2
 HL_EVERY, SUPERVISOR_EVERY = 5, 20  # 100 Hz and 25 Hz
+STOPPED = (0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -70,15 +71,19 @@ class Stabilizer:
                                    self.commander.age_s(t), self.planner.state,
                                    self.planner.finished(t))
         setpoint = self.supervisor.override(self.commander.setpoint)
-        motors = self.controller.step(setpoint, state, self.steps)
-        if not self.supervisor.motors_allowed:
-            motors = (0.0, 0.0, 0.0, 0.0)
+        if self.supervisor.motors_allowed:
+            motors = self.controller.step(setpoint, state, self.steps)
+        else:  # the motors are stopped whatever the controller says: spare computing it
+            motors = STOPPED
         if self.param("motorPowerSet.enable"):
             motors = tuple(float(self.param(f"motorPowerSet.m{i}")) for i in range(1, 5))
         self.motors = motors
-        dt = 1.0 / (RATE_HZ * BODY_SUBSTEPS)
-        for _ in range(BODY_SUBSTEPS):
-            self.body.step(dt, motors)
+        if motors == STOPPED and self.body.at_rest:
+            self.body.idle(1.0 / RATE_HZ)
+        else:
+            dt = 1.0 / (RATE_HZ * BODY_SUBSTEPS)
+            for _ in range(BODY_SUBSTEPS):
+                self.body.step(dt, motors)
         self.steps += 1
 
     def _high_level(self, t: float, state: StateView) -> Setpoint | None:
