@@ -55,6 +55,7 @@ def _bind_protocol_in_a_checkout() -> None:
             name, source, submodule_search_locations=[str(source.parent)])
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
+        globals()["protocol"] = module  # what the import system does for a found subpackage
         spec.loader.exec_module(module)
 
 

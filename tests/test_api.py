@@ -88,6 +88,16 @@ def test_a_protocol_module_in_the_working_folder_does_not_break_lhlink(tmp_path)
     assert result.stdout.split() == ["theirs", "decode"]
 
 
+def test_lhlink_imported_from_a_checkout_has_its_protocol_shelf():
+    """From the repository's root, ``lhlink`` is the checkout's, its shelf bound by lhlink itself."""
+    result = subprocess.run([sys.executable, "-c",
+                             "import lhlink.protocol.usdlog as u, lhlink; "
+                             "assert lhlink.protocol.usdlog is u; print(lhlink.__file__)"],
+                            cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert Path(result.stdout.strip()) == ROOT / "lhlink" / "__init__.py"
+
+
 SHELF = ["usdlog", "usdconfig", "lighthouse_mem", "system_config", "mocap", "tum", "crtp"]
 
 
