@@ -1,11 +1,22 @@
-"""Download of a 1 MB log from the mock over an emulated radio link, against cflib's own read.
+"""Download of a log from the mock, against cflib's own read: over UDP, and over a Crazyradio.
 
-The mock runs in its own process, as a Crazyflie would be its own device. It emulates 1000 packets/s with 2 ms latency each way; the link's
-ceiling is 24 data bytes per packet (24 kB/s). lhlink's pipelined download
-is timed on the whole file, cflib's sequential memory read (one request per
-reply, as ``Memory.read`` does) on the first 100 kB of the same file, both in
+The mock runs in its own process, as a Crazyflie would be its own device.
+
+UDP: the mock emulates 1000 packets/s with 2 ms latency each way; the
+link's ceiling is 24 data bytes per packet (24 kB/s). lhlink's pipelined
+download is timed on a 1 MB file, cflib's sequential memory read (one
+request per reply, as ``Memory.read`` does) on its first 100 kB, both in
 this run; then the download again with 5 % of the read replies lost.
 Targets: at least 90 % of the ceiling, at least 2.5x cflib, correct CRC.
+
+Radio: cflib's radio driver through a virtual Crazyradio in this process,
+the mock on a radio channel, each attempt taking the air's round trip
+(2 ms by default, a Crazyradio PA). The polled link carries at most one ACK
+payload per round trip, so its ceiling is 1000 / RTT_MS ACK payloads a
+second times 24 data bytes each (12 kB/s at 2 ms): every poll must carry a
+request up and a reply down. Same file, same round trip for both readers;
+then the download again with 5 % of the attempts lost each way. Targets:
+lhlink at least 3x cflib and at least 85 % of the ceiling, correct CRC.
 """
 import os
 import subprocess
@@ -27,6 +38,7 @@ from test_device import big_log  # noqa: E402
 
 RATE, LATENCY_MS, SIZE = 1000, 2.0, 1_000_000
 CEILING = RATE * Mem.MAX_READ
+RADIO, RADIO_SIZE, CFLIB_RADIO_BYTES = "80/2M/E7E7E7E7E7", 300_000, 20_000
 
 
 def cflib_sequential(device, mem, length: int) -> float:
@@ -43,32 +55,63 @@ def cflib_sequential(device, mem, length: int) -> float:
     return length / (time.monotonic() - start)
 
 
-def measure(loss: float, with_cflib: bool, folder: Path):
-    server = subprocess.Popen([sys.executable, str(HERE / "_serve_log.py"), str(SIZE), str(RATE),
-                               str(LATENCY_MS), str(loss)], stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, text=True)
+def measure(loss: float, with_cflib: bool, folder: Path, radio_rtt_ms: float | None = None):
+    """One mock process, lhlink's download and optionally cflib's read; over radio with an RTT."""
+    size = RADIO_SIZE if radio_rtt_ms else SIZE
+    args = [str(size), str(RATE), str(LATENCY_MS), str(loss)]
+    if radio_rtt_ms:
+        args = [str(size), "0", "0", "0", RADIO, str(radio_rtt_ms), str(loss)]
+    server = subprocess.Popen([sys.executable, str(HERE / "_serve_log.py"), *args],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         uri = server.stdout.readline().strip()
-        with connect(uri, op_timeout_s=30) as device:
-            out = folder / f"log-{loss}"
+        with connect(uri, timeout_s=60, op_timeout_s=30) as device:
+            out = folder / f"log-{loss}-{radio_rtt_ms}"
             result = download_log(device, out)
             data = out.read_bytes()
-            ok = usdlog.loads(data).crc_ok and data == big_log(SIZE)
+            ok = usdlog.loads(data).crc_ok and data == big_log(size)
             theirs = None
             if with_cflib:
                 device.refresh_memories()
-                theirs = cflib_sequential(device, device.memory(Mem.TYPE_USD), 100_000)
+                length = CFLIB_RADIO_BYTES if radio_rtt_ms else 100_000
+                theirs = cflib_sequential(device, device.memory(Mem.TYPE_USD), length)
     finally:
         server.stdin.close()
         server.wait(10)
     return result.bytes_per_s, ok, theirs
 
 
+def radio_case(folder: Path) -> None:
+    from lhlink.mock.radio import air
+    from lhlink.mock.radio.install import install
+    sys.setswitchinterval(0.0005)  # the dongle's thread must not wait 5 ms for cflib's turn
+    os.environ[air.AIR_ENV] = str(folder / "air")
+    install(1, seed=1)
+    rtt = air.DEFAULT_RTT_MS
+    ceiling = 1000 / rtt * Mem.MAX_READ
+    ours, ok, theirs = measure(0.0, True, folder, rtt)
+    lossy, lossy_ok, _ = measure(0.05, False, folder, rtt)
+    print(f"radio: virtual Crazyradio, {rtt:g} ms per attempt; ceiling {ceiling / 1000:.1f} kB/s "
+          f"(one 24-byte ACK payload per round trip); log {RADIO_SIZE / 1e6:.2f} MB")
+    print(f"lhlink download        {ours / 1000:6.1f} kB/s  ({ours / ceiling:.0%} of ceiling, "
+          f"target 85%)  CRC {'ok' if ok else 'BAD'}")
+    print(f"cflib sequential read  {theirs / 1000:6.1f} kB/s  (lhlink {ours / theirs:.1f}x, target 3x)")
+    print(f"lhlink, 5% attempts lost each way {lossy / 1000:5.1f} kB/s  ({lossy / ceiling:.0%})  "
+          f"CRC {'ok' if lossy_ok else 'BAD'}")
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         os.environ.setdefault("XDG_CACHE_HOME", tmp)
-        ours, ok, theirs = measure(0.0, True, Path(tmp))
-        lossy, lossy_ok, _ = measure(0.05, False, Path(tmp))
+        if "--radio-only" not in sys.argv:
+            udp_case(Path(tmp))
+        radio_case(Path(tmp))
+
+
+def udp_case(folder: Path) -> None:
+    if True:
+        ours, ok, theirs = measure(0.0, True, folder)
+        lossy, lossy_ok, _ = measure(0.05, False, folder)
     print(f"link: {RATE} packets/s, {LATENCY_MS:g} ms each way; ceiling {CEILING / 1000:.1f} kB/s; "
           f"log {SIZE / 1e6:.2f} MB")
     print(f"lhlink download        {ours / 1000:6.1f} kB/s  ({ours / CEILING:.0%} of ceiling, "

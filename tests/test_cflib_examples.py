@@ -3,7 +3,10 @@
 The scripts come from a clone of ``bitcraze/crazyflie-lib-python`` named by
 ``$CFLIB_REPO`` (README, "cflib's examples and system tests"); without it
 these tests are skipped. Each runs in its own process with ``CFLIB_URI``
-pointing at a mock served here, so the scripts' real-time sleeps are theirs.
+pointing at a mock served here, so the scripts' real-time sleeps are theirs:
+once on ``udp://``, once on ``radio://`` through a virtual Crazyradio that
+the script's Python gets from the environment, as ``lhlink mock -- COMMAND``
+gives it.
 """
 from __future__ import annotations
 
@@ -16,7 +19,10 @@ import pytest
 
 from cflib_clone import CFLIB_REPO, needs_cflib_clone
 from lhlink.mock.scene import DEFAULT_SCENE, load
-from lhlink.mock.server import MockServer
+from lhlink.mock.motion import FlownBody
+from lhlink.mock.radio.air import AIR_ENV, RadioAddress
+from lhlink.mock.radio.install import environment
+from lhlink.mock.server import MockGroup, MockServer
 
 pytestmark = needs_cflib_clone
 
@@ -44,40 +50,54 @@ class Flight:
         return float(self.mock.cf.pose(self.mock.cf.t)[2])
 
 
-def run_example(tmp_path, script: str, *args, scene=None, timeout=240):
-    with MockServer(scene=scene, port=0, card=tmp_path / "card") as mock:
-        flight = Flight(mock)
-        env = dict(os.environ, CFLIB_URI=mock.uri)
-        result = subprocess.run([sys.executable, script, *args], cwd=CFLIB_REPO / "examples",
-                                env=env, capture_output=True, text=True, timeout=timeout)
-        final_z = flight.stop()
-        return result, mock, flight, final_z
+RADIO = RadioAddress.parse("80/2M/E7E7E7E7E7")
 
 
-def test_basicparam_reads_every_parameter_and_writes_one(tmp_path):
-    result, mock, _, _ = run_example(tmp_path, "parameters/basicparam.py")
+@pytest.fixture(params=["udp", "radio"])
+def example(request, tmp_path, monkeypatch):
+    """Run one example script against a mock, on ``udp://`` or through a virtual Crazyradio."""
+    on_radio = request.param == "radio"
+    if on_radio:
+        monkeypatch.setenv(AIR_ENV, str(tmp_path / "air"))  # this test's own air
+
+    def run(script: str, *args, scene=None, timeout=240):
+        with MockServer(scene=scene, port=0, card=tmp_path / "card",
+                        radio=RADIO if on_radio else None) as mock:
+            flight = Flight(mock)
+            env = dict(os.environ, CFLIB_URI=RADIO.uri() if on_radio else mock.uri)
+            if on_radio:
+                env.update(environment(1))
+            result = subprocess.run([sys.executable, script, *args], cwd=CFLIB_REPO / "examples",
+                                    env=env, capture_output=True, text=True, timeout=timeout)
+            final_z = flight.stop()
+            return result, mock, flight, final_z
+    return run
+
+
+def test_basicparam_reads_every_parameter_and_writes_one(example):
+    result, mock, _, _ = example("parameters/basicparam.py")
     assert result.returncode == 0, result.stderr[-2000:]
     assert "Have fetched all parameter values." in result.stdout
     assert "Read back: pid_attitude.pitch_kd=0.1234" in result.stdout
     assert mock.cf.params.by_name("pid_attitude.pitch_kd").get() == pytest.approx(0.1234)
 
 
-def test_sbs_connect_log_param_sets_the_estimator(tmp_path):
-    result, mock, _, _ = run_example(tmp_path, "step-by-step/sbs_connect_log_param.py")
+def test_sbs_connect_log_param_sets_the_estimator(example):
+    result, mock, _, _ = example("step-by-step/sbs_connect_log_param.py")
     assert result.returncode == 0, result.stderr[-2000:]
     assert mock.cf.params.by_name("stabilizer.estimator").get() == 1
 
 
 @pytest.mark.parametrize("script", ["logging/basiclog.py", "logging/basiclog_sync.py"])
-def test_logging_examples_stream_the_state(tmp_path, script):
-    result, _, _, _ = run_example(tmp_path, script)
+def test_logging_examples_stream_the_state(example, script):
+    result, _, _, _ = example(script)
     assert result.returncode == 0, result.stderr[-2000:]
     lines = [line for line in result.stdout.splitlines() if "stabilizer.roll" in line]
     assert len(lines) >= 10
 
 
-def test_persistent_params_store_and_clear(tmp_path):
-    result, mock, _, _ = run_example(tmp_path, "parameters/persistent_params.py")
+def test_persistent_params_store_and_clear(example):
+    result, mock, _, _ = example("parameters/persistent_params.py")
     assert result.returncode == 0, result.stderr[-2000:]
     out = result.stdout
     assert "Persisted ring.effect!" in out and "Cleared ring.effect!" in out
@@ -85,11 +105,11 @@ def test_persistent_params_store_and_clear(tmp_path):
     assert mock.cf.storage.get("prm/ring.effect") is None
 
 
-def test_persistent_params_from_file(tmp_path):
+def test_persistent_params_from_file(example, tmp_path):
     params = tmp_path / "params.yaml"
     params.write_text("params:\n  activeMarker.back:\n    default_value: 3\n    is_stored: true\n"
                       "    stored_value: 30\ntype: persistent_param_state\nversion: '1'\n")
-    result, mock, _, _ = run_example(tmp_path, "parameters/persistent_params_from_file.py",
+    result, mock, _, _ = example("parameters/persistent_params_from_file.py",
                                      "-f", str(params))
     assert result.returncode == 0, result.stderr[-2000:]
     assert mock.cf.storage.get("prm/activeMarker.back") == bytes([30])
@@ -98,18 +118,40 @@ def test_persistent_params_from_file(tmp_path):
 @pytest.mark.parametrize("script, height", [("autonomy/autonomous_sequence.py", 1.1),
                                             ("autonomy/autonomous_sequence_high_level.py", 0.9),
                                             ("autonomy/motion_commander_demo.py", 0.4)])
-def test_flight_examples_fly_and_land(tmp_path, script, height):
-    result, _, flight, final_z = run_example(tmp_path, script)
+def test_flight_examples_fly_and_land(example, script, height):
+    result, _, flight, final_z = example(script)
     assert result.returncode == 0, result.stderr[-2000:]
     assert flight.max_z > height and final_z < 0.05
 
 
-def test_sbs_motion_commander_flies_with_a_flow_deck(tmp_path):
+def test_sbs_motion_commander_flies_with_a_flow_deck(example):
     scene = load(DEFAULT_SCENE)
     scene.decks = scene.decks + ("flow2",)  # the script refuses to fly without one
-    result, _, flight, final_z = run_example(tmp_path, "step-by-step/sbs_motion_commander.py",
+    result, _, flight, final_z = example("step-by-step/sbs_motion_commander.py",
                                              scene=scene)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "Deck is attached!" in result.stdout
     # the script's main only takes off to 0.5 m, hovers and lands in place
     assert 0.4 < flight.max_z < 0.6 and flight.max_xy < 0.1 and final_z < 0.05
+
+
+def test_sbs_swarm_flies_four_mocks_at_its_hard_coded_radio_addresses(tmp_path, monkeypatch):
+    """``sbs_swarm.py`` names radio://0/20/2M/E7E7E7E701..04: four mocks listen there."""
+    monkeypatch.setenv(AIR_ENV, str(tmp_path / "air"))
+    base = RadioAddress.parse("20/2M/E7E7E7E701")
+    mocks = []
+    for k in range(4):
+        scene = load(DEFAULT_SCENE)
+        scene.motion = FlownBody([-0.6 + 0.4 * k, 0.0, 0.0])  # side by side, 40 cm apart
+        mocks.append(MockServer(scene=scene, port=0, card=tmp_path / f"card{k}",
+                                radio=base.with_address_offset(k)))
+    with MockGroup(mocks):  # one thread: four radio chips answering without waiting for each other
+        flights = [Flight(mock) for mock in mocks]
+        env = dict(os.environ, **environment(1))
+        result = subprocess.run([sys.executable, "step-by-step/sbs_swarm.py"], cwd=CFLIB_REPO / "examples",
+                                env=env, capture_output=True, text=True, timeout=300)
+        finals = [flight.stop() for flight in flights]
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Estimators have been reset" in result.stdout
+    assert all(f.max_z > 0.9 for f in flights) and all(z < 0.05 for z in finals)
+    assert all(f.max_xy > 0.3 for f in flights)  # each flew its sequence

@@ -69,18 +69,20 @@ def add_link_options(p) -> None:
                    help="seconds to wait for each operation's answer (default 5)")
 
 
-def open_device(args):
-    """Connect as the link options say; DeviceError explains failures in one line."""
+def open_device(args, uri: str | None = None):
+    """Connect to ``uri`` (default ``args.uri``) as the link options say; DeviceError explains
+    failures in one line."""
     from ..device.link import connect
-    return connect(args.uri, timeout_s=args.timeout, op_timeout_s=args.op_timeout)
+    return connect(uri or args.uri, timeout_s=args.timeout, op_timeout_s=args.op_timeout)
 
 
-def byte_progress(description: str):
-    """A factory of byte progress bars (with bytes/s) for downloads."""
+def byte_progress(description: str, position: int | None = None):
+    """A factory of byte progress bars (with bytes/s) for downloads (``position``: its line, when
+    several run at once)."""
     def make(total: int, initial: int = 0):
         from tqdm import tqdm
         return tqdm(total=total, initial=initial, desc=description, unit="B", unit_scale=True,
-                    leave=False, disable=not sys.stderr.isatty())
+                    leave=False, position=position, disable=not sys.stderr.isatty())
     return make
 
 

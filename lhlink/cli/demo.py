@@ -7,9 +7,15 @@ runs ``analyze`` on them: the tables on screen, the figures as PNG files.
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
+from ..mock.radio import air
+from ..mock.radio.install import install, uninstall
 from ..mock.scene import SCENES
 from ..mock.server import MockServer
 from . import analyze, geometry, session
@@ -26,6 +32,9 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("lhlink-demo"), metavar="DIR",
                    help="where the sessions and figures go (default ./lhlink-demo)")
     p.add_argument("--force", action="store_true", help="reuse a non-empty DIR")
+    p.add_argument("--radio", action="store_true",
+                   help="talk to the mock over radio://0/80/2M/E7E7E7E7E7 through a virtual "
+                        "Crazyradio (cflib's radio driver, polled, slower) instead of udp://")
     p.set_defaults(run=run)
 
 
@@ -33,23 +42,54 @@ def run(args) -> int:
     out = args.out
     if out.exists() and any(out.iterdir()) and not args.force:
         raise CliError(f"{out} is not empty; pass --force to add to it, or choose --out")
-    with MockServer(port=0, speed=DEMO_SPEED) as mock:
-        link = ["--timeout", "10", "--op-timeout", "10"]
+    mock = _radio_mock(air.RadioAddress.parse("80/2M/E7E7E7E7E7")) if args.radio else _udp_mock()
+    with mock as uri:
+        link = ["--timeout", "30", "--op-timeout", "10"]
         steps = [
             ("uploading the mock's base-station geometry",
-             ["geometry", "upload", mock.uri, str(SCENES / "default-system-config.yaml"), *link]),
+             ["geometry", "upload", uri, str(SCENES / "default-system-config.yaml"), *link]),
             ("recording 10 s stationary",
-             ["session", mock.uri, "--out", str(out / "stationary"), "--duration", "10", *link]),
+             ["session", uri, "--out", str(out / "stationary"), "--duration", "10", *link]),
             ("recording a flight over the paper's sweeping pattern at 0.5 m/s",
-             ["session", mock.uri, "--out", str(out / "flight"), "--fly", "sweep",
+             ["session", uri, "--out", str(out / "flight"), "--fly", "sweep",
               "--velocity", "0.5", *link]),
         ]
         for what, argv in steps:
             print(f"== {what}", flush=True)
-            _sub(argv)
+            code = _sub(argv)
+            if code:
+                return code
     print("== analysing", flush=True)
     return _sub(["analyze", str(out / "stationary"), str(out / "flight"), "--plots",
                  str(out / "plots"), "--json", str(out / "results.json"), "--force"])
+
+
+@contextmanager
+def _udp_mock():
+    with MockServer(port=0, speed=DEMO_SPEED) as mock:
+        yield mock.uri
+
+
+@contextmanager
+def _radio_mock(radio: air.RadioAddress):
+    """The mock in a process of its own, heard through a virtual Crazyradio in this one: in one
+    interpreter the simulation would keep the radio's round trips waiting for its lock."""
+    with tempfile.TemporaryDirectory(prefix="lhlink-demo-") as tmp:
+        os.environ[air.AIR_ENV] = str(Path(tmp) / "air")  # heard by nobody else
+        process = subprocess.Popen(
+            [sys.executable, "-m", "lhlink.cli.main", "mock", "--port", "0", "--radio", str(radio),
+             "--speed", str(DEMO_SPEED), "--card", str(Path(tmp) / "card")],
+            stdout=subprocess.PIPE, text=True)
+        try:
+            ready = process.stdout.readline()  # printed once the mock listens
+            if not ready.startswith("mock Crazyflie"):
+                raise CliError(f"the demo's mock did not start (exit {process.wait()})")
+            install(1)
+            yield radio.uri()
+        finally:
+            uninstall()
+            process.terminate()
+            process.wait()
 
 
 def _sub(argv: list[str]) -> int:

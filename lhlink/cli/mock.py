@@ -1,19 +1,28 @@
 """``lhlink mock``: run a simulated Crazyflie that cflib and lhlink connect to over UDP."""
 from __future__ import annotations
 
+import argparse
+import os
+import subprocess
 import threading
 from pathlib import Path
 
 from ..mock.decks import CATALOG
+from ..mock.radio import air, install
 from ..mock.scene import DEFAULT_SCENE, checked_decks, load
 from ..mock.server import BASE_PORT, LinkSettings, MockServer
+from ..mock.swarm import SPACING_M, Swarm
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("mock", help="run a simulated Crazyflie on udp://127.0.0.1:PORT",
+    p = sub.add_parser("mock", help="run a simulated Crazyflie on udp://127.0.0.1:PORT (and radio)",
                        description="Run a simulated Crazyflie with Lighthouse, uSD-card and "
                                    "active-marker decks until interrupted; point cflib or "
-                                   "lhlink at the URI it prints.")
+                                   "lhlink at the URI it prints. With --radio it also listens "
+                                   "on a radio channel and address, which virtual Crazyradios "
+                                   "reach; with -- COMMAND it runs COMMAND with virtual "
+                                   "Crazyradios installed in its Python, serves until COMMAND "
+                                   "exits, and exits with its status.")
     p.add_argument("--port", type=int, default=BASE_PORT, help=f"UDP port (default {BASE_PORT})")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
     source = p.add_mutually_exclusive_group()
@@ -36,11 +45,49 @@ def add_parser(sub) -> None:
                    help="probability of losing a memory-read reply")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--swarm", type=int, default=1, metavar="N",
+                   help="N Crazyflies in one room, at consecutive UDP ports and radio addresses, "
+                        f"{SPACING_M} m apart along x (--spacing), cards CARD/cf0 ... (default 1)")
+    p.add_argument("--spacing", type=float, default=SPACING_M, metavar="M",
+                   help=f"a swarm's distance between neighbours at the start (default {SPACING_M})")
+    radio = p.add_argument_group("radio")
+    radio.add_argument("--radio", type=_radio_address, metavar="CH/RATE/ADDR",
+                       help="also listen on this radio channel, data rate and address, as in "
+                            "radio://0/CH/RATE/ADDR (e.g. 80/2M/E7E7E7E7E7)")
+    radio.add_argument("--air-rtt-ms", type=float, default=air.DEFAULT_RTT_MS, metavar="MS",
+                       help=f"each radio attempt's round trip (default {air.DEFAULT_RTT_MS}, a "
+                            "Crazyradio PA on USB full speed)")
+    radio.add_argument("--air-loss", type=float, default=0.0, metavar="P",
+                       help="probability of losing a radio attempt each way (default 0)")
+    radio.add_argument("--serial", metavar="NAME",
+                       help="also present the Crazyflie's UART as a virtual serial port NAME, for "
+                            "cflib's serial://NAME (listed to Pythons with the hook)")
+    radio.add_argument("--dongles", type=int, default=1, metavar="N",
+                       help="virtual Crazyradios for COMMAND (default 1)")
+    radio.add_argument("--hook", action="store_true",
+                       help="print the environment that gives any Python virtual Crazyradios "
+                            "(for a shell's export) and exit")
+    p.add_argument("command", nargs=argparse.REMAINDER, metavar="-- COMMAND",
+                   help="run COMMAND with virtual Crazyradios, serving until it exits")
     p.set_defaults(run=run)
+
+
+def _radio_address(text: str) -> air.RadioAddress:
+    try:
+        return air.RadioAddress.parse(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def run(args) -> int:
     from .common import CliError
+    if args.hook:
+        for name, value in install.environment(args.dongles).items():
+            print(f"{name}={value}")
+        return 0
+    command = args.command[1:] if args.command[:1] == ["--"] else args.command
+    if not 0 <= args.air_loss < 1:
+        raise CliError(f"--air-loss {args.air_loss}: a probability below 1")
     scene = load(args.scene or DEFAULT_SCENE)
     if args.seed is not None:
         scene.seed = args.seed
@@ -52,18 +99,41 @@ def run(args) -> int:
             raise CliError(f"--decks: {e}") from None
     if args.replay and not args.config:
         raise CliError("--replay needs --config SYSTEM_CONFIG")
+    if args.swarm < 1:
+        raise CliError(f"--swarm {args.swarm}: at least 1")
+    if args.swarm > 1 and (args.serial or args.replay or args.state):
+        raise CliError("--serial, --replay and --state are for one Crazyflie, not a --swarm")
     link = LinkSettings(args.rate, args.latency_ms, args.loss, seed=scene.seed)
-    server = MockServer(scene, args.card, args.port, args.host, link, args.speed, args.state)
-    if args.replay:
-        from ..mock.playback import attach_replay
-        attach_replay(server.cf, args.replay, args.config)
+    conditions = air.AirConditions(args.air_rtt_ms, args.air_loss, args.air_loss)
+    if args.swarm > 1:
+        served = Swarm(args.swarm, scene, args.card, args.port, args.radio, args.spacing,
+                       host=args.host, link=link, speed=args.speed, conditions=conditions)
+        servers = served.servers
+    else:
+        served = MockServer(scene, args.card, args.port, args.host, link, args.speed, args.state,
+                            args.radio, conditions, serial=args.serial)
+        servers = [served]
+        if args.replay:
+            from ..mock.playback import attach_replay
+            attach_replay(served.cf, args.replay, args.config)
     try:
-        server.start()
+        served.__enter__()
     except OSError as e:
         raise CliError(f"cannot listen on {args.host}:{args.port}: {e.strerror}") from None
-    print(f"mock Crazyflie on {server.uri} (card {server.card}); Ctrl-C to stop", flush=True)
+    if not command:
+        for server in servers:
+            where = ", ".join([server.uri] + ([server.radio_uri] if server.radio else [])
+                              + ([f"serial://{args.serial} ({server.uart.device})"]
+                                 if server.uart else []))
+            print(f"mock Crazyflie on {where} (card {server.card}); Ctrl-C to stop", flush=True)
     try:
-        threading.Event().wait()
+        if not command:
+            threading.Event().wait()
+            return 0
+        env = dict(os.environ, **install.environment(args.dongles))
+        try:
+            return subprocess.call(command, env=env)
+        except OSError as e:
+            raise CliError(f"{command[0]}: {e.strerror}") from None
     finally:
-        server.stop()
-    return 0
+        served.__exit__(None, None, None)

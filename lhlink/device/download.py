@@ -57,10 +57,10 @@ def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None
     contiguous = start
 
     def request(address: int) -> None:
+        """Send outside the lock: on a radio, cflib's send waits for the next poll."""
         pk = CRTPPacket()
         pk.set_header(CRTPPort.MEM, Mem.READ)
         pk.data = struct.pack("<BIB", mem_id, address, min(Mem.MAX_READ, size - address))
-        pending[address] = time.monotonic()
         device.cf.send_packet(pk)
 
     def received(pk) -> None:
@@ -87,13 +87,21 @@ def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None
                     address, status = failure["status"]
                     raise DeviceError(f"{device.uri}: the Crazyflie refused reading byte {address} "
                                       f"of the log (status {status}); is logging still on?")
-                for address, sent in list(pending.items()):
-                    if now - sent > RESEND_AFTER_S:
-                        request(address)  # lost on the way, or its reply was
+                due = [a for a, sent in pending.items() if now - sent > RESEND_AFTER_S]
+                for address in due:  # lost on the way, or its reply was: again
+                    pending[address] = now
                 while todo and len(pending) < WINDOW:
-                    request(todo.pop())
+                    due.append(todo.pop())
+                    pending[due[-1]] = now
                 before = len(chunks)
-                lock.wait(0.05)
+                lock.release()
+                try:
+                    for address in due:
+                        request(address)
+                finally:
+                    lock.acquire()
+                if len(chunks) == before:
+                    lock.wait(0.05)
                 if len(chunks) != before:
                     last_reply = time.monotonic()
                 elif time.monotonic() - last_reply > STALL_S:

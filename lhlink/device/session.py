@@ -52,6 +52,7 @@ class SessionOptions:
     height_m: float = 1.0
     min_battery_v: float = MIN_BATTERY_V
     seed: int = 0
+    offset: tuple = (0.0, 0.0, 0.0)  # added to every set point of the pattern (a swarm's member)
 
 
 def pattern(kind: str, box, rng: np.random.Generator, count: int = 12) -> list[np.ndarray]:
@@ -103,11 +104,15 @@ def preflight(device: Device) -> None:
 
 
 def run_session(device: Device, options: SessionOptions, stop: threading.Event | None = None,
-                say=lambda text: None, progress=None, on_clock=None) -> dict:
+                say=lambda text: None, progress=None, on_clock=None, sync=None) -> dict:
     """Record one session into ``options.out``; returns what ``session.json`` gets.
 
     ``progress`` makes byte progress bars for the downloads; ``on_clock(ms)``,
-    if given, hears the Crazyflie's clock while recording.
+    if given, hears the Crazyflie's clock while recording. ``sync(step)``, if
+    given, is called once the checks passed (``"checked"``, before logging
+    starts) and once the LEDs are on (``"recording"``): a swarm's sessions wait
+    there for each other. Raising ``LhlinkError`` from it abandons the session
+    (after ``"checked"``: the recording stops and what was logged is kept).
     """
     stop = stop or threading.Event()
     out = Path(options.out)
@@ -147,6 +152,8 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
                 # the clock sync is the LEDs switching on: they must be off before it (the
                 # current firmware boots with them lit, in its Qualisys marker mode)
                 set_param("activeMarker.mode", ACTIVE_MARKER_OFF)
+            if sync:
+                sync("checked")
             record.update(start=_now())
             usd.start_logging(device)
             logging_started = True
@@ -155,7 +162,13 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
             say(f"recording ({'flying ' + fly_name if options.fly else 'stationary'}); "
                 "Ctrl-C to stop")
             started.set()
-            if options.fly:
+            if sync:
+                try:
+                    sync("recording")
+                except LhlinkError as e:
+                    say(f"not recording: {e}")
+                    stop.set()
+            if options.fly and not stop.is_set():
                 flying = True
                 _fly(device, tele, options, stop, say)
                 flying = False
@@ -215,13 +228,14 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say) -> No
     if not tele.wait_until(tele.t_ms + 1000 * TAKEOFF_S, stop):
         return
     position = np.array([tele.values[f"stateEstimate.{a}"] for a in "xyz"])
-    points = pattern(options.fly, options.box, rng)
+    offset = np.asarray(options.offset, float)
+    points = [p + offset for p in pattern(options.fly, options.box, rng)]
     k = 0
     while not stop.is_set():
         if k >= len(points):
             if t_end is None:
                 break
-            points += pattern(options.fly, options.box, rng)
+            points += [p + offset for p in pattern(options.fly, options.box, rng)]
         target = points[k]
         k += 1
         duration = max(float(np.linalg.norm(target - position)) / options.velocity_m_s, 1.0)

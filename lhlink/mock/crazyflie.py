@@ -22,7 +22,7 @@ from lhlink.protocol import mocap as mocap_format
 from lhlink.protocol import recording
 from lhlink.protocol.crtp import Localization, Packet, Port
 from lhlink.protocol.firmware import ACTIVE_MARKER_OFF, FIRMWARE_RELEASE
-from lhlink.protocol.lighthouse_mem import Calibration, Geometry, geometry_address, calibration_address
+from lhlink.protocol.lighthouse_mem import Calibration, Geometry
 
 from ..estimate.constants import GRAVITY
 from ..estimate.ekf import Ekf, EkfParams, OutlierFilter
@@ -306,7 +306,7 @@ class SimCrazyflie:
         if command is not None:
             return self._power_command(*command)
         if self.power != ON:
-            return [Packet(Port.LINKCTRL, 3)] if pk.port == Port.LINKCTRL and pk.channel == 3 else []
+            return []
         if pk.port == Port.LINKCTRL:
             return link.handle_linkctrl(pk)
         replies = self._boot_console_lines()
@@ -418,7 +418,6 @@ class SimCrazyflie:
         for name, field in EKF_NOISE_PARAMS.items():  # set at the filter's init, not defaults
             p(name).value = getattr(defaults, field)
 
-        state = self.stabilizer.state
         truth = self.body
         for i, axis in enumerate("xyz"):
             lv(f"stateEstimate.{axis}", get=lambda i=i: float(self.estimate[i]))

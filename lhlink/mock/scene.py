@@ -19,7 +19,7 @@ decks: [active_marker, lighthouse, usd]   # top to bottom; any of the catalogue,
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +71,17 @@ class Scene:
     battery_v: float = 4.1
     seed: int = 1
     decks: tuple = PAPER_DECKS  # top to bottom: the paper's three unless the scene says otherwise
+    motion_spec: dict = field(default_factory=dict)  # the scene file's motion (what rebuilds it)
+
+    def moved(self, offset, seed: int) -> "Scene":
+        """The same scene with its own body (started ``offset`` metres away) and random seed: one
+        Crazyflie of a swarm in the room."""
+        offset = np.asarray(offset, float)
+        spec = dict(self.motion_spec)
+        key = {"stationary": "position", "sweep": "center"}.get(spec.get("kind", "stationary"), "start")
+        default = [0.0, 0.0, 1.0] if key == "center" else [0.0, 0.0, 0.0]
+        spec[key] = (np.asarray(spec.get(key, default), float) + offset).tolist()
+        return replace(self, motion=_motion(spec), motion_spec=spec, seed=seed)
 
 
 def load(path: str | Path = DEFAULT_SCENE) -> Scene:
@@ -85,6 +96,7 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
         system = system_config.load(path.parent / data.get("system_config",
                                                            "default-system-config.yaml"))
         return Scene(system=system, motion=_motion(data.get("motion", {})),
+                     motion_spec=dict(data.get("motion", {})),
                      preload_geometry=bool(data.get("preload_geometry", True)),
                      noise=Noise(**data.get("noise", {})),
                      clock_drift_ppm=float(data.get("clock_drift_ppm", 150.0)),

@@ -1,4 +1,6 @@
-"""The mock's UDP endpoint: one CRTP packet per datagram, as cflib's UDP driver speaks.
+"""The mock's endpoints: UDP (one CRTP packet per datagram, as cflib's UDP driver speaks) and
+optionally a radio channel and address that virtual Crazyradios reach through the air
+(:mod:`.radio`) and a virtual serial port for ``serial://`` (:mod:`.uart`).
 
 A thread receives requests, lets the simulated Crazyflie answer them, moves
 simulated time on with the wall clock (times ``speed``), and sends replies and
@@ -6,17 +8,27 @@ log data through an emulated link: a packets-per-second cap, latency each
 way, a loss probability for memory-read replies (cflib's UDP driver resends
 nothing, so losing other packets would stall cflib itself) and a scheduled
 disconnect. Bound to loopback by default.
+
+With a radio, the Crazyflie's radio chip (:mod:`.radio.nrf`) answers each
+packet heard in the air, and what the simulated Crazyflie sends waits in
+the STM32's transmit queue (200 packets, as ``crtp.c``; log data that does
+not fit is dropped) until the chip takes it, one for every packet heard.
+While a radio client is active (a packet heard in the last second, as
+``radiolink.c`` judges a connection) the Crazyflie talks on the radio.
 """
 from __future__ import annotations
 
 import heapq
 import itertools
+import math
 import selectors
 import shutil
 import socket
+import sys
 import tempfile
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,13 +36,22 @@ import numpy as np
 
 from lhlink.protocol.crtp import Mem, Packet, Port
 
-from .crazyflie import SimCrazyflie
+from .crazyflie import OFF, SimCrazyflie
+from .radio import air
+from .radio.nrf import RadioChip
 from .scene import DEFAULT_SCENE, SCENES, Scene, load
+from .services import link as link_service
+from .uart import VirtualUart
 
 BASE_PORT = 19850
 DEFAULT_CARD_CONFIG = SCENES / "config.txt"
 LINK_BURST = 4  # packets the rate-capped link may send back to back after a pause
 IDLE_WAKE_S = 0.005  # simulated time moves on at least this often (requests wake it at once)
+SLICE_S = 0.002  # simulated seconds between two looks at the sockets
+SCAN_PROBE = b"\xff"  # what cflib's UDP driver sends to find a Crazyflie, expecting any answer
+CRTP_TX_QUEUE = 200  # crtp.c: the STM32's transmit queue
+RADIO_ACTIVITY_S = 1.0  # radiolink.c: a radio link is connected while packets come this often
+NRF_ANSWERS = {link_service.RESET_INIT}  # the radio chip's commands it answers with a packet
 
 
 @dataclass
@@ -46,10 +67,15 @@ class MockServer:
     def __init__(self, scene: Scene | None = None, card: Path | str | None = None,
                  port: int = BASE_PORT, host: str = "127.0.0.1",
                  link: LinkSettings | None = None, speed: float = 1.0,
-                 state: Path | str | None = None):
+                 state: Path | str | None = None, radio: air.RadioAddress | None = None,
+                 conditions: air.AirConditions | None = None, safelink: bool = True,
+                 serial: str | None = None):
         """``card`` stands in for the uSD card (a temporary folder if None); ``state`` holds the
         Crazyflie's storage (persistent parameters, flashed geometry, radio config), by default
-        ``CARD.state`` beside a given card, in memory only for a temporary one."""
+        ``CARD.state`` beside a given card, in memory only for a temporary one. ``radio`` makes
+        the Crazyflie listen on that channel and address too, in ``conditions``' air; without
+        ``safelink`` its radio chip predates safelink (cflib then resends on timers). ``serial``
+        names a virtual serial port (a pty) where the Crazyflie's UART speaks CPX."""
         self.scene = scene or load(DEFAULT_SCENE)
         self._tmp = None
         if card is None:
@@ -72,10 +98,20 @@ class MockServer:
         self._reads = 0
         self.lock = threading.RLock()
         self._stop = threading.Event()
-        self._thread = None
+        self._threads: list[threading.Thread] = []
         self._sock = None
         self._tokens = 0.0  # the link's packet budget: a token bucket refilled at the rate cap
         self._refilled = time.monotonic()
+        self.radio = radio
+        self.conditions = conditions or air.AirConditions()
+        self._air_sock = None
+        self._announced = None
+        self._stm_txq: deque = deque()  # the STM32's transmit queue, while on the radio
+        self._heard_at = -math.inf
+        self.chip = RadioChip(self._stm_rxq_put, self._next_downlink, safelink) if radio else None
+        self._stm_rxq: deque = deque()  # what the radio chip passed on, for the STM32 to handle
+        self.serial_name = serial
+        self.uart = None
 
     @property
     def uri(self) -> str:
@@ -86,22 +122,44 @@ class MockServer:
         n = self.link.disconnect_after_reads
         return n is not None and self._reads >= n
 
-    def start(self) -> "MockServer":
+    def open(self) -> None:
+        """Bind the sockets and announce the radio, without a thread (a :class:`MockGroup`'s)."""
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((self.host, self.port))
         self.port = self._sock.getsockname()[1]
         self._sock.setblocking(False)
+        if self.radio is not None:
+            self._air_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._air_sock.bind(("127.0.0.1", 0))
+            self._air_sock.setblocking(False)
+            self._announced = air.announce(self.radio, self._air_sock.getsockname()[1], self.conditions)
+        if self.serial_name is not None:
+            self.uart = VirtualUart(self.serial_name, self._from_serial)
+            self.uart.announce()
         self._t0 = time.monotonic()
-        self._thread = threading.Thread(target=self._run, name=f"lhlink-mock-{self.port}", daemon=True)
-        self._thread.start()
+
+    def start(self) -> "MockServer":
+        self.open()
+        self._threads = start_threads([self], self._stop, f"lhlink-mock-{self.port}")
         return self
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread:
-            self._thread.join(timeout=5)
+        for thread in self._threads:
+            thread.join(timeout=5)
+        self.close()
+
+    def close(self) -> None:
         if self._sock:
             self._sock.close()
+        if self._announced:
+            air.withdraw(self._announced)
+            self._announced = None
+            _shorten_thread_switch(False)
+        if self._air_sock:
+            self._air_sock.close()
+        if self.uart:
+            self.uart.close()
         with self.lock:
             if self.cf.usd.logging:
                 self.cf.usd.set_logging(0, self.cf.cf_us(self.cf.t))
@@ -117,27 +175,66 @@ class MockServer:
     def sim_time(self) -> float:
         return (time.monotonic() - self._t0) * self.speed
 
-    def _run(self) -> None:
-        sel = selectors.DefaultSelector()
-        sel.register(self._sock, selectors.EVENT_READ)
-        latency = self.link.latency_ms / 1000
-        while not self._stop.is_set():
-            timeout = IDLE_WAKE_S
-            if self._queue:  # wake up when the next packet is due and the link may send it
-                due = self._queue[0][0] - time.monotonic()
-                if self.link.rate_pkts_s:
-                    due = max(due, (1 - self._tokens) / self.link.rate_pkts_s)
-                timeout = max(0.0, min(timeout, due))
-            for _ in sel.select(timeout):
-                self._receive(latency)
+    @property
+    def radio_uri(self) -> str | None:
+        return self.radio.uri() if self.radio else None
+
+    @property
+    def on_radio(self) -> bool:
+        return time.monotonic() - self._heard_at < RADIO_ACTIVITY_S
+
+    # the service loop's parts (see serve)
+    def sockets(self) -> list:
+        """What the simulation's loop listens to (the radio has a thread of its own: ``air_loop``)."""
+        uart = self.uart if self.uart is not None and self.uart.client else None  # no hangups
+        return [sock for sock in (self._sock, uart) if sock is not None]
+
+    def readable(self, sock) -> None:
+        if sock is self.uart:
             with self.lock:
-                self.cf.advance(self.sim_time())
+                self.uart.readable()
+        else:
+            self._receive(self.link.latency_ms / 1000)
+
+    def wake_in(self) -> float:
+        """Seconds until this server needs the loop again (the next due packet, or a while)."""
+        timeout = IDLE_WAKE_S
+        if self._queue:  # wake up when the next packet is due and the link may send it
+            due = self._queue[0][0] - time.monotonic()
+            if self.link.rate_pkts_s:
+                due = max(due, (1 - self._tokens) / self.link.rate_pkts_s)
+            timeout = max(0.0, min(timeout, due))
+        return timeout
+
+    def tick(self, between=None) -> None:
+        """Simulated time up to now, and what the Crazyflie sent meanwhile on its way.
+
+        Time moves in slices, with ``between()`` (the loop's look at its sockets) after each, so a
+        request or a radio packet never waits for more than a slice of simulation."""
+        target = self.sim_time()
+        while True:
+            with self.lock:
+                self._handle_radio_packets()
+                self.cf.advance(min(target, self.cf.t + SLICE_S))
+                done = self.cf.t >= target
+            if done or between is None:
+                break
+            between()
+        with self.lock:
+            if self.uart is not None:
+                self.uart.tick()
+            if self.uart is not None and self.uart.active:
                 for pk in self.cf.outbox:
-                    if self._peer is not None:
-                        self._enqueue(pk, self._peer, latency)
-                self.cf.outbox.clear()
-            self._send_due()
-        sel.close()
+                    self.uart.send(pk)
+            elif self.on_radio:
+                for pk in self.cf.outbox:  # log data and console: dropped when the queue is full
+                    if len(self._stm_txq) < CRTP_TX_QUEUE:
+                        self._stm_txq.append(pk)
+            elif self._peer is not None:
+                for pk in self.cf.outbox:
+                    self._enqueue(pk, self._peer, self.link.latency_ms / 1000)
+            self.cf.outbox.clear()
+        self._send_due()
 
     def _receive(self, latency: float) -> None:
         while True:
@@ -149,9 +246,11 @@ class MockServer:
                 return
             if not raw or self.disconnected:
                 continue
+            if raw == SCAN_PROBE:  # cflib's UDP scan: the endpoint answers, the Crazyflie never sees it
+                self._enqueue(Packet.from_bytes(raw), address, 2 * latency)
+                continue
             pk = Packet.from_bytes(raw)
-            if raw != b"\xff":  # the scan probe is not a client
-                self._peer = address
+            self._peer = address
             # latency on the way in: the request is seen later; the reply inherits it
             with self.lock:
                 replies = self.cf.handle(pk)
@@ -161,6 +260,56 @@ class MockServer:
                     if self.link.read_loss and self._rng.random() < self.link.read_loss:
                         continue
                 self._enqueue(reply, address, 2 * latency)
+
+    def _receive_air(self) -> None:
+        while True:
+            try:
+                raw, address = self._air_sock.recvfrom(128)
+            except (BlockingIOError, InterruptedError, OSError):
+                return
+            try:
+                seq, radio, payload, no_ack = air.decode_attempt(raw)
+            except Exception:
+                continue
+            if radio != self.radio or self.cf.power == OFF:
+                continue  # another channel or address, or the radio chip is off: nothing heard
+            self._heard_at = time.monotonic()
+            ack = self.chip.hear(payload, broadcast=no_ack)  # only the radio thread touches the chip
+            if ack is not None:
+                try:
+                    self._air_sock.sendto(air.REPLY.pack(seq) + ack, address)
+                except OSError:
+                    pass
+            if self.lock.acquire(blocking=False):  # the STM32 is idle between two slices: now
+                try:
+                    self._handle_radio_packets()
+                finally:
+                    self.lock.release()
+
+    def _handle_radio_packets(self) -> None:
+        while self._stm_rxq:
+            self._from_radio(self._stm_rxq.popleft())
+
+    def _stm_rxq_put(self, pk: Packet) -> None:
+        self._stm_rxq.append(pk)  # syslink: the STM32 handles it in its own time (the sim's thread)
+
+    def _from_radio(self, pk: Packet) -> None:
+        """A packet the radio chip passed on: to the STM32, or the chip's own command."""
+        command = link_service.radio_command(pk)
+        replies = self.cf.handle(pk)
+        if command is not None:  # handled by the chip: only some commands answer, and at once
+            if command[0] == link_service.NRF51 and command[1] not in NRF_ANSWERS:
+                return
+            self.chip.txq.extend(bytearray(r.to_bytes()) for r in replies)
+            return
+        self._stm_txq.extend(replies)
+
+    def _from_serial(self, pk: Packet) -> None:
+        for reply in self.cf.handle(pk):
+            self.uart.send(reply)
+
+    def _next_downlink(self) -> Packet | None:
+        return self._stm_txq.popleft() if self._stm_txq else None
 
     def _enqueue(self, pk: Packet, address, delay: float) -> None:
         heapq.heappush(self._queue, (time.monotonic() + delay, next(self._seq), pk.to_bytes(), address))
@@ -183,3 +332,107 @@ class MockServer:
                 self._sock.sendto(raw, address)
             except OSError:
                 pass
+
+
+def serve(servers: list[MockServer], stop: threading.Event) -> None:
+    """One thread for several simulated Crazyflies: requests answered as they come, each
+    Crazyflie's time moved on in turn and in slices, and the sockets looked at between slices,
+    so a radio chip answers within a round trip however many Crazyflies share the thread
+    (threads of their own would wait for each other's turn at the interpreter)."""
+    sel = selectors.DefaultSelector()
+    owner = {}
+
+    def listen() -> None:  # a serial port is listened to only while a client holds it
+        wanted = {sock: server for server in servers for sock in server.sockets()}
+        for sock in set(owner) - set(wanted):
+            sel.unregister(sock)
+            del owner[sock]
+        for sock in set(wanted) - set(owner):
+            sel.register(sock, selectors.EVENT_READ)
+            owner[sock] = wanted[sock]
+
+    def answer(timeout: float = 0.0) -> None:
+        for key, _ in sel.select(timeout):
+            if key.fileobj in owner:
+                owner[key.fileobj].readable(key.fileobj)
+
+    try:
+        while not stop.is_set():
+            listen()
+            answer(min(server.wake_in() for server in servers))
+            for server in servers:
+                server.tick(between=answer)
+    finally:
+        sel.close()
+
+
+_switch = {"users": 0, "previous": None}
+SWITCH_INTERVAL_S = 0.0005
+
+
+def _shorten_thread_switch(on: bool) -> None:
+    """While a radio mock runs, the interpreter hands the GIL over every 0.5 ms instead of 5: the
+    radio thread must answer within a round trip while the simulation (or cflib, in the same
+    process) computes. Restored when the last radio mock stops."""
+    if on:
+        if _switch["users"] == 0:
+            _switch["previous"] = sys.getswitchinterval()
+            sys.setswitchinterval(min(SWITCH_INTERVAL_S, _switch["previous"]))
+        _switch["users"] += 1
+    elif _switch["users"] > 0:
+        _switch["users"] -= 1
+        if _switch["users"] == 0:
+            sys.setswitchinterval(_switch["previous"])
+
+
+def air_loop(servers: list[MockServer], stop: threading.Event) -> None:
+    """The radio chips' thread: every packet heard is acknowledged at once, whatever the
+    simulation is busy with (a radio round trip is shorter than one of its slices can be)."""
+    sel = selectors.DefaultSelector()
+    for server in servers:
+        sel.register(server._air_sock, selectors.EVENT_READ, server)
+    try:
+        while not stop.is_set():
+            for key, _ in sel.select(0.05):
+                key.data._receive_air()
+    finally:
+        sel.close()
+
+
+def start_threads(servers: list[MockServer], stop: threading.Event, name: str) -> list:
+    threads = [threading.Thread(target=serve, args=(servers, stop), name=name, daemon=True)]
+    radios = [s for s in servers if s._air_sock is not None]
+    if radios:
+        _shorten_thread_switch(True)
+        threads.append(threading.Thread(target=air_loop, args=(radios, stop), name=f"{name}-radio",
+                                        daemon=True))
+    for thread in threads:
+        thread.start()
+    return threads
+
+
+class MockGroup:
+    """Several :class:`MockServer` served by one thread (a swarm in one room, or many mocks)."""
+
+    def __init__(self, servers: list[MockServer]):
+        self.servers = list(servers)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    def __enter__(self) -> "MockGroup":
+        for server in self.servers:
+            server.open()
+        t0 = time.monotonic()
+        for server in self.servers:  # one simulated clock for all
+            server._t0 = t0
+        self._threads = start_threads(self.servers, self._stop, "lhlink-mock-group")
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=5)
+        for server in self.servers:
+            server.close()
+            if server._tmp:
+                server._tmp.cleanup()

@@ -26,6 +26,21 @@ from ..memories import LighthouseMemory
 LH1_FRAME_HZ = 30.0
 LH2_FRAME_HZ = (50.03, 49.97, 50.09, 49.91)  # channel-dependent rotor rates
 RECEIVING_TIMEOUT_S = 0.5
+BODY_RADIUS_M = 0.06  # a Crazyflie 2.1 with its decks, seen from a station: a sphere around it
+
+
+def shadowed(origin: np.ndarray, sensors: np.ndarray, others: list[np.ndarray],
+             radius: float = BODY_RADIUS_M) -> np.ndarray:
+    """Which sensors another body hides from a station: their ray from the station's origin
+    passes within ``radius`` of the other body's centre before reaching them."""
+    hidden = np.zeros(len(sensors), bool)
+    rays = sensors - origin
+    length2 = np.einsum("ij,ij->i", rays, rays)
+    for centre in others:
+        t = np.clip(((centre - origin) @ rays.T) / length2, 0.0, 1.0)
+        nearest = origin + t[:, None] * rays
+        hidden |= (np.linalg.norm(nearest - centre, axis=1) < radius) & (t < 1.0)
+    return hidden
 
 
 @dataclass
@@ -53,6 +68,7 @@ class LighthouseDeck:
         self._memory_seen = -1
         self._onboard = None
         self._live = None
+        self.others = lambda: []  # the positions of the room's other bodies (a swarm), now
         stations = self.truth.stations
         if self.truth.system_type == LH1:
             self._period = {s: 1 / LH1_FRAME_HZ for s in stations}
@@ -84,12 +100,17 @@ class LighthouseDeck:
         station = min(self._next, key=self._next.get)
         self._next[station] += self._period[station]
         raw = np.full((N_SENSORS, 2), np.nan, np.float32)
-        for sweep, angle in enumerate(self._true_angles(station, body.position(t_s), body.attitude(t_s))):
+        position, attitude = body.position(t_s), body.attitude(t_s)
+        for sweep, angle in enumerate(self._true_angles(station, position, attitude)):
             angle = angle + self.rng.normal(0, self.noise.angle_std_rad, N_SENSORS) \
                 if self.noise.angle_std_rad else angle
             raw[:, sweep] = angle
         if self.noise.occlusion_prob:
             raw[self.rng.random((N_SENSORS, 2)) < self.noise.occlusion_prob] = np.nan
+        others = self.others()
+        if others:
+            sensors = position + SENSOR_POSITIONS_M.astype(float) @ attitude.T
+            raw[shadowed(self.truth.origins[station].astype(float), sensors, others)] = np.nan
         if self.system_type != self.truth.system_type:
             return  # the deck cannot decode the other system's light
         self.last_frame_s = t_s

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import struct
 
-from .setpoint import ABS, DISABLE, VELOCITY, Setpoint
+from .setpoint import ABS, VELOCITY, Setpoint
 
 PRIORITY_DISABLE, PRIORITY_HIGHLEVEL, PRIORITY_CRTP = 0, 1, 2
 MIN_THRUST, MAX_THRUST = 1000, 60000  # crtp_commander_rpyt.c

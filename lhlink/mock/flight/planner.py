@@ -34,7 +34,7 @@ def shortest_signed_angle(start: float, goal: float) -> float:
 def poly7_nojerk(T, x0, dx0, ddx0, xf, dxf, ddxf) -> list[float]:
     if T <= 0:
         return [xf, dxf, ddxf / 2] + [0.0] * 5
-    T2, T3, T4, T5, T6, T7 = T ** 2, T ** 3, T ** 4, T ** 5, T ** 6, T ** 7
+    T2, T4, T5, T6, T7 = T ** 2, T ** 4, T ** 5, T ** 6, T ** 7
     return [x0, dx0, ddx0 / 2, 0.0,
             -(5 * (14 * x0 - 14 * xf + 8 * T * dx0 + 6 * T * dxf + 2 * T2 * ddx0 - T2 * ddxf)) / (2 * T4),
             (84 * x0 - 84 * xf + 45 * T * dx0 + 39 * T * dxf + 10 * T2 * ddx0 - 7 * T2 * ddxf) / T5,

@@ -1,6 +1,6 @@
 """Ports 15 and 13: link control, the radio chip's own commands, the platform and its versions.
 
-Link control answers echo, source and the null packet. A null-channel packet
+Link control answers echo and source. A null-channel packet
 whose payload starts 0xFE or 0xFF is for the nRF51 radio chip or its
 bootloader (what cflib's ``PowerSwitch`` and ``Bootloader`` send): power the
 STM32 off and on, everything off, reboot to firmware or bootloader, and the
@@ -21,12 +21,10 @@ NRF51, STM32 = 0xFE, 0xFF
 ALL_OFF, SYS_OFF, SYS_ON, RESET_INIT, RESET = 0x01, 0x02, 0x03, 0xFF, 0xF0
 BOOTLOADER_GET_INFO = 0x10
 BOOTLOADER_PROTOCOL = 0x10  # CF2 bootloader
-NULL_HEADER_CHANNEL = 3
 
 
 def handle_linkctrl(pk: Packet) -> list[Packet]:
-    if pk.channel == LinkCtrl.NULL:
-        return [Packet(Port.LINKCTRL, LinkCtrl.NULL)]
+    """``crtpservice.c``: echo and source are answered; the null packet (a radio's poll) is not."""
     if pk.channel == LinkCtrl.ECHO:
         return [pk] if len(pk.data) <= 30 else []
     if pk.channel == LinkCtrl.SOURCE:
