@@ -109,9 +109,8 @@ def main() -> None:
 
 
 def udp_case(folder: Path) -> None:
-    if True:
-        ours, ok, theirs = measure(0.0, True, folder)
-        lossy, lossy_ok, _ = measure(0.05, False, folder)
+    ours, ok, theirs = measure(0.0, True, folder)
+    lossy, lossy_ok, _ = measure(0.05, False, folder)
     print(f"link: {RATE} packets/s, {LATENCY_MS:g} ms each way; ceiling {CEILING / 1000:.1f} kB/s; "
           f"log {SIZE / 1e6:.2f} MB")
     print(f"lhlink download        {ours / 1000:6.1f} kB/s  ({ours / CEILING:.0%} of ceiling, "

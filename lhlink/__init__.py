@@ -79,6 +79,8 @@ from .estimate.system import LighthouseSystem  # noqa: E402
 from .mock.scene import DEFAULT_SCENE, Scene  # noqa: E402
 from .mock.scene import load as _load_scene  # noqa: E402
 from .mock.server import MockServer  # noqa: E402
+from .mock.swarm import Swarm  # noqa: E402
+from .device.swarm import run_swarm  # noqa: E402
 from .protocol import mocap as _mocap  # noqa: E402
 from .protocol import system_config as _system_config  # noqa: E402
 from .protocol import usdlog as _usdlog  # noqa: E402
@@ -91,7 +93,7 @@ PathLike = str | os.PathLike
 
 __all__ = [
     "decode", "load_mocap", "load_system_config", "onboard", "replay", "align", "analyze",
-    "precision", "accuracy", "connect", "Device", "MockServer", "load_scene", "Scene",
+    "precision", "accuracy", "connect", "Device", "run_swarm", "MockServer", "Swarm", "load_scene", "Scene",
     "UsdLog", "Mocap", "SystemConfig", "EstimateSeries", "Alignment", "FolderResult",
     "FileResult", "Accuracy", "Precision", "ESTIMATORS", "LhlinkError", "FormatError",
     "protocol", "estimate", "analysis", "device", "mock",

@@ -19,10 +19,10 @@ import pytest
 
 from cflib_clone import CFLIB_REPO, needs_cflib_clone
 from lhlink.mock.scene import DEFAULT_SCENE, load
-from lhlink.mock.motion import FlownBody
 from lhlink.mock.radio.air import AIR_ENV, RadioAddress
 from lhlink.mock.radio.install import environment
-from lhlink.mock.server import MockGroup, MockServer
+from lhlink.mock.server import MockServer
+from lhlink.mock.swarm import Swarm
 
 pytestmark = needs_cflib_clone
 
@@ -136,16 +136,11 @@ def test_sbs_motion_commander_flies_with_a_flow_deck(example):
 
 
 def test_sbs_swarm_flies_four_mocks_at_its_hard_coded_radio_addresses(tmp_path, monkeypatch):
-    """``sbs_swarm.py`` names radio://0/20/2M/E7E7E7E701..04: four mocks listen there."""
+    """``sbs_swarm.py`` names radio://0/20/2M/E7E7E7E701..04: a swarm of four listens there."""
     monkeypatch.setenv(AIR_ENV, str(tmp_path / "air"))
-    base = RadioAddress.parse("20/2M/E7E7E7E701")
-    mocks = []
-    for k in range(4):
-        scene = load(DEFAULT_SCENE)
-        scene.motion = FlownBody([-0.6 + 0.4 * k, 0.0, 0.0])  # side by side, 40 cm apart
-        mocks.append(MockServer(scene=scene, port=0, card=tmp_path / f"card{k}",
-                                radio=base.with_address_offset(k)))
-    with MockGroup(mocks):  # one thread: four radio chips answering without waiting for each other
+    with Swarm(4, port=0, card=tmp_path / "cards", radio=RadioAddress.parse("20/2M/E7E7E7E701"),
+               spacing_m=0.4) as swarm:  # one room, one thread: four radio chips answering
+        mocks = swarm.servers
         flights = [Flight(mock) for mock in mocks]
         env = dict(os.environ, **environment(1))
         result = subprocess.run([sys.executable, "step-by-step/sbs_swarm.py"], cwd=CFLIB_REPO / "examples",

@@ -163,3 +163,26 @@ def to_json(results: list[FolderResult]) -> dict:
                            "accuracy": r.accuracy.as_dict() if r.accuracy else None,
                            "files": files}
     return {"folders": folders}
+
+
+def swarm_separations(folder: Path, results: list[FolderResult]) -> list:
+    """The pairwise separations of a swarm session's members (``folder`` holds ``swarm.txt`` and
+    one analysed recording folder per member), log by log: ``[(log name, Separation)]``."""
+    from lhlink.protocol import swarm as swarm_file
+
+    from .core.separation import estimated_track, separation, track
+
+    members = [m.name for m in swarm_file.load(Path(folder) / swarm_file.FILE_NAME)]
+    by_member = {r.name: {f.name: f for f in r.files if f.alignment is not None and f.mocap is not None}
+                 for r in results if Path(r.path).parent == Path(folder) and r.name in members}
+    found = []
+    for i, a in enumerate(members):
+        for b in members[i + 1:]:
+            for log in sorted(set(by_member.get(a, {})) & set(by_member.get(b, {}))):
+                fa, fb = by_member[a][log], by_member[b][log]
+                pair = separation(a, b, track(fa.mocap), track(fb.mocap),
+                                  estimated_track(fa.mocap, fa.alignment),
+                                  estimated_track(fb.mocap, fb.alignment))
+                if pair is not None:
+                    found.append((log, pair))
+    return found

@@ -3,11 +3,14 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
+from lhlink.protocol import swarm as swarm_file
 from lhlink.protocol import tum
 
-from ..analysis.folders import FolderResult, analyze_folder, scenario_folders, to_json
+from ..analysis.folders import (FolderResult, analyze_folder, scenario_folders,
+                               swarm_separations, to_json)
 from ..estimate.series import ESTIMATORS
 from .common import CliError, json_text, progress, refuse_overwrite, write_atomic
 
@@ -42,8 +45,16 @@ def run(args) -> int:
                 print(f"lhlink analyze: {problem}", file=sys.stderr)
         raise CliError("nothing could be analysed")
     _print_tables(results)
+    swarms = {str(given): swarm_separations(given, results) for given in args.folders
+              if (Path(given) / swarm_file.FILE_NAME).is_file()}
+    for given, pairs in swarms.items():
+        _print_separations(given, pairs)
     if args.json:
-        write_atomic(args.json, json_text(to_json(results)).encode(), force=True)
+        document = to_json(results)
+        if swarms:
+            document["swarms"] = {given: [{"log": log, **asdict(pair)} for log, pair in pairs]
+                                  for given, pairs in swarms.items()}
+        write_atomic(args.json, json_text(document).encode(), force=True)
     if args.plots:
         _write_plots(results, args.plots, args.force)
     if args.export_tum:
@@ -92,6 +103,18 @@ def _print_tables(results: list[FolderResult]) -> None:
             a = r.accuracy
             print(f"  {r.name + ' (all)':<34}{a.n:>7}{a.mean_m:>10.4f}{a.median_m:>9.4f}"
                   f"{a.p95_m:>9.4f}{a.max_m:>9.4f}")
+
+
+def _print_separations(folder: str, pairs: list) -> None:
+    print(f"\nSwarm {folder}: separation of each pair (motion capture, and the aligned estimates)")
+    if not pairs:
+        print("  no pair of aligned flights (a stationary swarm has no aligned estimates)")
+        return
+    print(f"  {'pair':<24}{'log':>7}{'true min [m]':>14}{'est. min [m]':>14}"
+          f"{'closer than estimated by up to [m]':>36}")
+    for log, p in pairs:
+        print(f"  {p.a + ' - ' + p.b:<24}{log:>7}{p.true_min_m:>14.3f}{p.estimated_min_m:>14.3f}"
+              f"{max(p.worst_underestimate_m, 0.0):>36.4f}")
 
 
 def _write_plots(results: list[FolderResult], folder: Path, force: bool) -> None:

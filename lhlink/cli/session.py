@@ -1,4 +1,5 @@
-"""``lhlink session URI --out DIR``: record one experiment the way the paper did."""
+"""``lhlink session URI... --out DIR``: record one experiment the way the paper did, on one
+Crazyflie or a swarm."""
 from __future__ import annotations
 
 import signal
@@ -7,6 +8,9 @@ import threading
 from pathlib import Path
 
 from ..device.session import PATTERNS, SessionOptions, load_flight, run_session
+from ..device.swarm import run_swarm
+from ..protocol import swarm as swarm_file
+from ..protocol.swarm import Member
 from ..protocol.firmware import LIGHTHOUSE_METHODS
 from .common import CliError, add_link_options, byte_progress, open_device, say
 
@@ -17,7 +21,13 @@ def add_parser(sub) -> None:
                                    "active-marker LEDs on, record or fly, switch them off, stop "
                                    "logging and download the log (and the mock's motion "
                                    "capture) into DIR. Ctrl-C ends the recording cleanly.")
-    p.add_argument("uri")
+    p.add_argument("uri", nargs="*", help="one Crazyflie, or several recorded together (a swarm, "
+                   "in DIR/cf0, DIR/cf1, ...; each flight shifted by --spacing along x)")
+    p.add_argument("--swarm", type=Path, metavar="FILE",
+                   help="a swarm file instead of URIs: NAME URI [DX DY DZ] per line")
+    p.add_argument("--spacing", type=float, default=0.5, metavar="M",
+                   help="a swarm's flight offsets along x, centred (default 0.5, as lhlink mock "
+                        "--swarm places its Crazyflies)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--duration", type=float, metavar="S",
                    help="seconds to record (default 10, or the whole pattern when flying)")
@@ -74,18 +84,45 @@ def options_from(args) -> SessionOptions:
                           box=(tuple(args.box[:3]), tuple(args.box[3:])))
 
 
+def members_from(args) -> list[Member]:
+    if args.swarm and args.uri:
+        raise CliError("give URIs or --swarm FILE, not both")
+    if args.swarm:
+        try:
+            return swarm_file.load(args.swarm)
+        except OSError as e:
+            raise CliError(f"{args.swarm}: {e.strerror}") from None
+        except swarm_file.SwarmFileError as e:
+            raise CliError(str(e)) from None
+    if not args.uri:
+        raise CliError("give the Crazyflie's URI (or several, or --swarm FILE)")
+    if len(set(args.uri)) < len(args.uri):
+        raise CliError("a URI is listed twice")
+    offsets = swarm_file.row(len(args.uri), args.spacing)
+    return [Member(f"cf{k}", uri, offset) for k, (uri, offset) in enumerate(zip(args.uri, offsets))]
+
+
 def run(args) -> int:
     options = options_from(args)  # a bad flight script is refused before connecting
+    members = members_from(args)
     stop = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: (say("stopping..."), stop.set()))
     clock = _RecordingBar(args.duration)
     try:
-        with open_device(args) as device:
-            record = run_session(device, options, stop, say, byte_progress("downloading"),
-                                 clock.update)
+        if args.swarm or len(members) > 1:
+            positions = {m.name: k for k, m in enumerate(members)}
+            records = run_swarm(members, lambda uri: open_device(args, uri), options, stop, say,
+                                lambda name: byte_progress(f"{name} downloading", positions[name]),
+                                clock.update)
+        else:
+            with open_device(args, members[0].uri) as device:
+                records = {"": run_session(device, options, stop, say,
+                                           byte_progress("downloading"), clock.update)}
     finally:
         signal.signal(signal.SIGINT, previous)
         clock.close()
-    files = ", ".join(f"{name} ({info['bytes']} bytes)" for name, info in record["files"].items())
-    print(f"{args.out}: {files}" + (" (interrupted)" if record.get("interrupted") else ""))
+    for name, record in records.items():
+        files = ", ".join(f"{f} ({info['bytes']} bytes)" for f, info in record["files"].items())
+        print(f"{args.out / name if name else args.out}: {files}"
+              + (" (interrupted)" if record.get("interrupted") else ""))
     return 0

@@ -1,0 +1,182 @@
+"""Swarms: swarm files, the mock's room of several Crazyflies, a session of four, its
+interruption, and the separations analysis.
+
+The four mocks run in this process; the lhlink commands run as a user runs them, in a process
+of their own. The sessions reach the mocks on udp:// (their radio addresses, through the
+virtual Crazyradio, serve cflib's sbs_swarm.py in test_cflib_examples.py): four simulations
+and the radio chips' thread in one interpreter answer a shared dongle's polls too slowly for
+a suite that must stay short (a swarm session over radio:// takes minutes here, see the notes).
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from lhlink.analysis.core.separation import separation
+from lhlink.cli.main import main
+from lhlink.mock.decks.lighthouse import shadowed
+from lhlink.mock.radio.air import AIR_ENV, AirConditions, RadioAddress
+from lhlink.mock.radio.install import environment
+from lhlink.mock.swarm import Swarm
+from lhlink.protocol import swarm as swarm_file
+from lhlink.protocol import usdlog
+
+FIRST = RadioAddress.parse("20/2M/E7E7E7E701")
+
+
+def test_swarm_files_round_trip_and_bad_lines_are_named():
+    members = [swarm_file.Member("cf1", "radio://0/20/2M/E7E7E7E701", (-0.25, 0.0, 0.0)),
+               swarm_file.Member("cf2", "radio://0/20/2M/E7E7E7E702", (0.25, 0.0, 0.5))]
+    assert swarm_file.loads(swarm_file.dumps(members)) == members
+    assert swarm_file.loads("# two\ncf1 udp://127.0.0.1:1\n\ncf2 udp://127.0.0.1:2 # b\n")[1] == \
+        swarm_file.Member("cf2", "udp://127.0.0.1:2")
+    for text, message in [("cf1 radio://0/20\ncf1 radio://0/21\n", "name cf1 listed twice"),
+                          ("cf1 radio://0/20 1 2\n", "swarm file:1: expected NAME URI"),
+                          ("a b\n", "'b' is not a URI"), ("\n# none\n", "no Crazyflie"),
+                          ("cf1 radio://0/20\ncf2 radio://0/21 0 x 0\n", "swarm file:2: the offset")]:
+        with pytest.raises(swarm_file.SwarmFileError, match=message):
+            swarm_file.loads(text)
+    assert swarm_file.row(4, 0.5) == [(-0.75, 0.0, 0.0), (-0.25, 0.0, 0.0), (0.25, 0.0, 0.0),
+                                      (0.75, 0.0, 0.0)]
+
+
+def test_a_body_between_a_station_and_sensors_shadows_them():
+    station = np.array([0.0, 0.0, 2.0])
+    sensors = np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.0], [0.0, 0.2, 0.0], [1.0, 1.0, 0.0]])
+    between = [np.array([0.0, 0.0, 1.0])]
+    assert shadowed(station, sensors, between).tolist() == [True, True, False, False]
+    behind = [np.array([0.0, 0.0, -0.5])]  # beyond the sensors, seen from the station
+    assert not shadowed(station, sensors, behind).any()
+
+
+def test_the_separation_of_two_tracks_is_measured_on_the_camera_clock():
+    t = np.arange(0.0, 10.0, 0.01)
+    a = np.c_[np.zeros_like(t), np.zeros_like(t), np.ones_like(t)]
+    b = np.c_[1.0 - 0.05 * t, np.zeros_like(t), np.ones_like(t)]  # closes from 1.0 m to 0.5 m
+    estimate_b = b + [0.02, 0.0, 0.0]  # b believes itself 2 cm further away than it is
+    pair = separation("a", "b", (t, a), (t, b), (t, a), (t, estimate_b))
+    assert pair.true_min_m == pytest.approx(0.5005, abs=1e-3)
+    assert pair.estimated_min_m == pytest.approx(0.5205, abs=1e-3)
+    assert pair.worst_underestimate_m == pytest.approx(-0.02, abs=1e-6)  # never closer than said
+    closer = separation("a", "b", (t, a), (t, b), (t, a), (t, b - [0.03, 0.0, 0.0]))
+    assert closer.worst_underestimate_m == pytest.approx(0.03, abs=1e-6)
+
+
+def _lhlink(*argv, timeout=600, **popen):
+    """An lhlink command in a process of its own, with the virtual Crazyradio hook."""
+    env = dict(os.environ, **environment(1))
+    return subprocess.Popen([sys.executable, "-m", "lhlink.cli.main", *map(str, argv)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+
+
+def _uris(swarm) -> list[str]:
+    return [server.uri for server in swarm.servers]
+
+
+CARD_CONFIG = """1
+4096
+log
+0
+on:fixedFrequency
+100
+1
+stateEstimate.x
+stateEstimate.y
+stateEstimate.z
+on:activeMarkerModeChanged
+on:lhCrossingBeam
+"""
+"""The packaged card's config without the raw angles and the IMU: a fifth of the bytes to
+download, still the estimates and the LED events the analysis needs."""
+
+
+@pytest.fixture(scope="module")
+def swarm(tmp_path_factory):
+    """Four Crazyflies in one room (also at radio://0/20/2M/E7E7E7E701..04), one air folder and
+    one TOC cache for the module's sessions (only the first connection fetches the TOC)."""
+    base = tmp_path_factory.mktemp("swarm")
+    patch = pytest.MonkeyPatch()
+    patch.setenv(AIR_ENV, str(base / "air"))
+    patch.setenv("XDG_CACHE_HOME", str(base / "xdg"))
+    for k in range(4):
+        (base / "cards" / f"cf{k}").mkdir(parents=True)
+        (base / "cards" / f"cf{k}" / "config.txt").write_text(CARD_CONFIG)
+    with Swarm(4, card=base / "cards", port=0, radio=FIRST,
+               conditions=AirConditions(rtt_ms=0.5)) as mocks:
+        yield mocks
+    patch.undo()
+
+
+def _session(swarm, out, *extra):
+    return _lhlink("session", *_uris(swarm), "--out", out, *extra, "--timeout", "60",
+                   "--op-timeout", "20")
+
+
+def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys):
+    assert [s.cf.body.position(0)[0] for s in swarm.servers] == \
+        pytest.approx([0.1 + dx for dx, _, _ in swarm_file.row(4, 0.5)])  # from the scene's start
+    for kind, extra in (("stationary", ["--duration", "1"]),
+                        ("flight", ["--fly", "sweep", "--velocity", "1.0", "--duration", "4"])):
+        run = _session(swarm, tmp_path / kind, *extra)
+        out, err = run.communicate(timeout=600)
+        assert run.returncode == 0, err[-3000:]
+        assert all(not s.cf.usd.logging and s.cf.led_mode == 0 for s in swarm.servers)
+    for kind in ("stationary", "flight"):
+        members = swarm_file.load(tmp_path / kind / swarm_file.FILE_NAME)
+        assert [m.name for m in members] == ["cf0", "cf1", "cf2", "cf3"]
+        for member in members:
+            log = usdlog.load(tmp_path / kind / member.name / "log00")
+            assert log.crc_ok and log["activeMarkerModeChanged"]["mode"].tolist() == [1, 0]
+            assert (tmp_path / kind / member.name / "mocap00.npy").stat().st_size > 0
+    code = main(["analyze", str(tmp_path / "flight"), "--json", str(tmp_path / "swarm.json")])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    result = json.loads((tmp_path / "swarm.json").read_text())
+    means = {name: folder["files"]["log00"]["mean_m"] for name, folder in result["folders"].items()}
+    assert sorted(means) == ["cf0", "cf1", "cf2", "cf3"]
+    # a single Crazyflie in the same scene (lhlink demo's flight, README) is accurate to 3 mm
+    assert all(mean < 0.01 for mean in means.values()), means
+    pairs = result["swarms"][str(tmp_path / "flight")]
+    assert len(pairs) == 6 and "Swarm" in text
+    for pair in pairs:
+        if int(pair["b"][-1]) == int(pair["a"][-1]) + 1:  # neighbours, flying in step 0.5 m apart
+            assert pair["true_min_m"] == pytest.approx(0.5, abs=0.1)
+        assert pair["estimated_min_m"] == pytest.approx(pair["true_min_m"], abs=0.01)
+        assert pair["worst_underestimate_m"] < 0.02
+
+
+def test_interrupting_a_swarm_session_leaves_all_four_with_logging_and_leds_off(swarm, tmp_path):
+    run = _session(swarm, tmp_path / "s", "--duration", "600")
+    deadline = time.monotonic() + 300
+    while not all(s.cf.led_mode == 1 for s in swarm.servers):  # all four recording
+        assert run.poll() is None and time.monotonic() < deadline, run.stderr.read()[-3000:]
+        time.sleep(0.1)
+    run.send_signal(signal.SIGINT)
+    out, err = run.communicate(timeout=600)
+    assert run.returncode == 0, err[-3000:]
+    assert all(not s.cf.usd.logging and s.cf.led_mode == 0 for s in swarm.servers)
+    assert out.count("(interrupted)") == 4
+    for k in range(4):
+        assert usdlog.load(tmp_path / "s" / f"cf{k}" / "log00").crc_ok
+
+
+def test_session_refuses_a_bad_swarm_before_connecting(tmp_path, capsys):
+    bad = tmp_path / "swarm.txt"
+    bad.write_text("cf1 radio://0/20/2M/E7E7E7E701\ncf1 radio://0/20/2M/E7E7E7E702\n")
+    cases = [(["--swarm", str(bad)], "name cf1 listed twice"),
+             (["--swarm", str(tmp_path / "none.txt")], "No such file"),
+             (["udp://127.0.0.1:1", "udp://127.0.0.1:1"], "listed twice"),
+             ([], "give the Crazyflie's URI"),
+             (["udp://127.0.0.1:1", "--swarm", str(bad)], "not both")]
+    for argv, message in cases:
+        assert main(["session", *argv, "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
