@@ -6,8 +6,9 @@ UDP: the mock emulates 1000 packets/s with 2 ms latency each way; the
 link's ceiling is 24 data bytes per packet (24 kB/s). lhlink's pipelined
 download is timed on a 1 MB file, cflib's sequential memory read (one
 request per reply, as ``Memory.read`` does) on its first 100 kB, both in
-this run; then the download again with 5 % of the read replies lost.
-Targets: at least 90 % of the ceiling, at least 2.5x cflib, correct CRC.
+this run; then the download again with 5, 20 and 50 % of the read replies lost.
+Targets: at least 90 % of the ceiling lossless (85, 70, 40 % with those
+losses), at least 2.5x cflib, correct CRC every time.
 
 Radio: cflib's radio driver through a virtual Crazyradio in this process,
 the mock on a radio channel, each attempt taking the air's round trip
@@ -105,19 +106,24 @@ def main() -> None:
         os.environ.setdefault("XDG_CACHE_HOME", tmp)
         if "--radio-only" not in sys.argv:
             udp_case(Path(tmp))
-        radio_case(Path(tmp))
+        if "--udp-only" not in sys.argv:
+            radio_case(Path(tmp))
+
+
+LOSS_TARGETS = {0.05: 0.85, 0.20: 0.70, 0.50: 0.40}
 
 
 def udp_case(folder: Path) -> None:
     ours, ok, theirs = measure(0.0, True, folder)
-    lossy, lossy_ok, _ = measure(0.05, False, folder)
     print(f"link: {RATE} packets/s, {LATENCY_MS:g} ms each way; ceiling {CEILING / 1000:.1f} kB/s; "
           f"log {SIZE / 1e6:.2f} MB")
     print(f"lhlink download        {ours / 1000:6.1f} kB/s  ({ours / CEILING:.0%} of ceiling, "
           f"target 90%)  CRC {'ok' if ok else 'BAD'}")
     print(f"cflib sequential read  {theirs / 1000:6.1f} kB/s  (lhlink {ours / theirs:.1f}x, target 2.5x)")
-    print(f"lhlink, 5% replies lost {lossy / 1000:5.1f} kB/s  ({lossy / CEILING:.0%})  "
-          f"CRC {'ok' if lossy_ok else 'BAD'}")
+    for loss, target in LOSS_TARGETS.items():
+        lossy, lossy_ok, _ = measure(loss, False, folder)
+        print(f"lhlink, {loss:.0%} of replies lost {lossy / 1000:5.1f} kB/s  ({lossy / CEILING:.0%}, "
+              f"target {target:.0%})  CRC {'ok' if lossy_ok else 'BAD'}")
 
 
 if __name__ == "__main__":

@@ -145,11 +145,15 @@ def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm
     assert all(mean < 0.01 for mean in means.values()), means
     pairs = result["swarms"][str(tmp_path / "flight")]
     assert len(pairs) == 6 and "Swarm" in text
+    worst = {name: folder["files"]["log00"]["max_m"] for name, folder in result["folders"].items()}
     for pair in pairs:
         if int(pair["b"][-1]) == int(pair["a"][-1]) + 1:  # neighbours, flying in step 0.5 m apart
             assert pair["true_min_m"] == pytest.approx(0.5, abs=0.1)
-        assert pair["estimated_min_m"] == pytest.approx(pair["true_min_m"], abs=0.01)
-        assert pair["worst_underestimate_m"] < 0.02
+        # the separations differ by at most the two errors (triangle inequality), plus the
+        # interpolation between samples
+        bound = worst[pair["a"]] + worst[pair["b"]] + 0.005
+        assert abs(pair["estimated_min_m"] - pair["true_min_m"]) <= bound
+        assert pair["worst_underestimate_m"] <= bound
 
 
 def test_interrupting_a_swarm_session_leaves_all_four_with_logging_and_leds_off(swarm, tmp_path):

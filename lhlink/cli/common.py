@@ -73,6 +73,9 @@ def open_device(args, uri: str | None = None):
     """Connect to ``uri`` (default ``args.uri``) as the link options say; DeviceError explains
     failures in one line."""
     from ..device.link import connect
+    for option, value in (("--timeout", args.timeout), ("--op-timeout", args.op_timeout)):
+        if not 0 < value < 1e6:
+            raise CliError(f"{option} {value}: seconds above 0")
     return connect(uri or args.uri, timeout_s=args.timeout, op_timeout_s=args.op_timeout)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import os
 import subprocess
-import threading
+import sys
 from pathlib import Path
 
 from ..mock.decks import CATALOG
@@ -88,6 +88,16 @@ def run(args) -> int:
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
     if not 0 <= args.air_loss < 1:
         raise CliError(f"--air-loss {args.air_loss}: a probability below 1")
+    if not 0 <= args.port <= 65535:
+        raise CliError(f"--port {args.port}: a UDP port is 0-65535")
+    if not 0 <= args.loss < 1:
+        raise CliError(f"--loss {args.loss}: a probability below 1")
+    if args.rate is not None and not args.rate > 0:
+        raise CliError(f"--rate {args.rate}: packets per second above 0")
+    if not 0 <= args.latency_ms < 10_000:
+        raise CliError(f"--latency-ms {args.latency_ms}: 0 or more (and below 10 s)")
+    if not 0 <= args.speed < 1000:
+        raise CliError(f"--speed {args.speed}: 0 or more (and below 1000)")
     scene = load(args.scene or DEFAULT_SCENE)
     if args.seed is not None:
         scene.seed = args.seed
@@ -128,8 +138,12 @@ def run(args) -> int:
             print(f"mock Crazyflie on {where} (card {server.card}); Ctrl-C to stop", flush=True)
     try:
         if not command:
-            threading.Event().wait()
-            return 0
+            threads = served._threads  # serve until interrupted, or until a thread fails
+            while all(thread.is_alive() for thread in threads):
+                threads[0].join(0.5)
+            print("lhlink mock: the mock's server thread stopped (its traceback is above)",
+                  file=sys.stderr)
+            return 1
         env = dict(os.environ, **install.environment(args.dongles))
         try:
             return subprocess.call(command, env=env)

@@ -2,6 +2,7 @@
 Crazyflie or a swarm."""
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
@@ -102,7 +103,18 @@ def members_from(args) -> list[Member]:
     return [Member(f"cf{k}", uri, offset) for k, (uri, offset) in enumerate(zip(args.uri, offsets))]
 
 
+def _check_numbers(args) -> None:
+    if args.duration is not None and not 0 < args.duration < 1e6:
+        raise CliError(f"--duration {args.duration}: seconds above 0")
+    if not 0 < args.velocity <= 5:
+        raise CliError(f"--velocity {args.velocity}: m/s above 0 (and at most 5)")
+    if not all(math.isfinite(v) for v in args.box) or \
+            not all(lo < hi for lo, hi in zip(args.box[:3], args.box[3:])):
+        raise CliError("--box: X0 Y0 Z0 below X1 Y1 Z1, finite")
+
+
 def run(args) -> int:
+    _check_numbers(args)
     options = options_from(args)  # a bad flight script is refused before connecting
     members = members_from(args)
     stop = threading.Event()

@@ -26,8 +26,34 @@ from lhlink.protocol.errors import FormatError
 from .link import Device, DeviceError
 
 WINDOW = 48  # requests in flight
-RESEND_AFTER_S = 0.4  # a request unanswered this long is sent again
-STALL_S = 4.0  # no reply at all for this long: the link is gone
+STALL_S = 4.0  # no reply at all for this long, over STALL_ROUNDS reissues: the link is gone
+STALL_ROUNDS = 8
+RTO_MIN_S, RTO_MAX_S, RTO_FIRST_S = 0.2, 1.0, 0.4  # reissue timer bounds, and before any sample
+
+
+class _ReissueTimer:
+    """When to give up on a request: RFC 6298's retransmission timeout, from a smoothed round
+    trip and its variance (samples only from requests sent once, as Karn's rule says), doubled
+    while requests keep timing out. Most losses are found sooner, from the order of the replies;
+    the timer catches the rest (the last requests in flight), so it errs on the late side."""
+
+    def __init__(self):
+        self.srtt = self.rttvar = None
+        self.rto = RTO_FIRST_S
+        self.silent_rounds = 0  # reissue rounds since the last reply
+
+    def sample(self, rtt: float) -> None:
+        self.silent_rounds = 0
+        if self.srtt is None:
+            self.srtt, self.rttvar = rtt, rtt / 2
+        else:
+            self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt)
+            self.srtt = 0.875 * self.srtt + 0.125 * rtt
+        self.rto = min(max(self.srtt + 4 * self.rttvar, RTO_MIN_S), RTO_MAX_S)
+
+    def backoff(self) -> None:
+        self.rto = min(self.rto * 2, RTO_MAX_S)
+        self.silent_rounds += 1
 
 
 @dataclass
@@ -50,8 +76,11 @@ def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None
     """
     size, mem_id = mem.size, mem.id
     chunks: dict[int, bytes] = {}
-    pending: dict[int, float] = {}  # address -> time sent
+    pending: dict[int, tuple[int, float, bool]] = {}  # address -> (send number, time, resent)
     todo = list(range(start, size, Mem.MAX_READ))[::-1]
+    lost: set[int] = set()  # pending requests that later replies show were lost
+    timer = _ReissueTimer()
+    sends = 0
     lock = threading.Condition()
     failure = {}
     contiguous = start
@@ -70,11 +99,16 @@ def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None
         with lock:
             if address not in pending:
                 return  # a duplicate of a reissued request
+            number, sent, resent = pending.pop(address)
+            timer.silent_rounds = 0
+            if not resent:  # the reply answers this very send: a round trip, and an order
+                timer.sample(time.monotonic() - sent)
+                # the link keeps order: a request sent before this one, still unanswered, is lost
+                lost.update(a for a, (n, _, _) in pending.items() if n < number)
             if status != 0:
                 failure["status"] = (address, status)
             else:
                 chunks[address] = bytes(pk.data[6:])
-            del pending[address]
             lock.notify_all()
 
     device.cf.add_port_callback(CRTPPort.MEM, received)
@@ -87,12 +121,18 @@ def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None
                     address, status = failure["status"]
                     raise DeviceError(f"{device.uri}: the Crazyflie refused reading byte {address} "
                                       f"of the log (status {status}); is logging still on?")
-                due = [a for a, sent in pending.items() if now - sent > RESEND_AFTER_S]
-                for address in due:  # lost on the way, or its reply was: again
-                    pending[address] = now
-                while todo and len(pending) < WINDOW:
-                    due.append(todo.pop())
-                    pending[due[-1]] = now
+                timed_out = [a for a, (_, sent, _) in pending.items() if now - sent > timer.rto]
+                if timed_out and not lost:
+                    timer.backoff()
+                due = sorted(lost.intersection(pending) | set(timed_out))  # reissues
+                lost.clear()
+                first = []
+                while todo and len(pending) + len(first) < WINDOW:
+                    first.append(todo.pop())
+                for address in due + first:
+                    sends += 1
+                    pending[address] = (sends, now, address in pending)
+                due += first
                 before = len(chunks)
                 lock.release()
                 try:
@@ -101,10 +141,10 @@ def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None
                 finally:
                     lock.acquire()
                 if len(chunks) == before:
-                    lock.wait(0.05)
+                    lock.wait(min(0.05, timer.rto / 2))
                 if len(chunks) != before:
                     last_reply = time.monotonic()
-                elif time.monotonic() - last_reply > STALL_S:
+                elif time.monotonic() - last_reply > STALL_S and timer.silent_rounds >= STALL_ROUNDS:
                     device.check_link()
                     raise DeviceError(f"{device.uri}: the link went silent at byte {contiguous} of "
                                       f"{size}")

@@ -87,7 +87,9 @@ class Scene:
 def load(path: str | Path = DEFAULT_SCENE) -> Scene:
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(path.read_bytes().decode("utf-8")) or {}
+    except UnicodeDecodeError as e:
+        raise SceneError(f"{path}: not UTF-8 text (byte {e.start})") from None
     except (OSError, yaml.YAMLError) as e:
         raise SceneError(f"{path}: {getattr(e, 'strerror', None) or e}") from None
     if not isinstance(data, dict):

@@ -88,6 +88,7 @@ class MockServer:
         if not (self.card / "config.txt").exists():
             shutil.copy(DEFAULT_CARD_CONFIG, self.card / "config.txt")  # a fresh card, ready to log
         self.cf = SimCrazyflie(self.scene, self.card, state)
+        self._usd_memory_id = self.cf.memories.of_type(Mem.TYPE_USD)[0]
         self.link = link or LinkSettings()
         self.speed = speed
         self.host, self.port = host, port
@@ -253,9 +254,10 @@ class MockServer:
             self._peer = address
             # latency on the way in: the request is seen later; the reply inherits it
             with self.lock:
-                replies = self.cf.handle(pk)
+                replies = self._handle(pk)
             for reply in replies:
-                if reply.port == Port.MEM and reply.channel == Mem.READ:
+                if reply.port == Port.MEM and reply.channel == Mem.READ and reply.data \
+                        and reply.data[0] == self._usd_memory_id:  # the log's reads only
                     self._reads += 1
                     if self.link.read_loss and self._rng.random() < self.link.read_loss:
                         continue
@@ -286,6 +288,18 @@ class MockServer:
                 finally:
                     self.lock.release()
 
+    def _handle(self, pk: Packet) -> list:
+        """The Crazyflie's answer to one packet. A packet the simulation fails on is dropped with
+        one line on stderr (a bug of the mock's, worth a report): a Crazyflie never stops
+        answering because of what one packet held."""
+        try:
+            return self.cf.handle(pk)
+        except Exception as e:  # noqa: BLE001 - any failure of one packet, kept to that packet
+            print(f"lhlink mock: dropped a packet on port {pk.port} channel {pk.channel} "
+                  f"({len(pk.data)} bytes) it failed on: {type(e).__name__}: {e}",
+                  file=sys.stderr, flush=True)
+            return []
+
     def _handle_radio_packets(self) -> None:
         while self._stm_rxq:
             self._from_radio(self._stm_rxq.popleft())
@@ -296,7 +310,7 @@ class MockServer:
     def _from_radio(self, pk: Packet) -> None:
         """A packet the radio chip passed on: to the STM32, or the chip's own command."""
         command = link_service.radio_command(pk)
-        replies = self.cf.handle(pk)
+        replies = self._handle(pk)
         if command is not None:  # handled by the chip: only some commands answer, and at once
             if command[0] == link_service.NRF51 and command[1] not in NRF_ANSWERS:
                 return
@@ -305,7 +319,7 @@ class MockServer:
         self._stm_txq.extend(replies)
 
     def _from_serial(self, pk: Packet) -> None:
-        for reply in self.cf.handle(pk):
+        for reply in self._handle(pk):
             self.uart.send(reply)
 
     def _next_downlink(self) -> Packet | None:
