@@ -2,10 +2,13 @@
 touched (issue 16's cases that gave tracebacks or were accepted without a word)."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from lhlink.cli.main import main
-from test_device import big_log
+from lhlink.protocol import system_config
+from test_device import SCENE_CONFIG, big_log
 
 LATIN1 = "geos:\n  0: {origin: [0, 0, 2.0]}  # caf\xe9\n".encode("latin-1")
 
@@ -13,6 +16,9 @@ LATIN1 = "geos:\n  0: {origin: [0, 0, 2.0]}  # caf\xe9\n".encode("latin-1")
 @pytest.fixture
 def files(tmp_path):
     (tmp_path / "latin1.yaml").write_bytes(LATIN1)
+    config = system_config.load(SCENE_CONFIG)
+    (tmp_path / "no-geos.yaml").write_text(system_config.dumps(replace(config, geometries={})))
+    (tmp_path / "no-calibs.yaml").write_text(system_config.dumps(replace(config, calibrations={})))
     return tmp_path
 
 
@@ -24,6 +30,8 @@ CASES = [
     (["mock", "--latency-ms", "-5"], "--latency-ms -5"),
     (["geometry", "upload", "udp://127.0.0.1:1", "{d}/latin1.yaml"], "latin1.yaml"),
     (["replay", "{d}/log00", "--config", "{d}/latin1.yaml"], "latin1.yaml"),
+    (["geometry", "upload", "udp://127.0.0.1:1", "{d}/no-geos.yaml"], "no base-station geometry"),
+    (["geometry", "upload", "udp://127.0.0.1:1", "{d}/no-calibs.yaml"], "no base-station calibration"),
     (["session", "udp://127.0.0.1:1", "--out", "{d}/out", "--fly", "sweep", "--velocity", "0"],
      "--velocity 0"),
     (["session", "udp://127.0.0.1:1", "--out", "{d}/out", "--duration", "-5"], "--duration -5"),

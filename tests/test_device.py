@@ -65,7 +65,10 @@ def test_invalid_geometry_file_is_refused_before_connecting(capsys, tmp_path):
 
 def test_usd_start_stop_and_refusal(mock, capsys):
     assert run(capsys, "usd", "start", mock.uri)[0] == 0 and mock.cf.usd.logging
-    assert run(capsys, "usd", "stop", mock.uri)[0] == 0 and not mock.cf.usd.logging
+    mock.cf.set_param("activeMarker.mode", 1)  # as a session killed outright leaves them
+    code, out, _ = run(capsys, "usd", "stop", mock.uri)
+    assert code == 0 and not mock.cf.usd.logging and mock.cf.led_mode == 0
+    assert "LEDs switched off" in out
     (mock.card / "config.txt").write_text("2\n")  # unreadable config: the deck cannot log
     mock.cf.usd.mount()  # the card taken out and put back
     code, _, err = run(capsys, "usd", "start", mock.uri)

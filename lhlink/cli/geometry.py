@@ -6,7 +6,7 @@ from pathlib import Path
 from lhlink.protocol import system_config
 
 from ..device import base_stations
-from .common import add_link_options, open_device, print_json, refuse_overwrite, write_atomic
+from .common import CliError, add_link_options, open_device, print_json, refuse_overwrite, write_atomic
 
 
 def add_parser(sub) -> None:
@@ -37,6 +37,9 @@ def add_parser(sub) -> None:
 
 def run_upload(args) -> int:
     config = system_config.load(args.config)
+    for what, part in (("geometry (geos)", config.geometries), ("calibration (calibs)", config.calibrations)):
+        if not part:
+            raise CliError(f"{args.config}: no base-station {what} to upload")
     with open_device(args) as device:
         result = base_stations.upload(device, config, persist=args.persist)
     if args.json:

@@ -110,8 +110,8 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     ``progress`` makes byte progress bars for the downloads; ``on_clock(ms)``,
     if given, hears the Crazyflie's clock while recording. ``sync(step)``, if
     given, is called once the checks passed (``"checked"``, before logging
-    starts) and once the LEDs are on (``"recording"``): a swarm's sessions wait
-    there for each other. Raising ``LhlinkError`` from it abandons the session
+    starts), once the LEDs are on (``"recording"``) and before each set point of
+    a pattern (``"set point"``): a swarm's sessions wait there for each other. Raising ``LhlinkError`` from it abandons the session
     (after ``"checked"``: the recording stops and what was logged is kept).
     """
     stop = stop or threading.Event()
@@ -170,7 +170,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
                     stop.set()
             if options.fly and not stop.is_set():
                 flying = True
-                _fly(device, tele, options, stop, say)
+                _fly(device, tele, options, stop, say, sync)
                 flying = False
             else:
                 _hold(tele, options, stop)
@@ -214,13 +214,15 @@ def _hold(tele: Stream, options: SessionOptions, stop: threading.Event) -> None:
     tele.wait_until(end, stop)
 
 
-def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say) -> None:
+def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say, sync=None) -> None:
+    """Fly the pattern (or the user's flight). With ``sync`` (a swarm), every set point waits
+    for the other members to reach theirs, so the swarm moves in step whatever each link's
+    delays: a member late by a fraction of a second would otherwise fly that far behind."""
     if callable(options.fly):
         options.fly(device.cf)  # the user's flight: it lands before it returns
         return
     hl = device.cf.high_level_commander
     rng = np.random.default_rng(options.seed)
-    t_end = tele.t_ms + 1000 * options.duration_s if options.duration_s else None
     # any low-level setpoint (cflib sends a zero one when it closes a link) outranks the
     # high-level commander until the firmware is told the low-level stream has stopped
     device.cf.commander.send_notify_setpoint_stop()
@@ -231,22 +233,33 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say) -> No
     offset = np.asarray(options.offset, float)
     points = [p + offset for p in pattern(options.fly, options.box, rng)]
     k = 0
+    # the flight ends on planned time (takeoff and the legs between set points, the same for
+    # every member of a swarm, whose first legs from their own start positions differ by noise)
+    planned_s = TAKEOFF_S
     while not stop.is_set():
         if k >= len(points):
-            if t_end is None:
+            if not options.duration_s:
                 break
             points += [p + offset for p in pattern(options.fly, options.box, rng)]
         target = points[k]
         k += 1
+        if sync:
+            try:
+                sync("set point")
+            except LhlinkError as e:
+                say(f"landing: {e}")
+                stop.set()
+                break
         duration = max(float(np.linalg.norm(target - position)) / options.velocity_m_s, 1.0)
         hl.go_to(*target, 0.0, duration)
         if not tele.wait_until(tele.t_ms + 1000 * duration, stop):
             break
         position = target
+        planned_s += duration if k > 1 else 0.0
         if tele.values["pm.vbat"] < options.min_battery_v:
             say(f"battery at {tele.values['pm.vbat']:.2f} V: landing")
             break
-        if t_end is not None and tele.t_ms >= t_end:
+        if options.duration_s and planned_s >= options.duration_s:
             break
     hl.land(0.0, LAND_S)
     tele.wait_until(tele.t_ms + 1000 * LAND_S)
