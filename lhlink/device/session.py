@@ -162,12 +162,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
             say(f"recording ({'flying ' + fly_name if options.fly else 'stationary'}); "
                 "Ctrl-C to stop")
             started.set()
-            if sync:
-                try:
-                    sync("recording")
-                except LhlinkError as e:
-                    say(f"not recording: {e}")
-                    stop.set()
+            _wait_for_the_others(sync, "recording", stop, say)
             if options.fly and not stop.is_set():
                 flying = True
                 _fly(device, tele, options, stop, say, sync)
@@ -243,13 +238,8 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say, sync=
             points += [p + offset for p in pattern(options.fly, options.box, rng)]
         target = points[k]
         k += 1
-        if sync:
-            try:
-                sync("set point")
-            except LhlinkError as e:
-                say(f"landing: {e}")
-                stop.set()
-                break
+        if not _wait_for_the_others(sync, "set point", stop, say):
+            break
         duration = max(float(np.linalg.norm(target - position)) / options.velocity_m_s, 1.0)
         hl.go_to(*target, 0.0, duration)
         if not tele.wait_until(tele.t_ms + 1000 * duration, stop):
@@ -263,6 +253,19 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say, sync=
             break
     hl.land(0.0, LAND_S)
     tele.wait_until(tele.t_ms + 1000 * LAND_S)
+
+
+def _wait_for_the_others(sync, step: str, stop: threading.Event, say) -> bool:
+    """A swarm's meeting point; False (and ``stop`` set) when the swarm broke up before it."""
+    if sync is None:
+        return True
+    try:
+        sync(step)
+        return True
+    except LhlinkError as e:
+        say(f"stopping: {e}")
+        stop.set()
+        return False
 
 
 def _leave_safe(device: Device, flying: bool, leds_on: bool, logging_started: bool, say) -> None:
