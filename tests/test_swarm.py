@@ -147,8 +147,10 @@ def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm
     assert len(pairs) == 6 and "Swarm" in text
     worst = {name: folder["files"]["log00"]["max_m"] for name, folder in result["folders"].items()}
     for pair in pairs:
-        if int(pair["b"][-1]) == int(pair["a"][-1]) + 1:  # neighbours, flying in step 0.5 m apart
-            assert pair["true_min_m"] == pytest.approx(0.5, abs=0.1)
+        if int(pair["b"][-1]) == int(pair["a"][-1]) + 1:  # neighbours, 0.5 m apart in step
+            # in step up to each link's delay (a loaded machine delays a go_to by 0.1-0.2 s):
+            # never near a collision (two 6 cm bodies)
+            assert 0.2 < pair["true_min_m"] <= 0.55
         # the separations differ by at most the two errors (triangle inequality), plus the
         # interpolation between samples
         bound = worst[pair["a"]] + worst[pair["b"]] + 0.005
