@@ -17,7 +17,6 @@ from test_device import big_log  # noqa: E402
 size, rate, latency, loss = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
 radio = RadioAddress.parse(sys.argv[5]) if len(sys.argv) > 5 else None
 conditions = AirConditions(float(sys.argv[6]), float(sys.argv[7]), float(sys.argv[7])) if radio else None
-sys.setswitchinterval(0.0005)  # the radio chip's answer must not wait for the simulation's turn
 with MockServer(port=0, speed=0.0, link=LinkSettings(rate or None, latency, loss, seed=7),
                 radio=radio, conditions=conditions) as mock:
     mock.cf.usd.last_closed = big_log(size)

@@ -85,7 +85,6 @@ def measure(loss: float, with_cflib: bool, folder: Path, radio_rtt_ms: float | N
 def radio_case(folder: Path) -> None:
     from lhlink.mock.radio import air
     from lhlink.mock.radio.install import install
-    sys.setswitchinterval(0.0005)  # the dongle's thread must not wait 5 ms for cflib's turn
     os.environ[air.AIR_ENV] = str(folder / "air")
     install(1, seed=1)
     rtt = air.DEFAULT_RTT_MS

@@ -63,7 +63,6 @@ def main() -> None:
         folder = Path(tmp)
         os.environ[air.AIR_ENV] = str(folder / "air")
         os.environ.setdefault("XDG_CACHE_HOME", tmp)
-        sys.setswitchinterval(0.0005)  # the dongles' threads must not wait 5 ms for cflib's turn
         install(2, seed=1)
         servers = [serve(k) for k in range(DRONES)]
         try:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from lhlink.protocol import mocap as mocap_format
-from lhlink.protocol import recording, system_config, usdlog
+from lhlink.protocol import recording, swarm as swarm_file, system_config, usdlog
 from lhlink.protocol.errors import FormatError
 
 from ..errors import LhlinkError
@@ -21,6 +21,7 @@ from ..estimate.series import EstimateSeries, estimates
 from ..estimate.system import LighthouseSystem
 from .core.alignment import Alignment, AlignmentInput, align, search_offsets, sync_events
 from .core.metrics import Accuracy, Precision, accuracy, is_stationary, precision
+from .core.separation import estimated_track, separation, track
 
 
 @dataclass
@@ -168,10 +169,6 @@ def to_json(results: list[FolderResult]) -> dict:
 def swarm_separations(folder: Path, results: list[FolderResult]) -> list:
     """The pairwise separations of a swarm session's members (``folder`` holds ``swarm.txt`` and
     one analysed recording folder per member), log by log: ``[(log name, Separation)]``."""
-    from lhlink.protocol import swarm as swarm_file
-
-    from .core.separation import estimated_track, separation, track
-
     members = [m.name for m in swarm_file.load(Path(folder) / swarm_file.FILE_NAME)]
     by_member = {r.name: {f.name: f for f in r.files if f.alignment is not None and f.mocap is not None}
                  for r in results if Path(r.path).parent == Path(folder) and r.name in members}

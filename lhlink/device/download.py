@@ -43,7 +43,6 @@ class _ReissueTimer:
         self.silent_rounds = 0  # reissue rounds since the last reply
 
     def sample(self, rtt: float) -> None:
-        self.silent_rounds = 0
         if self.srtt is None:
             self.srtt, self.rttvar = rtt, rtt / 2
         else:

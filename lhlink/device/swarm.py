@@ -33,6 +33,10 @@ class SwarmError(LhlinkError):
     """One or more members failed; the message names each."""
 
 
+class _SwarmBrokeUp(SwarmError):
+    """A member's meeting point that will not be reached: another member failed first."""
+
+
 def run_swarm(members: list[Member], connect: Callable[[str], object], options: SessionOptions,
               stop: threading.Event | None = None, say=lambda text: None,
               progress: Callable[[str], Callable] | None = None, on_clock=None) -> dict[str, dict]:
@@ -54,7 +58,7 @@ def run_swarm(members: list[Member], connect: Callable[[str], object], options: 
         try:
             barrier.wait(SYNC_TIMEOUT_S)
         except threading.BrokenBarrierError:
-            raise SwarmError(f"another Crazyflie of the swarm failed before '{step}'") from None
+            raise _SwarmBrokeUp(f"the swarm broke up before '{step}'") from None
 
     def member_session(member: Member, device: Device) -> None:
         tell = lambda text: say(f"{member.name}: {text}")  # noqa: E731
@@ -63,6 +67,8 @@ def run_swarm(members: list[Member], connect: Callable[[str], object], options: 
                 device, replace(options, out=out / member.name, offset=member.offset), stop, tell,
                 progress(member.name) if progress else None,
                 on_clock if member is members[0] else None, sync=sync)
+        except _SwarmBrokeUp:  # another member failed (that failure is the one to report)
+            stop.set()
         except Exception as e:  # one member's failure stops the others, who keep their logs
             failures[member.name] = str(e)
             stop.set()
@@ -77,7 +83,9 @@ def run_swarm(members: list[Member], connect: Callable[[str], object], options: 
         for thread in threads:
             while thread.is_alive():
                 thread.join(0.2)  # the main thread stays responsive to Ctrl-C
-    primary = {name: why for name, why in failures.items() if not why.startswith("another")}
-    if primary or failures:
-        raise SwarmError("; ".join(f"{name}: {why}" for name, why in (primary or failures).items()))
+    if not failures and len(records) < len(members):  # the barrier timed out
+        failures = {m.name: f"did not reach the swarm's next step within {SYNC_TIMEOUT_S:g} s"
+                    for m in members if m.name not in records}
+    if failures:
+        raise SwarmError("; ".join(f"{name}: {why}" for name, why in failures.items()))
     return records

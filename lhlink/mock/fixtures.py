@@ -10,28 +10,22 @@ and a radio round trip is shorter than the default 5 ms switch.
 """
 from __future__ import annotations
 
-import sys
-
 import pytest
 
 from .radio import air
 from .radio.install import _forget_cflib_radios, install, uninstall
 from .server import MockServer
 
-SWITCH_INTERVAL_S = 0.0005
 DEFAULT_RADIO = air.RadioAddress.parse("80/2M/E7E7E7E7E7")
 
 
 @pytest.fixture
 def virtual_crazyradio(tmp_path_factory, monkeypatch):
     monkeypatch.setenv(air.AIR_ENV, str(tmp_path_factory.mktemp("air")))
-    previous = sys.getswitchinterval()
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
     _forget_cflib_radios()
-    backend = install(1, seed=0)
+    backend = install(1, seed=0)  # shortens the interpreter's thread switch meanwhile
     yield backend
     uninstall()
-    sys.setswitchinterval(previous)
 
 
 @pytest.fixture

@@ -109,8 +109,9 @@ class MockServer:
         self._announced = None
         self._stm_txq: deque = deque()  # the STM32's transmit queue, while on the radio
         self._heard_at = -math.inf
-        self.chip = RadioChip(self._stm_rxq_put, self._next_downlink, safelink) if radio else None
-        self._stm_rxq: deque = deque()  # what the radio chip passed on, for the STM32 to handle
+        # syslink: what the radio chip passes on waits for the STM32 (the simulation's thread)
+        self._stm_rxq: deque = deque()
+        self.chip = RadioChip(self._stm_rxq.append, self._next_downlink, safelink) if radio else None
         self.serial_name = serial
         self.uart = None
 
@@ -134,6 +135,7 @@ class MockServer:
             self._air_sock.bind(("127.0.0.1", 0))
             self._air_sock.setblocking(False)
             self._announced = air.announce(self.radio, self._air_sock.getsockname()[1], self.conditions)
+            air.shorten_thread_switch(True)
         if self.serial_name is not None:
             self.uart = VirtualUart(self.serial_name, self._from_serial)
             self.uart.announce()
@@ -156,7 +158,7 @@ class MockServer:
         if self._announced:
             air.withdraw(self._announced)
             self._announced = None
-            _shorten_thread_switch(False)
+            air.shorten_thread_switch(False)
         if self._air_sock:
             self._air_sock.close()
         if self.uart:
@@ -304,9 +306,6 @@ class MockServer:
         while self._stm_rxq:
             self._from_radio(self._stm_rxq.popleft())
 
-    def _stm_rxq_put(self, pk: Packet) -> None:
-        self._stm_rxq.append(pk)  # syslink: the STM32 handles it in its own time (the sim's thread)
-
     def _from_radio(self, pk: Packet) -> None:
         """A packet the radio chip passed on: to the STM32, or the chip's own command."""
         command = link_service.radio_command(pk)
@@ -380,25 +379,6 @@ def serve(servers: list[MockServer], stop: threading.Event) -> None:
         sel.close()
 
 
-_switch = {"users": 0, "previous": None}
-SWITCH_INTERVAL_S = 0.0005
-
-
-def _shorten_thread_switch(on: bool) -> None:
-    """While a radio mock runs, the interpreter hands the GIL over every 0.5 ms instead of 5: the
-    radio thread must answer within a round trip while the simulation (or cflib, in the same
-    process) computes. Restored when the last radio mock stops."""
-    if on:
-        if _switch["users"] == 0:
-            _switch["previous"] = sys.getswitchinterval()
-            sys.setswitchinterval(min(SWITCH_INTERVAL_S, _switch["previous"]))
-        _switch["users"] += 1
-    elif _switch["users"] > 0:
-        _switch["users"] -= 1
-        if _switch["users"] == 0:
-            sys.setswitchinterval(_switch["previous"])
-
-
 def air_loop(servers: list[MockServer], stop: threading.Event) -> None:
     """The radio chips' thread: every packet heard is acknowledged at once, whatever the
     simulation is busy with (a radio round trip is shorter than one of its slices can be)."""
@@ -417,7 +397,6 @@ def start_threads(servers: list[MockServer], stop: threading.Event, name: str) -
     threads = [threading.Thread(target=serve, args=(servers, stop), name=name, daemon=True)]
     radios = [s for s in servers if s._air_sock is not None]
     if radios:
-        _shorten_thread_switch(True)
         threads.append(threading.Thread(target=air_loop, args=(radios, stop), name=f"{name}-radio",
                                         daemon=True))
     for thread in threads:

@@ -26,7 +26,9 @@ import json
 import os
 import re
 import struct
+import sys
 import tempfile
+import threading
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -87,6 +89,28 @@ class Listener:
     port: int  # loopback UDP port of the mock's radio chip
     conditions: AirConditions
     pid: int
+
+
+SWITCH_INTERVAL_S = 0.0005
+_switch = {"users": 0, "previous": None}
+_switch_lock = threading.Lock()
+
+
+def shorten_thread_switch(on: bool) -> None:
+    """While a radio end (a mock's radio chip, or a virtual dongle) lives in this process, the
+    interpreter hands the GIL over every 0.5 ms instead of 5: a radio round trip is shorter than
+    the default switch, and the other end may wait on whatever else computes here (the
+    simulation, cflib). Counted, so the default comes back when the last end goes."""
+    with _switch_lock:
+        if on:
+            if _switch["users"] == 0:
+                _switch["previous"] = sys.getswitchinterval()
+                sys.setswitchinterval(min(SWITCH_INTERVAL_S, _switch["previous"]))
+            _switch["users"] += 1
+        elif _switch["users"] > 0:
+            _switch["users"] -= 1
+            if _switch["users"] == 0:
+                sys.setswitchinterval(_switch["previous"])
 
 
 def air_folder() -> Path:

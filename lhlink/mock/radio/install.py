@@ -17,6 +17,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from . import air
+
 COUNT_ENV = "LHLINK_VIRTUAL_RADIO"
 SEED_ENV = "LHLINK_AIR_SEED"
 SITE = Path(__file__).resolve().parent / "site"
@@ -40,6 +42,7 @@ def install(count: int = 1, seed: int | None = None):
         real = None
     backend = VirtualBackend(count, real, seed)
     _installed.update(backend=backend, real_finder=real_finder)
+    air.shorten_thread_switch(True)  # the dongles' threads answer cflib within a round trip
     libusb_package.get_libusb1_backend = lambda *args, **kwargs: backend
     _list_virtual_serial_ports()
     return backend
@@ -82,6 +85,7 @@ def uninstall() -> None:
     _forget_cflib_radios()
     for device in backend.devices:
         device.firmware.close()
+    air.shorten_thread_switch(False)
 
 
 def _forget_cflib_radios() -> None:
