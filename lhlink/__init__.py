@@ -104,8 +104,9 @@ def decode(source: PathLike | bytes) -> UsdLog:
     """A uSD-card log, from its path or its bytes: one numpy array per event field.
 
     A log cut short keeps every complete record (``truncated``); a CRC
-    mismatch is reported (``crc_ok``), not hidden. A malformed header raises
-    :class:`FormatError` naming the byte.
+    mismatch is reported (``crc_ok``), not hidden; damage in the record stream
+    costs only the records it hit (``skipped``: the byte ranges stepped
+    over). A malformed header raises :class:`FormatError` naming the byte.
     """
     if isinstance(source, (bytes, bytearray, memoryview)):
         return _usdlog.loads(source)

@@ -14,6 +14,9 @@ import struct
 from dataclasses import dataclass
 
 MAX_PAYLOAD = 30
+# What lhlink's mock writes on the console of a second client while another owns the link (a
+# Crazyflie serves one link; UDP has no connections to refuse)
+LINK_TAKEN = "another client is connected to this Crazyflie; it keeps the link"
 
 
 class Port:

@@ -3,6 +3,7 @@ touched (issue 16's cases that gave tracebacks or were accepted without a word).
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -37,7 +38,12 @@ CASES = [
     (["session", "udp://127.0.0.1:1", "--out", "{d}/out", "--duration", "-5"], "--duration -5"),
     (["session", "udp://127.0.0.1:1", "--out", "{d}/out", "--duration", "nan"], "--duration nan"),
     (["status", "udp://127.0.0.1:1", "--timeout", "nan"], "--timeout nan"),
+    (["session", "udp://127.0.0.1:1", "--out", "{d}/log00/out"], "--out {d}/log00/out: cannot write"),
+    (["analyze", "{d}/nothing"], "nothing: not a folder"),
+    (["analyze", "{d}/latin1.yaml"], "latin1.yaml: not a folder"),
 ]
+if Path("/proc/self").is_dir():  # a folder that exists and takes no files, even for root
+    CASES.append((["session", "udp://127.0.0.1:1", "--out", "/proc"], "--out /proc: cannot write"))
 
 
 @pytest.mark.parametrize("argv, message", CASES, ids=[" ".join(c[0][:3]) for c in CASES])
@@ -47,5 +53,5 @@ def test_a_bad_input_exits_2_with_one_line_and_touches_nothing(files, capsys, ar
     code = main([a.format(d=files) for a in argv])
     err = capsys.readouterr().err
     assert code == 2, err
-    assert message in err and len(err.strip().splitlines()) == 1, err
+    assert message.format(d=files) in err and len(err.strip().splitlines()) == 1, err
     assert {p: p.read_bytes() for p in files.rglob("*") if p.is_file()} == before

@@ -56,6 +56,17 @@ def test_geometry_upload_then_download_is_the_same_file(mock, capsys, tmp_path):
     assert code == 2 and "exists" in err  # never overwritten unasked
 
 
+def test_an_lh1_config_in_an_lh2_room_is_uploaded_with_what_the_deck_then_receives(
+        mock, capsys, tmp_path):
+    code, out, err = run(capsys, "geometry", "upload", mock.uri, SCENE_CONFIG, "--json")
+    assert code == 0 and json.loads(out)["received"] == [0, 1] and not err
+    lh1 = tmp_path / "lh1.yaml"
+    lh1.write_text(SCENE_CONFIG.read_text().replace("systemType: 2", "systemType: 1"))
+    code, out, err = run(capsys, "geometry", "upload", mock.uri, lh1)
+    assert code == 0 and "LH1" in out
+    assert err.count("\n") == 1 and "receives no LH1 base station (lighthouse.bsReceive is 0)" in err
+
+
 def test_invalid_geometry_file_is_refused_before_connecting(capsys, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(SCENE_CONFIG.read_text().replace("systemType: 2", "systemType: 5"))
@@ -162,10 +173,69 @@ def test_ctrl_c_mid_session_leaves_the_crazyflie_safe(mock, tmp_path):
         if "recording" in line:
             break
     proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 0 and "interrupted" in out
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and "interrupted" in out, err
     assert not mock.cf.usd.logging and mock.cf.led_mode == 0
     assert usdlog.load(tmp_path / "s" / "log00").crc_ok
+
+
+def test_a_second_ctrl_c_stops_the_download_leaving_the_log_on_the_card(mock, tmp_path, capsys):
+    """The link dies mid-download (the mock stops answering after a few reads): a download
+    would wait out its stall timer; the second Ctrl-C ends it at once, with the Crazyflie
+    already left safe, and says how to fetch the log, which then comes back whole."""
+    mock.link.disconnect_after_reads = 8
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "lhlink.cli.main", "session", mock.uri, "--out",
+                             str(out), "--duration", "600"],
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if "recording" in line:
+            proc.send_signal(signal.SIGINT)
+        if "downloading log00" in line:
+            proc.send_signal(signal.SIGINT)
+            break
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, "".join(seen) + stderr
+    assert f"lhlink download {mock.uri} -o {out / 'log00'} --resume" in stderr
+    assert "went silent" not in stderr  # stopped by the user, not by the stall timer
+    assert not mock.cf.usd.logging and mock.cf.led_mode == 0
+    assert not (out / "log00").exists() and (mock.card / "log00").stat().st_size > 0
+    assert json.loads((out / "session.json").read_text())["sessions"][0]["left_on_card"] == "log00"
+    mock.link.disconnect_after_reads = None  # the link comes back: the advice works
+    code, _, err = run(capsys, "download", mock.uri, "-o", out / "log00", "--resume")
+    assert code == 0, err
+    assert (out / "log00").read_bytes() == (mock.card / "log00").read_bytes()
+
+
+def test_a_mock_killed_mid_session_is_reported_as_a_lost_link(tmp_path):
+    server = MockServer(port=0, card=tmp_path / "card", speed=4.0).start()
+    proc = subprocess.Popen([sys.executable, "-m", "lhlink.cli.main", "session", server.uri,
+                             "--out", str(tmp_path / "s"), "--duration", "600"],
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    for line in proc.stderr:
+        if "recording" in line:
+            server.stop()  # the Crazyflie is gone: its port closes
+            break
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "connection lost" in lines[0], stderr
+    assert f"lhlink usd stop {server.uri}" in lines[0] and "firmware lacks" not in lines[0]
+
+
+def test_a_second_client_is_told_the_link_is_taken_and_the_first_keeps_it(mock, capsys):
+    from lhlink.device.link import connect
+    from lhlink.device.telemetry import Stream
+    with connect(mock.uri) as device, Stream(device, ["stateEstimate.z"], period_ms=20) as tele:
+        tele.next()
+        code, _, err = run(capsys, "status", mock.uri)
+        assert code == 2 and "another client is connected" in err and len(err.splitlines()) == 1
+        before = tele.t_ms
+        tele.next()  # the first client's log data still comes
+        assert tele.t_ms > before
+    assert run(capsys, "status", mock.uri)[0] == 0  # its socket closed: the link is free
 
 
 def test_ekf_session_records_a_kalman_log(mock, capsys, tmp_path):

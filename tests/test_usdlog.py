@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import FIXTURES, dataset_logs, log_id, needs_dataset, smallest_log
+from conftest import DATASET, FIXTURES, dataset_logs, log_id, needs_dataset, smallest_log
 from lhlink.protocol.errors import LogFormatError
 from lhlink.protocol.usdlog import (FIXED_FREQUENCY_ID, TYPE_DTYPES, EventType, Field, LogWriter,
                                     dumps, encode_header, load, loads)
@@ -148,18 +148,65 @@ def test_impossible_variable_type_names_offset():
     assert e.value.offset == at
 
 
-def test_unknown_event_id_in_stream_names_offset():
+def test_an_unknown_event_id_in_the_stream_costs_only_its_record():
     et = EventType(1, "ev", (Field("x", "f"),))
     writer = LogWriter(2, (et,))
     first = len(encode_header(2, (et,)))
-    writer.add("ev", 10, [1.0])
-    writer.add("ev", 20, [2.0])
+    for k in range(20):
+        writer.add("ev", 10 * k, [float(k)])
     data = bytearray(writer.finish())
     second = first + et.record_size(2)
     data[second:second + 2] = struct.pack("<H", 9)
-    with pytest.raises(LogFormatError, match="unknown event id 9") as e:
-        loads(bytes(data))
-    assert e.value.offset == second
+    log = loads(bytes(data))
+    assert log["ev"]["x"].tolist() == [0.0] + [float(k) for k in range(2, 20)]
+    assert log.skipped == ((second, second + et.record_size(2)),)
+    assert log.crc_ok is False and log.truncated is False
+    assert log.ending.startswith("DAMAGED: 1 unreadable stretch skipped")
+
+
+def _record_starts(log, data: bytes) -> np.ndarray:
+    sizes = np.array([et.record_size(log.version) for et in log.event_types])[log.record_event]
+    return len(data) - 4 - sizes.sum() + np.cumsum(sizes) - sizes, sizes
+
+
+def _damaged_id_logs():
+    """Per seeded case: a log whose one record's id was damaged into an id no event has."""
+    bases = [FIXTURES / "sample_log"] + ([smallest_log()] if DATASET else [])
+    rng = np.random.default_rng(7)
+    for path in bases:
+        data = path.read_bytes()
+        log = loads(data)
+        known = {et.id for et in log.event_types}
+        starts, sizes = _record_starts(log, data)
+        for k in rng.choice(log.record_count, min(40, log.record_count), replace=False):
+            damaged = bytearray(data)
+            at = int(starts[k]) + int(rng.integers(2))
+            while (damaged[int(starts[k])] | damaged[int(starts[k]) + 1] << 8) in known:
+                damaged[at] = int(rng.integers(256))
+            yield path.name, bytes(damaged), data[:starts[k]] + data[starts[k] + sizes[k]:-4]
+
+
+def test_a_damaged_id_loses_that_record_and_keeps_every_other():
+    """The log's records before and after the damage read back exactly (the original file,
+    less the damaged record, is the reference), and the damage is reported, not hidden."""
+    cases = 0
+    for name, damaged, expected in _damaged_id_logs():
+        log = loads(damaged)
+        assert dumps(log, with_crc=False) == expected, name
+        assert log.crc_ok is False and len(log.skipped) == 1
+        cases += 1
+    assert cases >= 20
+
+
+def test_damage_that_nothing_after_reads_back_keeps_what_came_before():
+    data = (FIXTURES / "sample_log").read_bytes()
+    log = loads(data)
+    starts, _ = _record_starts(log, data)
+    cut_at = int(starts[log.record_count // 2])
+    damaged = data[:cut_at] + b"\xee" * (len(data) - cut_at)
+    after = loads(damaged)
+    assert after.record_count == log.record_count // 2
+    assert after.skipped == ((cut_at, len(damaged)),) and after.crc_ok is False
 
 
 def test_version_1_stamps_are_milliseconds():

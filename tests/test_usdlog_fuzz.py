@@ -1,7 +1,8 @@
 """Mutated and truncated logs: nothing escapes but the package's own error.
 
 Bounded and seeded. Whatever decodes must re-encode to exactly the bytes it
-claims to have decoded, so a mutation can never be silently misread.
+claims to have decoded (less the damaged stretches it says it skipped), so a
+mutation can never be silently misread as a different record stream.
 """
 from __future__ import annotations
 
@@ -50,6 +51,15 @@ def _mutate(data: bytes, rng: np.random.Generator) -> bytes:
     return bytes(buf)
 
 
+def _without(data: bytes, skipped) -> bytes:
+    """The bytes the decoder read as records: all but the damaged stretches it stepped over."""
+    kept, at = [], 0
+    for start, end in skipped:
+        kept.append(data[at:start])
+        at = end
+    return b"".join(kept) + data[at:]
+
+
 @pytest.mark.parametrize("name, base", _base_logs(), ids=lambda v: v if isinstance(v, str) else "")
 def test_fuzzed_logs_raise_only_log_format_errors(name, base):
     rng = np.random.default_rng(2024)
@@ -64,5 +74,5 @@ def test_fuzzed_logs_raise_only_log_format_errors(name, base):
             continue
         decoded += 1
         assert log.bytes_decoded <= len(data)
-        assert dumps(log, with_crc=False) == data[:log.bytes_decoded]
+        assert dumps(log, with_crc=False) == _without(data[:log.bytes_decoded], log.skipped)
     assert decoded and errors  # both paths were exercised

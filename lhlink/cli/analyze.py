@@ -40,10 +40,11 @@ def run(args) -> int:
     results = [analyze_folder(folder, args.estimator)
                for folder in progress(folders, "analysing", unit="folder")]
     if not any(r.files for r in results):
-        for r in results:
-            for problem in r.problems:
-                print(f"lhlink analyze: {problem}", file=sys.stderr)
-        raise CliError("nothing could be analysed")
+        problems = [problem for r in results for problem in r.problems]
+        for problem in problems[:-1]:
+            print(f"lhlink analyze: {problem}", file=sys.stderr)
+        # each problem names what and where: the last one is the error itself
+        raise CliError(problems[-1] if problems else "nothing could be analysed")
     _print_tables(results)
     swarms = {str(given): swarm_separations(given, results) for given in args.folders
               if (Path(given) / swarm_file.FILE_NAME).is_file()}

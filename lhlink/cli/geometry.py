@@ -6,7 +6,8 @@ from pathlib import Path
 from lhlink.protocol import system_config
 
 from ..device import base_stations
-from .common import CliError, add_link_options, open_device, print_json, refuse_overwrite, write_atomic
+from .common import (CliError, add_link_options, open_device, print_json, refuse_overwrite, say,
+                     write_atomic)
 
 
 def add_parser(sub) -> None:
@@ -48,6 +49,10 @@ def run_upload(args) -> int:
         persisted = " and persisted to flash" if result["persisted"] else ""
         print(f"{args.uri}: LH{result['system_type']}, geometry of stations {result['geometries']}, "
               f"calibration of {result['calibrations']} written, read back equal{persisted}")
+    if result["received"] == []:
+        say(f"warning: the Crazyflie receives no LH{result['system_type']} base station "
+            "(lighthouse.bsReceive is 0): are the stations on, in view, and of this system? "
+            "The deck decodes only the configured system's light")
     return 0
 
 

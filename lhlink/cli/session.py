@@ -8,7 +8,7 @@ import sys
 import threading
 from pathlib import Path
 
-from ..device.session import PATTERNS, SessionOptions, load_flight, run_session
+from ..device.session import PATTERNS, SessionOptions, check_writable, load_flight, run_session
 from ..device.swarm import run_swarm
 from ..protocol import swarm as swarm_file
 from ..protocol.swarm import Member
@@ -117,24 +117,44 @@ def run(args) -> int:
     _check_numbers(args)
     options = options_from(args)  # a bad flight script is refused before connecting
     members = members_from(args)
-    stop = threading.Event()
-    previous = signal.signal(signal.SIGINT, lambda *_: (say("stopping..."), stop.set()))
+    check_writable(args.out)
+    stop, abort = threading.Event(), threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: _interrupted(stop, abort))
     clock = _RecordingBar(args.duration)
     try:
         if args.swarm or len(members) > 1:
             positions = {m.name: k for k, m in enumerate(members)}
             records = run_swarm(members, lambda uri: open_device(args, uri), options, stop, say,
                                 lambda name: byte_progress(f"{name} downloading", positions[name]),
-                                clock.update)
+                                clock.update, abort)
         else:
             with open_device(args, members[0].uri) as device:
                 records = {"": run_session(device, options, stop, say,
-                                           byte_progress("downloading"), clock.update)}
+                                           byte_progress("downloading"), clock.update,
+                                           abort=abort)}
     finally:
         signal.signal(signal.SIGINT, previous)
         clock.close()
+    left = False
     for name, record in records.items():
+        folder = args.out / name if name else args.out
         files = ", ".join(f"{f} ({info['bytes']} bytes)" for f, info in record["files"].items())
-        print(f"{args.out / name if name else args.out}: {files}"
+        print(f"{folder}: {files or 'nothing downloaded'}"
               + (" (interrupted)" if record.get("interrupted") else ""))
-    return 0
+        if record.get("left_on_card"):
+            left = True
+            target = folder / record["left_on_card"]
+            say(f"{record['uri']}: the log is still on the card (logging and LEDs off); fetch it "
+                f"with: lhlink download {record['uri']} -o {target} --resume")
+    return 130 if left else 0
+
+
+def _interrupted(stop: threading.Event, abort: threading.Event) -> None:
+    """Ctrl-C: the first ends the recording cleanly (and downloads), the second skips the
+    download (the Crazyflie is still left safe), leaving the log on the card."""
+    if not stop.is_set():
+        say("stopping... (Ctrl-C again to skip the download, leaving the log on the card)")
+        stop.set()
+    elif not abort.is_set():
+        say("stopping at once: the log stays on the card")
+        abort.set()

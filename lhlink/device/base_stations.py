@@ -6,12 +6,16 @@ import threading
 from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, LighthouseMemHelper
 
 from lhlink.protocol.crtp import Mem
-from lhlink.protocol.lighthouse_mem import Calibration, Geometry
+from lhlink.protocol.lighthouse_mem import MAX_STATIONS, Calibration, Geometry
 from lhlink.protocol.system_config import SystemConfig
 
 from .link import Device, DeviceError
+from .telemetry import Stream
 
 SYSTEM_TYPE = "lighthouse.systemType"
+RECEIVED = "lighthouse.bsReceive"  # stations whose light the deck decoded, per fifth second
+LISTEN_MS = 1000  # how long (the Crazyflie's clock) to listen for stations after an upload
+STALE_MS = 300  # bsReceive's first interval may still hold what the old system type decoded
 
 
 def _to_cflib(record):
@@ -74,11 +78,28 @@ def upload(device: Device, config: SystemConfig, persist: bool = False) -> dict:
         if back.calibrations.get(sid) != cal:
             raise DeviceError(f"{device.uri}: calibration of station {sid} reads back different")
     result = {"system_type": config.system_type, "geometries": sorted(config.geometries),
-              "calibrations": sorted(config.calibrations), "verified": True, "persisted": None}
+              "calibrations": sorted(config.calibrations), "verified": True, "persisted": None,
+              "received": stations_received(device)}
     if persist:
         result["persisted"] = persist_to_flash(device, sorted(config.geometries),
                                                sorted(config.calibrations))
     return result
+
+
+def stations_received(device: Device, listen_ms: float = LISTEN_MS) -> list[int] | None:
+    """The stations whose light the deck decodes with the system type now set (None: the
+    firmware does not say). Empty after an upload means the stations are off, hidden, or of
+    the other system: the deck decodes only the configured system's light."""
+    if not device.has_log(RECEIVED):
+        return None
+    seen = 0
+    with Stream(device, [RECEIVED], period_ms=100) as tele:
+        fresh, end = tele.t_ms + STALE_MS, tele.t_ms + STALE_MS + listen_ms
+        while tele.t_ms < end:
+            if tele.t_ms >= fresh:
+                seen |= int(tele.values[RECEIVED])
+            tele.next()
+    return [sid for sid in range(MAX_STATIONS) if seen >> sid & 1]
 
 
 def persist_to_flash(device: Device, geometries: list[int], calibrations: list[int]) -> bool:

@@ -55,6 +55,10 @@ class _ReissueTimer:
         self.silent_rounds += 1
 
 
+class DownloadCancelled(DeviceError):
+    """The user stopped the download; what arrived is kept in ``FILE.part`` for ``--resume``."""
+
+
 @dataclass
 class Result:
     path: Path
@@ -67,11 +71,14 @@ class Result:
         return (self.size - self.resumed_from) / self.seconds if self.seconds else float("inf")
 
 
-def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None) -> None:
+def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None,
+                cancel: threading.Event | None = None) -> None:
     """Read bytes ``start:mem.size`` of a memory with many requests in flight.
 
     ``sink(offset, data)`` receives each contiguous piece as soon as it is
-    complete, so a broken read keeps everything before the gap.
+    complete, so a broken read keeps everything before the gap. Setting
+    ``cancel`` stops the read within one wait (50 ms) with
+    :class:`DownloadCancelled`.
     """
     size, mem_id = mem.size, mem.id
     chunks: dict[int, bytes] = {}
@@ -116,6 +123,9 @@ def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None
         with lock:
             while contiguous < size:
                 now = time.monotonic()
+                if cancel is not None and cancel.is_set():
+                    raise DownloadCancelled(f"{device.uri}: download stopped at byte {contiguous} "
+                                            f"of {size}")
                 if failure:
                     address, status = failure["status"]
                     raise DeviceError(f"{device.uri}: the Crazyflie refused reading byte {address} "
@@ -166,8 +176,11 @@ def _partial(path: Path) -> tuple[Path, Path]:
 
 
 def download_log(device: Device, path: Path, force: bool = False, resume: bool = False,
-                 progress=None, say=lambda text: None) -> Result:
-    """Download the last closed uSD log into ``path``, verified, never overwriting unasked."""
+                 progress=None, say=lambda text: None,
+                 cancel: threading.Event | None = None) -> Result:
+    """Download the last closed uSD log into ``path``, verified, never overwriting unasked.
+
+    ``cancel`` stops it at once (:class:`DownloadCancelled`), keeping ``FILE.part``."""
     path = Path(path)
     if path.exists() and not force:
         raise DeviceError(f"{path} exists; pass --force to overwrite it")
@@ -200,7 +213,7 @@ def download_log(device: Device, path: Path, force: bool = False, resume: bool =
             out.flush()
         bar = progress(mem.size, start) if progress else None
         try:
-            read_memory(device, mem, start, bar.update if bar else None, sink)
+            read_memory(device, mem, start, bar.update if bar else None, sink, cancel)
         finally:
             if bar:
                 bar.close()

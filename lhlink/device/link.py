@@ -13,6 +13,8 @@ from pathlib import Path
 import cflib.crtp
 from cflib.crazyflie import Crazyflie
 
+from lhlink.protocol.crtp import LINK_TAKEN
+
 from ..errors import LhlinkError
 
 CONNECT_TIMEOUT_S = 10.0
@@ -62,6 +64,7 @@ class Device:
 
     def require(self, params=(), logs=(), memories=()) -> None:
         """Refuse firmware that lacks what an operation needs, naming it."""
+        self.check_link()  # a lost link empties cflib's tables: that is not missing firmware
         missing = [p for p in params if not self.has_param(p)]
         missing += [v for v in logs if not self.has_log(v)]
         types = {m.type for m in self.cf.mem.mems}
@@ -131,8 +134,16 @@ def connect(uri: str, timeout_s: float = CONNECT_TIMEOUT_S, op_timeout_s: float 
         failed["message"] = str(message)
         ready.set()
 
+    console_tail = [""]  # the mock's line comes in 30-byte packets
+
+    def on_console(text):
+        console_tail[0] = (console_tail[0] + text)[-2 * len(LINK_TAKEN):]
+        if LINK_TAKEN in console_tail[0]:
+            on_failed(uri, "another client is connected to it; it serves one link at a time")
+
     cf.fully_connected.add_callback(lambda link_uri: ready.set())
     cf.connection_failed.add_callback(on_failed)
+    cf.console.receivedChar.add_callback(on_console)
     try:
         cf.open_link(uri)
     except Exception as e:  # cflib raises bare Exceptions for driver problems
@@ -141,6 +152,7 @@ def connect(uri: str, timeout_s: float = CONNECT_TIMEOUT_S, op_timeout_s: float 
         cf.close_link()
         raise DeviceError(f"{uri}: no answer within {timeout_s:g} s; is the Crazyflie on, in "
                           "range and on this address/channel?")
+    cf.console.receivedChar.remove_callback(on_console)
     if "message" in failed:
         cf.close_link()
         raise DeviceError(_explain(uri, failed["message"]))
@@ -154,6 +166,8 @@ def connect(uri: str, timeout_s: float = CONNECT_TIMEOUT_S, op_timeout_s: float 
 def _explain(uri: str, message: str) -> str:
     first = message.strip().splitlines()[0] if message.strip() else "unknown error"
     lower = message.lower()
+    if "another client" in lower:
+        return f"{uri}: {first}"
     if "crazyradio" in lower or "dongle" in lower:
         return f"{uri}: no Crazyradio found; plug it in and check its USB permissions ({first})"
     if "no driver" in lower or "malformed uri" in lower:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import datetime
 import json
 import runpy
+import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,9 +104,25 @@ def preflight(device: Device) -> None:
                           "card and its config.txt")
 
 
+def check_writable(out: Path) -> None:
+    """Refuse an output folder that cannot take files before anything is recorded into it
+    (a recording that cannot be saved is lost)."""
+    try:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".lhlink-write-test-"):
+            pass
+    except OSError as e:
+        raise LhlinkError(f"--out {out}: cannot write there ({e.strerror or e})") from None
+
+
 def run_session(device: Device, options: SessionOptions, stop: threading.Event | None = None,
-                say=lambda text: None, progress=None, on_clock=None, sync=None) -> dict:
+                say=lambda text: None, progress=None, on_clock=None, sync=None,
+                abort: threading.Event | None = None) -> dict:
     """Record one session into ``options.out``; returns what ``session.json`` gets.
+
+    ``stop`` ends the recording (the Crazyflie is left safe, the log downloaded);
+    ``abort`` (a second Ctrl-C) also skips or stops the download: the record then
+    names the log left on the card (``left_on_card``) and what was fetched of it.
 
     ``progress`` makes byte progress bars for the downloads; ``on_clock(ms)``,
     if given, hears the Crazyflie's clock while recording. ``sync(step)``, if
@@ -116,7 +133,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     """
     stop = stop or threading.Event()
     out = Path(options.out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_writable(out)
     number = recording.next_free_number(out)
     fly_name = getattr(options.fly, "__name__", options.fly)
     record = {"uri": device.uri, "method": options.method, "fly": fly_name,
@@ -130,6 +147,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
         params[name] = device.set(name, value)
 
     logging_started = leds_on = flying = False
+    left_safe = None  # whether the Crazyflie was left safe, once that was tried
     started = threading.Event()  # the recording clock runs once the LEDs are on
     heard = (lambda t_ms: on_clock(t_ms) if started.is_set() else None) if on_clock else None
     try:
@@ -170,20 +188,43 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
             else:
                 _hold(tele, options, stop)
             record.update(battery_end_v=tele.values.get("pm.vbat"))
+    except DeviceError as e:
+        left_safe = _leave_safe(device, flying, leds_on, logging_started, say)
+        if not left_safe and logging_started:
+            state = "flying, " if flying else ""
+            raise DeviceError(f"{e}: the Crazyflie may still be {state}logging with its LEDs on; "
+                              f"once it is back in reach, lhlink usd stop {device.uri}") from None
+        raise
     finally:
-        _leave_safe(device, flying, leds_on, logging_started, say)
+        if left_safe is None:
+            _leave_safe(device, flying, leds_on, logging_started, say)
         record.update(end=_now())
     name = recording.log_name(number)
-    result = download.download_log(device, out / name, progress=progress, say=say)
+    abort = abort or threading.Event()
+    try:
+        if abort.is_set():
+            raise download.DownloadCancelled("stopped before the download")
+        say(f"downloading {name}")
+        result = download.download_log(device, out / name, progress=progress, say=say,
+                                       cancel=abort)
+    except download.DownloadCancelled:
+        record.update(interrupted=True, left_on_card=name)
+        (out / "session.json").write_text(_append_session(out / "session.json", record))
+        return record
     record["files"][name] = {"bytes": result.size, "crc": _crc_of(result.path), "crc_ok": True}
     if options.mocap == "auto":
         mocap_mem = device.memory(Mem.TYPE_SIM_MOCAP)
         if mocap_mem is not None and mocap_mem.size:
             chunks = bytearray()
-            download.read_memory(device, mocap_mem, sink=lambda offset, data: chunks.extend(data))
-            mocap_name = recording.mocap_name(number)
-            (out / mocap_name).write_bytes(bytes(chunks))
-            record["files"][mocap_name] = {"bytes": len(chunks)}
+            try:
+                download.read_memory(device, mocap_mem, cancel=abort,
+                                     sink=lambda offset, data: chunks.extend(data))
+            except download.DownloadCancelled:
+                say("motion capture not fetched (stopped)")
+            else:
+                mocap_name = recording.mocap_name(number)
+                (out / mocap_name).write_bytes(bytes(chunks))
+                record["files"][mocap_name] = {"bytes": len(chunks)}
     config_path = out / recording.SYSTEM_CONFIG
     if not config_path.exists():  # what the Crazyflie estimated with: lets replay-cb analyse it
         try:
@@ -268,8 +309,9 @@ def _wait_for_the_others(sync, step: str, stop: threading.Event, say) -> bool:
         return False
 
 
-def _leave_safe(device: Device, flying: bool, leds_on: bool, logging_started: bool, say) -> None:
-    """Land, LEDs off, logging off: each step tried whatever failed before it."""
+def _leave_safe(device: Device, flying: bool, leds_on: bool, logging_started: bool, say) -> bool:
+    """Land, LEDs off, logging off: each step tried whatever failed before it. False when a
+    step failed (a lost link: none is tried, the session's error says what is left to do)."""
     steps = []
     if flying:
         steps.append(("landing", lambda: device.cf.high_level_commander.land(0.0, LAND_S)))
@@ -278,11 +320,17 @@ def _leave_safe(device: Device, flying: bool, leds_on: bool, logging_started: bo
                       lambda: device.set("activeMarker.mode", ACTIVE_MARKER_OFF)))
     if logging_started:
         steps.append(("stopping logging", lambda: usd.stop_logging(device)))
+    done = True
     for what, step in steps:
+        if device.lost.is_set():
+            return False
         try:
             step()
         except Exception as e:  # keep going: the next step may still reach the Crazyflie
-            say(f"could not finish {what}: {e}")
+            done = False
+            if not device.lost.is_set():
+                say(f"could not finish {what}: {e}")
+    return done
 
 
 def _crc_of(path: Path) -> str:

@@ -39,12 +39,14 @@ class _SwarmBrokeUp(SwarmError):
 
 def run_swarm(members: list[Member], connect: Callable[[str], object], options: SessionOptions,
               stop: threading.Event | None = None, say=lambda text: None,
-              progress: Callable[[str], Callable] | None = None, on_clock=None) -> dict[str, dict]:
+              progress: Callable[[str], Callable] | None = None, on_clock=None,
+              abort: threading.Event | None = None) -> dict[str, dict]:
     """Record ``members`` together into ``options.out/NAME``; returns each one's session record.
 
     ``connect(uri)`` is a context manager yielding a :class:`Device`; ``progress(name)``
     makes the byte progress bars of that member's downloads; ``on_clock(ms)`` hears the
-    first member's clock while recording."""
+    first member's clock while recording; ``stop`` and ``abort`` are
+    :func:`.session.run_session`'s, for every member."""
     swarm_file.check(members)
     stop = stop or threading.Event()
     out = Path(options.out)
@@ -66,7 +68,7 @@ def run_swarm(members: list[Member], connect: Callable[[str], object], options: 
             records[member.name] = run_session(
                 device, replace(options, out=out / member.name, offset=member.offset), stop, tell,
                 progress(member.name) if progress else None,
-                on_clock if member is members[0] else None, sync=sync)
+                on_clock if member is members[0] else None, sync=sync, abort=abort)
         except _SwarmBrokeUp:  # another member failed (that failure is the one to report)
             stop.set()
         except Exception as e:  # one member's failure stops the others, who keep their logs

@@ -444,6 +444,7 @@ class SimCrazyflie:
         lv("sys.isFlying", get=lambda: int(sup.is_flying))
         lv("sys.isTumbled", get=lambda: int(sup.tumbled))
         lv("lighthouse.status", get=lambda: self.lighthouse.status)
+        lv("lighthouse.bsReceive", get=lambda: self.lighthouse.received)
         lv("lighthouse.bsGeoVal", get=lambda: self.lighthouse.valid_bitmaps()[0])
         lv("lighthouse.bsCalVal", get=lambda: self.lighthouse.valid_bitmaps()[1])
         lv("lighthouse.delta", get=lambda: self.delta)

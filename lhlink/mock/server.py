@@ -19,6 +19,7 @@ While a radio client is active (a packet heard in the last second, as
 from __future__ import annotations
 
 import heapq
+import ipaddress
 import itertools
 import math
 import selectors
@@ -34,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lhlink.protocol.crtp import Mem, Packet, Port
+from lhlink.protocol.crtp import LINK_TAKEN, Mem, Packet, Port
 
 from .crazyflie import OFF, SimCrazyflie
 from .radio import air
@@ -52,6 +53,10 @@ SCAN_PROBE = b"\xff"  # what cflib's UDP driver sends to find a Crazyflie, expec
 CRTP_TX_QUEUE = 200  # crtp.c: the STM32's transmit queue
 RADIO_ACTIVITY_S = 1.0  # radiolink.c: a radio link is connected while packets come this often
 NRF_ANSWERS = {link_service.RESET_INIT}  # the radio chip's commands it answers with a packet
+# A Crazyflie serves one link. Over UDP, which has no connections, the first client owns it
+# until its socket is closed (seen directly for a client on this machine) or, for a client
+# elsewhere, until it has been silent this long
+OWNER_IDLE_S = 10.0
 
 
 @dataclass
@@ -95,7 +100,9 @@ class MockServer:
         self._rng = np.random.default_rng(self.link.seed)
         self._queue: list = []  # (release wall time, seq, packet bytes, address)
         self._seq = itertools.count()
-        self._peer = None
+        self._peer = None  # the client that owns the link: log data and console go there
+        self._peer_heard = -math.inf
+        self._told: dict = {}  # newcomers refused, and when they were last told why
         self._reads = 0
         self.lock = threading.RLock()
         self._stop = threading.Event()
@@ -250,10 +257,13 @@ class MockServer:
             if not raw or self.disconnected:
                 continue
             if raw == SCAN_PROBE:  # cflib's UDP scan: the endpoint answers, the Crazyflie never sees it
+                if address == self._peer:
+                    self._peer_heard = time.monotonic()
                 self._enqueue(Packet.from_bytes(raw), address, 2 * latency)
                 continue
+            if not self._owns_link(address, latency):
+                continue
             pk = Packet.from_bytes(raw)
-            self._peer = address
             # latency on the way in: the request is seen later; the reply inherits it
             with self.lock:
                 replies = self._handle(pk)
@@ -264,6 +274,34 @@ class MockServer:
                     if self.link.read_loss and self._rng.random() < self.link.read_loss:
                         continue
                 self._enqueue(reply, address, 2 * latency)
+
+    def _owns_link(self, address, latency: float) -> bool:
+        """Whether a packet from ``address`` reaches the Crazyflie: the owner's do, and a
+        newcomer's once the owner is gone; a newcomer refused is told so on its console."""
+        now = time.monotonic()
+        if address != self._peer and self._peer is not None and not self._owner_gone(now):
+            if now - self._told.get(address, -math.inf) > 1.0:
+                if len(self._told) > 1000:
+                    self._told.clear()
+                self._told[address] = now
+                for line in link_service.console_lines(LINK_TAKEN + "\n"):
+                    self._enqueue(line, address, 2 * latency)
+            return False
+        self._peer, self._peer_heard = address, now
+        return True
+
+    def _owner_gone(self, now: float) -> bool:
+        host, port = self._peer[:2]
+        if not ipaddress.ip_address(host).is_loopback:
+            return now - self._peer_heard > OWNER_IDLE_S
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            probe.bind((host, port))  # free again: the owner's socket is closed
+            return True
+        except OSError:
+            return False
+        finally:
+            probe.close()
 
     def _receive_air(self) -> None:
         while True:

@@ -7,9 +7,9 @@ import zlib
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from ..errors import LogFormatError
 from .log import Event, UsdLog
 from .schema import parse_header
+from .resync import Stamps, Stream, step_over
 from .walk import BAD_ID, find_records
 
 CRC_BYTES = 4
@@ -28,8 +28,11 @@ def loads(data: bytes | bytearray | memoryview) -> UsdLog:
     record with ``truncated`` set; a CRC mismatch sets ``crc_ok`` False. When
     exactly four bytes follow the last complete record and fail as a CRC while
     they could start a record, the two cannot be told apart: ``crc_ok`` is
-    False and ``truncated`` None (see :attr:`UsdLog.ending`). A bad
-    header or an unknown event id in the record stream raises
+    False and ``truncated`` None (see :attr:`UsdLog.ending`). Damage in the
+    record stream (an id no event has) does not lose the log: every record
+    before it is kept, the walk resumes where records read back plausibly
+    (see :mod:`.resync`), ``skipped`` lists the byte ranges stepped over and
+    ``crc_ok`` is False. A bad header raises
     :class:`~lhlink.protocol.errors.LogFormatError` naming the byte offset.
     """
     if isinstance(data, (str, os.PathLike)):
@@ -43,28 +46,58 @@ def loads(data: bytes | bytearray | memoryview) -> UsdLog:
     for i, et in enumerate(event_types):
         size_by_id[et.id] = et.record_size(version)
         index_by_id[et.id] = i
-    walk = find_records(buf, first_record, size_by_id)
-
     crc_at = len(data) - CRC_BYTES
-    if walk.stop == crc_at and crc_at >= first_record:
+    stop, reason, pos, skipped = _walk_around_damage(buf, first_record, size_by_id,
+                                                     Stamps(data, version), crc_at)
+    if stop == crc_at and crc_at >= first_record:
         crc_ok = zlib.crc32(memoryview(data)[:crc_at]) == int.from_bytes(data[crc_at:], "little")
         # four bytes that fail as a CRC but begin with a known event id may be a record cut short
         could_start = size_by_id[int(data[crc_at]) | int(data[crc_at + 1]) << 8] > 0
-        truncated = None if not crc_ok and could_start else False
-    elif walk.reason == BAD_ID:
-        event_id = int(buf[walk.stop]) | int(buf[walk.stop + 1]) << 8
-        raise LogFormatError(f"unknown event id {event_id}", walk.stop)
+        truncated = None if not crc_ok and could_start and not skipped else False
+    elif reason == BAD_ID:  # damage that no record after could be read back from
+        crc_ok, truncated = False, False
     else:
-        crc_ok, truncated = None, True
+        crc_ok, truncated = (False if skipped else None), True
 
-    pos = walk.positions
     ids = buf[pos].astype(np.int64) | buf[pos + 1].astype(np.int64) << 8
     record_event = index_by_id[ids].astype(np.uint16)
     events = {}
     for i, et in enumerate(event_types):
         events[et.name] = _decode_event(buf, pos[record_event == i], et, version)
+    stop = int(pos[-1] + size_by_id[ids[-1]]) if len(pos) else first_record
     return UsdLog(version, event_types, events, record_event, crc_ok, truncated,
-                  walk.stop, len(data))
+                  stop, len(data), tuple(skipped))
+
+
+def _walk_around_damage(buf, start: int, size_by_id, stamps: Stamps, crc_at: int):
+    """Walk the records, stepping over each damaged stretch to where records read back.
+
+    Returns where the walk stopped and why, every record's offset, and the
+    byte ranges stepped over.
+    """
+    stream = Stream(buf, size_by_id, stamps, (crc_at, len(buf)))
+    pieces, skipped = [], []
+    while True:
+        walk = find_records(buf, start, size_by_id)
+        positions = walk.positions
+        if walk.reason != BAD_ID or walk.stop == crc_at:  # an unknown id there is the CRC
+            pieces.append(positions)
+            return walk.stop, walk.reason, np.concatenate(pieces), skipped
+        keep, resume = step_over(stream, positions, walk.stop, _last_stamp(pieces, stamps))
+        pieces.append(positions[:keep])
+        damaged_from = (int(positions[keep - 1]) + stream.size(int(positions[keep - 1]))
+                        if keep else start)
+        skipped.append((damaged_from, len(buf) if resume is None else resume))
+        if resume is None:
+            return walk.stop, BAD_ID, np.concatenate(pieces), skipped
+        start = resume
+
+
+def _last_stamp(pieces, stamps: Stamps) -> int | None:
+    for piece in reversed(pieces):
+        if len(piece):
+            return stamps.at(int(piece[-1]))
+    return None
 
 
 def _decode_event(buf: np.ndarray, pos: np.ndarray, et, version: int) -> Event:

@@ -43,6 +43,9 @@ class UsdLog:
     ``truncated`` is True. ``truncated`` is None when the four bytes after the
     last complete record are either a failing CRC or the start of a cut
     record. ``bytes_decoded`` is the offset just past the last complete record.
+    ``skipped`` holds the ``(start, end)`` byte ranges of damage the decoder
+    stepped over (records before and after each are kept; ``crc_ok`` is then
+    False).
     """
 
     version: int
@@ -53,6 +56,7 @@ class UsdLog:
     truncated: bool | None
     bytes_decoded: int
     size: int = field(default=0)
+    skipped: tuple[tuple[int, int], ...] = ()
 
     def __getitem__(self, name: str) -> Event:
         return self.events[name]
@@ -63,6 +67,11 @@ class UsdLog:
     @property
     def ending(self) -> str:
         """How the file ends, in words: what a user needs to know before trusting it."""
+        if self.skipped:
+            stretches = ", ".join(f"{a}-{b}" for a, b in self.skipped)
+            return (f"DAMAGED: {len(self.skipped)} unreadable stretch"
+                    f"{'es' if len(self.skipped) > 1 else ''} skipped (bytes {stretches}), "
+                    f"every readable record kept, CRC {'MISMATCH' if self.crc_ok is False else 'absent'}")
         if self.crc_ok:
             return "complete, CRC ok"
         if self.truncated is None:
@@ -89,7 +98,7 @@ class UsdLog:
                             "rate_hz": (len(t) - 1) / span_s if span_s > 0 else None}
         return {"version": self.version, "crc_ok": self.crc_ok, "truncated": self.truncated,
                 "ending": self.ending, "bytes_decoded": self.bytes_decoded, "size": self.size,
-                "events": events}
+                "skipped": [list(r) for r in self.skipped], "events": events}
 
     def slice_records(self, start: int, stop: int) -> "UsdLog":
         """Records ``start:stop`` in file order, as a complete log of their own."""

@@ -26,6 +26,7 @@ from ..memories import LighthouseMemory
 LH1_FRAME_HZ = 30.0
 LH2_FRAME_HZ = (50.03, 49.97, 50.09, 49.91)  # channel-dependent rotor rates
 RECEIVING_TIMEOUT_S = 0.5
+STATUS_INTERVAL_S = 0.2  # lighthouse_core.c: the system status (bsReceive ...) every fifth second
 BODY_RADIUS_M = 0.06  # a Crazyflie 2.1 with its decks, seen from a station: a sphere around it
 
 
@@ -65,6 +66,9 @@ class LighthouseDeck:
         self.lh2_max_rate_hz = 50  # lighthouse.lh2maxRate
         self.status = 0
         self.last_frame_s = -np.inf
+        self.received = 0  # lighthouse.bsReceive: stations decoded in the last status interval
+        self._received_ws = 0
+        self._next_status_s = 0.0
         self._memory_seen = -1
         self._onboard = None
         self._live = None
@@ -113,6 +117,8 @@ class LighthouseDeck:
             raw[shadowed(self.truth.origins[station].astype(float), sensors, others)] = np.nan
         if self.system_type != self.truth.system_type:
             return  # the deck cannot decode the other system's light
+        if np.isfinite(raw).any():
+            self._received_ws |= 1 << station
         self.last_frame_s = t_s
         self.feed(cf_us(t_s), station, raw)
 
@@ -166,6 +172,9 @@ class LighthouseDeck:
         self.on_estimate(np.asarray(position, float), delta)
 
     def update_status(self, t_s: float) -> None:
+        if t_s >= self._next_status_s:
+            self.received, self._received_ws = self._received_ws, 0
+            self._next_status_s = t_s + STATUS_INTERVAL_S
         if t_s - self.last_frame_s > RECEIVING_TIMEOUT_S:
             self.status = 0
 
