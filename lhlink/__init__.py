@@ -128,16 +128,21 @@ def replay(log: UsdLog, config: SystemConfig | PathLike, estimator: str = "cross
     """The onboard estimator replayed from the log's raw sweep angles.
 
     ``estimator`` is ``"crossing-beam"`` (bit-faithful to the firmware's
-    float32 pipeline) or ``"ekf"`` (the Crazyflie's error-state Kalman filter
-    over the log's IMU samples and sweeps). ``float64`` computes in double
+    float32 pipeline), ``"ekf"`` (the Crazyflie's error-state Kalman filter
+    over the log's IMU samples and sweeps), or, for LH2 logs with the deck's
+    raw frames, ``"frames"``, ``"frames-relaxed"`` or ``"frames-three-sensor"``
+    (the crossing beam from ``lhUartFrame`` events with the firmware's pulse
+    processor or less conservative ones). ``float64`` computes in double
     precision instead, for comparison. A config whose system type
     contradicts the log is refused.
     """
     if not isinstance(config, SystemConfig):
         config = _system_config.load(config)
-    names = {"crossing-beam": "replay-cb", "ekf": "replay-ekf"}
+    names = {"crossing-beam": "replay-cb", "ekf": "replay-ekf", "frames": "replay-frames",
+             "frames-relaxed": "replay-frames-relaxed",
+             "frames-three-sensor": "replay-frames-three-sensor"}
     if estimator not in names:
-        raise ValueError(f"estimator is 'crossing-beam' or 'ekf', not {estimator!r}")
+        raise ValueError(f"estimator is one of {', '.join(map(repr, names))}, not {estimator!r}")
     return estimates(log, names[estimator], LighthouseSystem.from_config(config),
                      np.float64 if float64 else np.float32)
 

@@ -150,6 +150,7 @@ def to_json(results: list[FolderResult]) -> dict:
         if r.precision is not None:
             table3 = {"freq_mean_hz": r.precision.freq_mean_hz, "freq_std_hz": r.precision.freq_std_hz,
                       "jitter_mm": r.precision.jitter_mm, "samples": r.precision.samples,
+                      "estimates_per_s": r.precision.per_s,
                       "mocap_jitter_mm": r.mocap_precision.jitter_mm if r.mocap_precision else None}
         files = {}
         for f in r.files:

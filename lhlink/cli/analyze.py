@@ -75,15 +75,17 @@ def _print_tables(results: list[FolderResult]) -> None:
     print(f"  {'folder':<28}{'files':>6}{'duration [s]':>14}")
     for r in results:
         print(f"  {r.name:<28}{len(r.files):>6}{r.duration_s:>14.1f}")
-    print("\nTable III: sample frequency and precision (jitter), every estimate of each whole log")
-    print(f"  {'folder':<28}{'freq [Hz]':>16}{'jitter [mm]':>13}{'samples':>9}{'mocap [mm]':>12}")
+    print("\nTable III: sample frequency (the paper's mean ± std of 1/dt, and estimates per second)"
+          " and precision (jitter), every estimate of each whole log")
+    print(f"  {'folder':<28}{'freq [Hz]':>16}{'per s':>8}{'jitter [mm]':>13}{'samples':>9}"
+          f"{'mocap [mm]':>12}")
     for r in results:
         p, m = r.precision, r.mocap_precision
         if p is None:
             continue
         mark = "" if r.stationary else "   (moving: jitter not meaningful)"
         print(f"  {r.name:<28}{_fmt(p.freq_mean_hz, '.2f'):>8} ± {_fmt(p.freq_std_hz, '<5.2f')}"
-              f"{_fmt(p.jitter_mm, '.3f'):>13}{p.samples:>9}"
+              f"{_fmt(p.per_s, '.1f'):>8}{_fmt(p.jitter_mm, '.3f'):>13}{p.samples:>9}"
               f"{_fmt(m.jitter_mm if m else None, '.3f'):>12}{mark}")
     print("\nAccuracy after spatiotemporal alignment")
     print(f"  {'file':<34}{'points':>7}{'mean [m]':>10}{'median':>9}{'p95':>9}{'max':>9}"

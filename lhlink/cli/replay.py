@@ -11,6 +11,8 @@ from lhlink.protocol.errors import FormatError
 
 from ..estimate.crossing_beam_replay import check_system_type, compare, replay
 from ..estimate.ekf_replay import compare_to_onboard, replay_ekf
+from ..analysis.core.rates import frames_versus_onboard
+from ..estimate.frames import PROCESSORS, replay_frames
 from ..estimate.series import CROSSING_BEAM, EKF, EstimateSeries
 from ..estimate.system import LighthouseSystem
 from .common import CliError, print_json, refuse_overwrite, write_atomic
@@ -25,6 +27,10 @@ def add_parser(sub) -> None:
                    help="cfclient system-config.yaml of the recording")
     p.add_argument("--estimator", choices=["crossing-beam", "ekf"], default="crossing-beam",
                    help="estimator to replay (default: crossing-beam)")
+    p.add_argument("--from-frames", choices=PROCESSORS, metavar="|".join(PROCESSORS),
+                   help="LH2 crossing beam from the deck's raw lhUartFrame events instead, with "
+                        "the dataset firmware's pulse processor, a less conservative one, or that "
+                        "one with three-sensor estimates (one diagonal of the deck)")
     p.add_argument("--float64", action="store_true",
                    help="compute in float64 instead of the firmware's float32")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON")
@@ -49,6 +55,8 @@ def run(args) -> int:
         refuse_overwrite(args.out, args.force)
     log, system = load_inputs(args.log, args.config)
     dtype = np.float64 if args.float64 else np.float32
+    if args.from_frames:
+        return _run_frames(args, log, system, dtype)
     if args.estimator == "ekf":
         return _run_ekf(args, log, system, dtype)
     result = replay(log, system, dtype)
@@ -62,6 +70,31 @@ def run(args) -> int:
         print_json(report)
     else:
         _print_report(args.log, report)
+    if args.out:
+        e = result.estimates
+        series = EstimateSeries(CROSSING_BEAM, e.t_ms, e.position, e.delta, np.zeros(0))
+        write_atomic(args.out, series.dumps(args.out.suffix), force=True)
+    return 0
+
+
+def _run_frames(args, log, system, dtype) -> int:
+    if args.estimator != "crossing-beam":
+        raise CliError("--from-frames replays the crossing beam (not with --estimator ekf)")
+    check_system_type(log, system)
+    result = replay_frames(log, system, args.from_frames, dtype)
+    report = frames_versus_onboard(result, log)
+    if args.json:
+        print_json(report)
+    else:
+        print(f"{args.log}: crossing beam from {report['frames']} raw frames, pulse processor "
+              f"{report['processor']}: {report['groups_used']} of {report['groups']} frame groups "
+              "used")
+        for name in ("from_frames", "onboard"):
+            if name in report:
+                r = report[name]
+                print(f"  {name.replace('_', ' '):<12}{r['count']:>6} estimates, "
+                      f"{r['per_s']:6.1f} per second; 1/dt {r['freq_mean_hz']:.1f} ± "
+                      f"{r['freq_std_hz']:.1f} Hz; jitter {r['jitter_mm']:.3f} mm")
     if args.out:
         e = result.estimates
         series = EstimateSeries(CROSSING_BEAM, e.t_ms, e.position, e.delta, np.zeros(0))

@@ -18,8 +18,12 @@ from ..errors import EstimatorInputError
 from .system import LighthouseSystem
 
 CROSSING_BEAM, EKF = "crossing-beam", "ekf"
-ESTIMATORS = ("onboard", "replay-cb", "replay-ekf")
-"""The logged onboard estimates, or an offline replay of the crossing beam or the EKF."""
+FRAME_ESTIMATORS = {"replay-frames": "firmware", "replay-frames-relaxed": "relaxed",
+                    "replay-frames-three-sensor": "three-sensor"}
+ESTIMATORS = ("onboard", "replay-cb", "replay-ekf", *FRAME_ESTIMATORS)
+"""The logged onboard estimates, or an offline replay of the crossing beam or the EKF from the
+logged sweep angles, or of the crossing beam from the deck's raw frames (LH2) with the
+firmware's pulse processor or a less conservative one (:mod:`.frames`)."""
 
 
 @dataclass
@@ -77,13 +81,19 @@ def estimates(log: UsdLog, estimator: str = "onboard", system: LighthouseSystem 
     The replays need the recording's stations (``system``) and refuse a
     config whose system type contradicts the log.
     """
-    from . import crossing_beam_replay, ekf_replay
+    from . import crossing_beam_replay, ekf_replay, frames
     if estimator == "onboard":
         return onboard(log)
     if estimator not in ESTIMATORS:
         raise ValueError(f"unknown estimator {estimator!r} (one of {', '.join(ESTIMATORS)})")
     if system is None:
         raise EstimatorInputError(f"{estimator} needs the folder's system-config.yaml")
+    if estimator in FRAME_ESTIMATORS:
+        crossing_beam_replay.check_system_type(log, system)
+        e = frames.replay_frames(log, system, FRAME_ESTIMATORS[estimator], dtype).estimates
+        return EstimateSeries(CROSSING_BEAM, np.asarray(e.t_ms, np.float64),
+                              np.asarray(e.position, np.float64), np.asarray(e.delta, np.float64),
+                              _angle_times(log))
     if estimator == "replay-cb":
         e = crossing_beam_replay.replay(log, system, dtype).estimates
         return EstimateSeries(CROSSING_BEAM, np.asarray(e.t_ms, np.float64),

@@ -53,10 +53,10 @@ SCAN_PROBE = b"\xff"  # what cflib's UDP driver sends to find a Crazyflie, expec
 CRTP_TX_QUEUE = 200  # crtp.c: the STM32's transmit queue
 RADIO_ACTIVITY_S = 1.0  # radiolink.c: a radio link is connected while packets come this often
 NRF_ANSWERS = {link_service.RESET_INIT}  # the radio chip's commands it answers with a packet
-# A Crazyflie serves one link. Over UDP, which has no connections, the first client owns it
-# until its socket is closed (seen directly for a client on this machine) or, for a client
-# elsewhere, until it has been silent this long
-OWNER_IDLE_S = 10.0
+# A Crazyflie serves one link. Over UDP, which has no connections, the client using it keeps it
+# until its socket is closed (seen directly for a client on this machine) or it has been
+# silent this long (a connected cflib pings ten times a second)
+OWNER_IDLE_S = 2.0
 
 
 @dataclass
@@ -102,6 +102,7 @@ class MockServer:
         self._seq = itertools.count()
         self._peer = None  # the client that owns the link: log data and console go there
         self._peer_heard = -math.inf
+        self._peer_holds = False  # whether the owner has used the Crazyflie, not only its radio
         self._told: dict = {}  # newcomers refused, and when they were last told why
         self._reads = 0
         self.lock = threading.RLock()
@@ -261,9 +262,9 @@ class MockServer:
                     self._peer_heard = time.monotonic()
                 self._enqueue(Packet.from_bytes(raw), address, 2 * latency)
                 continue
-            if not self._owns_link(address, latency):
-                continue
             pk = Packet.from_bytes(raw)
+            if not self._owns_link(address, pk.port, latency):
+                continue
             # latency on the way in: the request is seen later; the reply inherits it
             with self.lock:
                 replies = self._handle(pk)
@@ -275,11 +276,20 @@ class MockServer:
                         continue
                 self._enqueue(reply, address, 2 * latency)
 
-    def _owns_link(self, address, latency: float) -> bool:
+    def _owns_link(self, address, port: int, latency: float) -> bool:
         """Whether a packet from ``address`` reaches the Crazyflie: the owner's do, and a
-        newcomer's once the owner is gone; a newcomer refused is told so on its console."""
+        newcomer's unless the owner holds the link; a newcomer refused is told on its console.
+
+        A client holds the link once it has used the Crazyflie (anything but link control:
+        cflib's power switch only sends bootloader commands, and leaves its socket open),
+        for as long as its socket is open and it is heard (a connected cflib pings ten times
+        a second)."""
         now = time.monotonic()
-        if address != self._peer and self._peer is not None and not self._owner_gone(now):
+        if address == self._peer:
+            self._peer_heard = now
+            self._peer_holds |= port != Port.LINKCTRL
+            return True
+        if self._peer is not None and self._peer_holds and not self._owner_gone(now):
             if now - self._told.get(address, -math.inf) > 1.0:
                 if len(self._told) > 1000:
                     self._told.clear()
@@ -287,13 +297,15 @@ class MockServer:
                 for line in link_service.console_lines(LINK_TAKEN + "\n"):
                     self._enqueue(line, address, 2 * latency)
             return False
-        self._peer, self._peer_heard = address, now
+        self._peer, self._peer_heard, self._peer_holds = address, now, port != Port.LINKCTRL
         return True
 
     def _owner_gone(self, now: float) -> bool:
         host, port = self._peer[:2]
+        if now - self._peer_heard > OWNER_IDLE_S:
+            return True
         if not ipaddress.ip_address(host).is_loopback:
-            return now - self._peer_heard > OWNER_IDLE_S
+            return False
         probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             probe.bind((host, port))  # free again: the owner's socket is closed

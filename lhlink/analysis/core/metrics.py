@@ -12,6 +12,7 @@ class Precision:
     freq_std_hz: float
     jitter_mm: float
     samples: int  # position differences pooled
+    per_s: float = float("nan")  # estimates per second: count over each log's span, pooled
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -21,7 +22,9 @@ def precision(times_ms: list[np.ndarray], positions: list[np.ndarray]) -> Precis
     """Frequency (mean, std of 1/dt) and RMS of consecutive position differences.
 
     Differences are taken within each file, then pooled; a difference that
-    involves a NaN position (a mocap dropout) is skipped.
+    involves a NaN position (a mocap dropout) is skipped. ``per_s`` is another
+    figure: how many estimates a second (count over span), which the paper's
+    frequency (the mean of 1/dt, dominated by the short gaps) is not.
     """
     dt_s = [np.diff(t) / 1000 for t in times_ms]
     dp = [np.diff(p, axis=0) for p in positions]
@@ -31,10 +34,12 @@ def precision(times_ms: list[np.ndarray], positions: list[np.ndarray]) -> Precis
     dt_s, dp = dt_s[ok], dp[ok]
     if not len(dp):
         return Precision(float("nan"), float("nan"), float("nan"), 0)
+    span_s = sum((t[-1] - t[0]) / 1000 for t in times_ms if len(t) > 1)
+    per_s = sum(len(t) for t in times_ms) / span_s if span_s > 0 else float("nan")
     freq = 1 / dt_s
     dist = np.linalg.norm(dp, axis=1)
     return Precision(float(freq.mean()), float(freq.std()), float(np.sqrt(np.mean(dist ** 2)) * 1000),
-                     int(len(dist)))
+                     int(len(dist)), float(per_s))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,381 @@
+"""LH2 crossing-beam estimates from the deck's raw FPGA frames (``lhUartFrame`` events).
+
+The frames are what the Lighthouse deck's FPGA reports per sensor hit, before
+the firmware's pulse processor: the sensor, the base-station channel where the
+beam word decoded, the beam-word offset (where the rotor was, 24 MHz ticks
+since its zero), and the FPGA timestamp (24 bits, 24 MHz). Two pulse
+processors turn them into sweep angles, which then go through the same
+calibration and crossing beam as the onboard estimates:
+
+``firmware``: the dataset's (2021) firmware, rule for rule
+(``pulse_processor_v2.c``, ``lighthouse_core.c``): frames are grouped while
+their timestamps are within 10000 ticks, at most 8; a group is used only if
+it holds 4 or 8 frames and every block of 4 has all four sensors, one decoded
+channel and exactly one frame with an offset (one bad block rejects the
+group); sweeps are first or second by arrival order, paired by rotor start
+time within 10 ticks; a station's angles go stale after one rotor period;
+crossing beam runs when station 1 completes, needs station 0 fresh, and
+consumes both.
+
+``relaxed``: the same frames read less conservatively, with the same
+crossing-beam trigger: several offsets that agree on the rotor's start time
+(within 40 ticks) make one block where the firmware drops the whole group (its
+main loss), a bad block is dropped alone, a group's frames are sorted into
+blocks by channel (two stations' overlapping sweeps interleave), a frame
+whose channel did not decode joins the channel whose frames are nearest, the
+sweep is told from the offsets (the first sweep sits near a third of the
+period, the second near two thirds) rather than from arrival order, and a
+block whose sensors moved relative to each other by more than motion can (a
+frame of the other station taken in) is dropped.
+
+``three-sensor``: ``relaxed`` with blocks of three sensors too (the FPGA drops
+a hit due within microseconds of another's): a position from one of the
+deck's two diagonals, whose midpoint is the centre the four sensors' mean
+gives. Tried and left out, since they raised
+the jitter on the shared LH2 stationary files: carrying a channel's rotor
+phase into blocks that have no offset (0.25 -> 0.60 mm, no more estimates),
+and estimating whenever either station completes (twice the estimates, twice
+the jitter).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lhlink.protocol.usdlog import UsdLog
+
+from ..errors import EstimatorInputError
+from . import crossing_beam
+from .calibration import correct, lh2_to_lh1
+from .constants import LH2, N_SENSORS
+from .crossing_beam_replay import Estimates
+from .rays import intersect, ray_directions
+from .system import LighthouseSystem
+
+PROCESSORS = ("firmware", "relaxed", "three-sensor")
+MASK = (1 << 24) - 1  # the FPGA timestamps' width
+TICKS_PER_US = 24
+CYCLE_PERIODS = tuple(p // 2 for p in (  # pulse_processor_v2.c: per channel, 24 MHz ticks
+    959000, 957000, 953000, 949000, 947000, 943000, 941000, 939000,
+    937000, 929000, 919000, 911000, 907000, 901000, 893000, 887000))
+MAX_TICKS_SENSOR_TO_SENSOR = 10000
+MAX_TICKS_BETWEEN_SWEEP_STARTS = 10
+WORKSPACE_SLOTS = 8  # two blocks of four sensors
+FIRMWARE_STATIONS = 2  # the 2021 pulse processor handles channels 0 and 1 only
+NO_CHANNEL = 2
+"""What the dataset's firmware logs as ``basestation`` when the beam word did not decode (its
+first frame of a group, mostly): the value past its two channels."""
+RELAXED_AGREE_TICKS = 40  # offsets of one block agreeing on the rotor start this closely
+JOIN_TICKS = 1200  # a frame without a channel joins a channel's frames this close in time
+SHAPE_TICKS = 150  # a block's sensors keep their relative offsets this closely between revolutions
+SHAPE_MEMORY_US = 100_000  # ... compared with the same sweep of the same station this recent
+DIAGONAL_MEMORY_MS = 500.0  # a diagonal's difference from the four-sensor mean, kept this long
+
+
+def _diff(a: int, b: int) -> int:
+    return (a - b) & MASK
+
+
+def _abs_diff_larger(a: int, b: int, limit: int) -> bool:
+    return _diff(a + limit, b) > 2 * limit
+
+
+@dataclass
+class _Frame:
+    sensor: int
+    channel: int | None
+    offset: int  # 0: none
+    ts: int
+    t_us: int
+
+
+@dataclass
+class _Block:
+    channel: int
+    offsets: list  # per sensor, ticks since the rotor's zero
+    ts0: int  # when the rotor was at zero
+    second: bool | None = None  # relaxed: which sweep, from the offsets
+
+
+@dataclass
+class FrameReplay:
+    """Estimates from frames, and how the frames fared (for the report)."""
+
+    estimates: Estimates
+    processor: str
+    frames: int
+    groups: int
+    groups_used: int
+    sweep_pairs: dict = field(default_factory=dict)  # channel -> angle sets made
+
+
+def frames_of(log: UsdLog) -> list[_Frame]:
+    if "lhUartFrame" not in log:
+        raise EstimatorInputError("the log has no lhUartFrame events (the deck's raw frames): "
+                                  "record with them in config.txt to replay from frames")
+    e = log["lhUartFrame"]
+    channel = e["basestation"].astype(int)
+    return [_Frame(int(s), (int(c) if c < NO_CHANNEL else None), int(o), int(ts) & MASK, int(t))
+            for s, c, o, ts, t in zip(e["sensor"], channel, e["offset"], e["timestampFPGA"],
+                                      e.timestamp_raw)]
+
+
+def _firmware_block(slots: list[_Frame]) -> _Block | None:
+    """processWorkspaceBlock: four frames of four sensors, one channel, exactly one offset."""
+    if {f.sensor for f in slots} != set(range(N_SENSORS)):
+        return None
+    channels = {f.channel for f in slots if f.channel is not None}
+    if len(channels) != 1:
+        return None
+    with_offset = [f for f in slots if f.offset]
+    if len(with_offset) != 1:
+        return None
+    base = with_offset[0]
+    offsets = [0] * N_SENSORS
+    for f in slots:
+        offsets[f.sensor] = f.offset if f is base else _diff(base.offset, _diff(base.ts, f.ts))
+    return _Block(channels.pop(), offsets, _diff(base.ts, base.offset))
+
+
+def _by_channel(slots: list[_Frame], min_sensors: int) -> list[list[_Frame]]:
+    """A group's blocks, one per channel: two stations' sweeps may overlap in one group, their
+    frames interleaved. A frame whose channel did not decode joins the channel, lacking its
+    sensor, whose decoded frames it is nearest in time (within JOIN_TICKS: one sweep crosses
+    the deck in about 700 ticks); otherwise it is dropped. Blocks of ``min_sensors`` or more
+    are kept (three: the FPGA drops a hit due within microseconds of another's, and a
+    position needs only one of the deck's two diagonals, see :func:`_three_sensor_position`)."""
+    by_channel: dict[int, list[_Frame]] = {}
+    for f in slots:
+        if f.channel is not None:
+            by_channel.setdefault(f.channel, []).append(f)
+    anchors = {ch: [g.ts for g in fs] for ch, fs in by_channel.items()}
+    for f in slots:
+        if f.channel is None:
+            near = [(min(min(_diff(f.ts, t), _diff(t, f.ts)) for t in anchors[ch]), ch)
+                    for ch, fs in by_channel.items() if all(g.sensor != f.sensor for g in fs)]
+            near = [(d, ch) for d, ch in near if d <= JOIN_TICKS]
+            if near:
+                ch = min(near)[1]
+                by_channel[ch].append(_Frame(f.sensor, ch, f.offset, f.ts, f.t_us))
+    blocks = [fs for fs in by_channel.values()
+              if len(fs) >= min_sensors and len({g.sensor for g in fs}) == len(fs)]
+    return sorted(blocks, key=lambda fs: min(g.t_us for g in fs))
+
+
+def _augment(slots: list[_Frame]) -> list[_Frame]:
+    """augmentFramesInWorkspace: a frame without a channel takes that of a later frame."""
+    out, channel = [], None
+    for f in reversed(slots):
+        if f.channel is not None:
+            channel = f.channel
+        out.append(f if f.channel is not None or channel is None else
+                   _Frame(f.sensor, channel, f.offset, f.ts, f.t_us))
+    return out[::-1]
+
+
+class _Processor:
+    """The pulse processor and the crossing-beam trigger, frame by frame."""
+
+    def __init__(self, system: LighthouseSystem, relaxed: bool, min_sensors: int = N_SENSORS):
+        self.system = system
+        self.relaxed = relaxed
+        self.min_sensors = min_sensors
+        self.n_channels = len(CYCLE_PERIODS) if relaxed else FIRMWARE_STATIONS
+        self.slots: list[_Frame] = []
+        self.latest_ts = 0
+        self.previous: dict[int, _Block] = {}  # per channel, the block waiting for its partner
+        self.angles: dict[int, np.ndarray] = {}  # per channel, raw (sensor, sweep) angles
+        self.angles_us: dict[int, int] = {}
+        self.received: set[int] = set()  # pulseProcessorClearOutdated's stations of this cycle
+        self.groups = self.groups_used = 0
+        self.pairs: dict[int, int] = {}
+        self.shapes: dict = {}  # relaxed: per (channel, sweep), the last block's sensor offsets
+        self.out: list[tuple[int, tuple[int, int], np.ndarray]] = []  # (t_us, stations, raw)
+
+    def feed(self, f: _Frame) -> None:
+        self._clear_stale(f.t_us)
+        if _abs_diff_larger(f.ts, self.latest_ts, MAX_TICKS_SENSOR_TO_SENSOR):
+            blocks = self._group_blocks(self.slots)
+            self.slots = []
+            for block in blocks:
+                self._use_block(block, f.t_us)
+        self.latest_ts = f.ts
+        if len(self.slots) < WORKSPACE_SLOTS:
+            self.slots.append(f)
+        else:
+            self.slots = []
+
+    def finish(self, t_us: int) -> None:
+        for block in self._group_blocks(self.slots):
+            self._use_block(block, t_us)
+
+    def _clear_stale(self, t_us: int) -> None:
+        for ch in list(self.angles):
+            if t_us - self.angles_us[ch] > CYCLE_PERIODS[ch] // TICKS_PER_US:
+                del self.angles[ch]
+
+    # grouping: the workspace's frames into blocks of four sensors
+    def _group_blocks(self, slots: list[_Frame]) -> list[_Block]:
+        if not slots:
+            return []
+        self.groups += 1
+        if self.relaxed:
+            blocks = [b for b in map(self._relaxed_block, _by_channel(slots, self.min_sensors)) if b]
+        else:
+            slots = _augment(slots)
+            if len(slots) < N_SENSORS or len(slots) % N_SENSORS:
+                return []
+            blocks = [_firmware_block(slots[k:k + N_SENSORS]) for k in range(0, len(slots), N_SENSORS)]
+            if any(b is None for b in blocks):
+                return []  # one bad block rejects the whole workspace
+        if blocks:
+            self.groups_used += 1
+        return blocks
+
+    def _relaxed_block(self, slots: list[_Frame]) -> _Block | None:
+        starts = [_diff(f.ts, f.offset) for f in slots if f.offset]
+        if not starts or any(_abs_diff_larger(t, starts[0], RELAXED_AGREE_TICKS) for t in starts):
+            return None  # no rotor phase, or offsets that disagree (a misdecoded beam word)
+        channel, ts0 = slots[0].channel, starts[0]
+        if channel >= len(CYCLE_PERIODS):
+            return None
+        period = CYCLE_PERIODS[channel]
+        offsets = np.full(N_SENSORS, np.nan)
+        for f in slots:
+            offsets[f.sensor] = _diff(f.ts, ts0) % period
+        second = bool(np.nanmean(offsets) > period / 2)
+        if not self._keeps_shape((channel, second), offsets, slots[0].t_us):
+            return None
+        return _Block(channel, list(offsets), ts0, second)
+
+    def _keeps_shape(self, key, offsets: np.ndarray, t_us: int) -> bool:
+        """Whether a block's sensors sit where the same sweep of the same station last put them,
+        relative to each other: a frame of another station's overlapping sweep taken into the
+        block breaks that shape by hundreds of ticks, while motion moves it by tens."""
+        last = self.shapes.get(key)
+        if last is not None and t_us - last[0] <= SHAPE_MEMORY_US:
+            common = np.isfinite(offsets) & np.isfinite(last[1])
+            a, b = offsets[common], last[1][common]
+            if np.abs((a - a.mean()) - (b - b.mean())).max() > SHAPE_TICKS:
+                return False
+        if np.isfinite(offsets).all() or last is None:
+            self.shapes[key] = (t_us, offsets)
+        return True
+
+    # pairing: a first and a second sweep of one revolution make a station's angles
+    def _use_block(self, block: _Block, t_us: int) -> None:
+        ch = block.channel
+        if ch >= self.n_channels:
+            return
+        if self.relaxed:
+            if not block.second:
+                self.previous[ch] = block
+                return
+            first = self.previous.pop(ch, None)
+            if first is None or _abs_diff_larger(block.ts0, first.ts0, RELAXED_AGREE_TICKS):
+                return
+        else:
+            first = self.previous.get(ch)
+            if first is None or first.channel != ch or \
+                    _abs_diff_larger(block.ts0, first.ts0, MAX_TICKS_BETWEEN_SWEEP_STARTS):
+                self.previous[ch] = block
+                return
+        period = CYCLE_PERIODS[ch]
+        raw = np.empty((N_SENSORS, 2), np.float32)
+        for s in range(N_SENSORS):  # calculateAngles, in float32 as onboard
+            raw[s, 0] = np.float32(first.offsets[s]) * np.float32(2 * np.pi) / np.float32(period) \
+                - np.float32(np.pi) + np.float32(np.pi / 3)
+            raw[s, 1] = np.float32(block.offsets[s]) * np.float32(2 * np.pi) / np.float32(period) \
+                - np.float32(np.pi) - np.float32(np.pi / 3)
+        self.angles[ch] = raw
+        self.angles_us[ch] = t_us
+        self.pairs[ch] = self.pairs.get(ch, 0) + 1
+        self._second_sweep(ch, t_us)
+
+    def _second_sweep(self, ch: int, t_us: int) -> None:
+        """usePulseResult on a completed station: the crossing beam's trigger."""
+        if not self.system.valid[ch]:
+            return  # no geometry and calibration: the firmware does not estimate with it
+        # pulseProcessorClearOutdated: a station seen twice in a cycle clears the unseen ones
+        if ch in self.received:
+            for other in range(FIRMWARE_STATIONS):
+                if other not in self.received:
+                    self.angles.pop(other, None)
+            self.received.clear()
+        self.received.add(ch)
+        if ch == 1:
+            if 0 in self.angles and 1 in self.angles:
+                self.out.append((t_us, (0, 1), np.stack([self.angles[0], self.angles[1]], axis=1)))
+            self.angles.pop(0, None)  # pulseProcessorProcessed: both consumed
+            self.angles.pop(1, None)
+
+
+def replay_frames(log: UsdLog, system: LighthouseSystem, processor: str = "firmware",
+                  dtype=np.float32) -> FrameReplay:
+    """Crossing-beam estimates from the log's raw frames with the named pulse processor."""
+    if processor not in PROCESSORS:
+        raise ValueError(f"unknown pulse processor {processor!r} (one of {', '.join(PROCESSORS)})")
+    if system.system_type != LH2:
+        raise EstimatorInputError("estimates from frames are for LH2 (beam-word offsets); "
+                                  "the config is LH1")
+    frames = frames_of(log)
+    p = _Processor(system, processor != "firmware",
+                   N_SENSORS - 1 if processor == "three-sensor" else N_SENSORS)
+    for f in frames:
+        p.feed(f)
+    if frames:
+        p.finish(frames[-1].t_us)
+    estimates = _estimate(p.out, system, dtype, three_sensor=processor == "three-sensor")
+    return FrameReplay(estimates, processor, len(frames), p.groups, p.groups_used, dict(p.pairs))
+
+
+def _estimate(out, system: LighthouseSystem, dtype, three_sensor: bool = False) -> Estimates:
+    """Calibrate and cross the rays of every triggered estimate, all at once."""
+    if not out:
+        return Estimates(np.zeros(0), np.zeros((0, 3), dtype), np.zeros(0, dtype))
+    t = np.array([o[0] for o in out], np.float64) / 1000.0
+    raw = np.stack([o[2] for o in out])  # (n, sensor, 2 stations, 2 sweeps)
+    corrected = np.full_like(raw, np.nan)
+    for k in range(2):
+        there = np.isfinite(raw[:, :, k]).all(axis=-1)  # a sensor a three-sensor block lacks
+        calib = np.broadcast_to(system.calibrations[k], (int(there.sum()),) + system.calibrations.shape[1:])
+        corrected[:, :, k][there] = correct(raw[:, :, k][there], calib, system.system_type, dtype)
+    if three_sensor:
+        position, delta, ok = _three_sensor_position(corrected, system, dtype, t)
+    else:
+        position, delta, ok = crossing_beam.estimate(corrected, system, (0, 1), dtype)
+    return Estimates(t[ok], position[ok], delta[ok])
+
+
+DIAGONALS = ((0, 3), (1, 2))
+"""The deck's sensors sit at the corners of a rectangle centred on the body: the midpoint of
+either diagonal is the centre, which the mean of all four gives when all four are there."""
+
+
+def _three_sensor_position(corrected: np.ndarray, system: LighthouseSystem, dtype, t_ms: np.ndarray):
+    """The crossing beam of all four sensors where they are there, else of one diagonal.
+
+    A diagonal's midpoint differs from the four sensors' mean by each sensor's own
+    calibration error, a few tenths of a millimetre that change with the pose: the last
+    four-sensor estimate's difference (within DIAGONAL_MEMORY_MS) is added back."""
+    pairs = lh2_to_lh1(corrected, dtype)
+    ray0 = ray_directions(pairs[:, :, 0], system.rotations[0], dtype)
+    ray1 = ray_directions(pairs[:, :, 1], system.rotations[1], dtype)
+    mid, dist, ok = intersect(system.origins[0], ray0, system.origins[1], ray1, dtype)
+    ok &= np.isfinite(dist)
+    position, delta, _ = crossing_beam.estimate(corrected, system, (0, 1), dtype)
+    full = ok.all(axis=1) & np.isfinite(position[:, 0])
+    rows = np.arange(len(t_ms))
+    last_full = np.maximum.accumulate(np.where(full, rows, -1))
+    for a, b in DIAGONALS:
+        midpoint = (mid[:, a] + mid[:, b]) / dtype(2)
+        use = ~full & ok[:, a] & ok[:, b] & ~np.isfinite(position[:, 0])
+        ref = last_full[use]
+        known = (ref >= 0) & (t_ms[use] - t_ms[np.maximum(ref, 0)] <= DIAGONAL_MEMORY_MS)
+        use_rows = rows[use][known]
+        ref = ref[known]
+        position[use_rows] = midpoint[use_rows] + (position[ref] - midpoint[ref])
+        delta[use_rows] = (dist[use_rows, a] + dist[use_rows, b]) / dtype(2)
+    return position, delta, np.isfinite(position[:, 0])
+
