@@ -17,8 +17,10 @@ from lhlink.protocol import recording, swarm as swarm_file, system_config, usdlo
 from lhlink.protocol.errors import FormatError
 
 from ..errors import LhlinkError
-from ..estimate.series import EstimateSeries, estimates
+from ..estimate import quality as estimate_quality
+from ..estimate.series import CROSSING_BEAM, EstimateSeries, estimates
 from ..estimate.system import LighthouseSystem
+from .core import quality as quality_core
 from .core.alignment import Alignment, AlignmentInput, align, search_offsets, sync_events
 from .core.metrics import Accuracy, Precision, accuracy, is_stationary, precision
 from .core.separation import estimated_track, separation, track
@@ -34,6 +36,7 @@ class FileResult:
     alignment: Alignment | None
     duration_s: float
     problems: list[str] = field(default_factory=list)  # why it was not aligned, if it was not
+    quality: dict | None = None  # crossing beam: how well the score and delta predict errors
 
     @property
     def accuracy(self) -> Accuracy | None:
@@ -68,14 +71,27 @@ def scenario_folders(path: Path) -> list[Path]:
     return found or [path]
 
 
-def analyze_file(path: Path, estimator: str = "onboard",
-                 system: LighthouseSystem | None = None) -> FileResult:
+def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSystem | None = None,
+                 quality_gate: float | None = None) -> FileResult:
     """One log and its mocap file. A log that yields no estimates raises (FormatError or
     LhlinkError); a missing mocap file or sync event only leaves it unaligned, with the reason
-    in ``problems``."""
+    in ``problems``. Onboard crossing-beam estimates get a quality score
+    (:mod:`lhlink.estimate.quality`) when ``system`` is known; ``quality_gate`` drops those
+    scoring above it before the alignment."""
     path = Path(path)
     log = usdlog.load(path)
     series = estimates(log, estimator, system)
+    scores = gated = None
+    if estimator == "onboard" and series.kind == CROSSING_BEAM and system is not None:
+        found = estimate_quality.onboard_features(log, system)
+        if found is not None and len(found.layout_mm) == len(series):
+            scores = estimate_quality.score(found)
+    if quality_gate is not None and scores is not None:
+        keep = ~(scores > quality_gate)
+        gated = int((~keep).sum())
+        series = EstimateSeries(series.kind, series.t_ms[keep], series.position[keep],
+                                series.delta[keep], series.angle_t_ms)
+        scores = scores[keep]
     problems = []
     mocap_path = recording.mocap_for(path)
     mocap = alignment = None
@@ -99,11 +115,19 @@ def analyze_file(path: Path, estimator: str = "onboard",
         if start is not None and not is_stationary(mocap.position):
             pair = AlignmentInput(series, mocap, start, end)
             alignment = align(pair, search_offsets(pair)[0])
-    return FileResult(path.name, series, mocap, alignment, duration_s, problems)
+    quality = None
+    if scores is not None:
+        quality = {"gated": gated} if gated is not None else {}
+        if alignment is not None:
+            used = alignment.index[alignment.valid]
+            quality.update(quality_core.report(scores[used], series.delta[used], alignment.error_m))
+    return FileResult(path.name, series, mocap, alignment, duration_s, problems, quality)
 
 
-def analyze_folder(folder: Path, estimator: str = "onboard") -> FolderResult:
-    """Table II, Table III and accuracy of one folder's recordings."""
+def analyze_folder(folder: Path, estimator: str = "onboard",
+                   quality_gate: float | None = None) -> FolderResult:
+    """Table II, Table III and accuracy of one folder's recordings (``quality_gate``: see
+    :func:`analyze_file`)."""
     folder = Path(folder)
     result = FolderResult(folder.name, folder)
     if not folder.is_dir():
@@ -111,18 +135,19 @@ def analyze_folder(folder: Path, estimator: str = "onboard") -> FolderResult:
         return result
     system = None
     config_path = folder / recording.SYSTEM_CONFIG
-    if estimator != "onboard" and config_path.exists():
+    if config_path.exists():
         try:
             system = LighthouseSystem.from_config(system_config.load(config_path))
         except FormatError as e:
-            result.problems.append(str(e))
+            if estimator != "onboard":  # onboard estimates only lose their quality score
+                result.problems.append(str(e))
     logs = recording.logs(folder)
     if not logs:
         result.problems.append(f"{folder}: no logNN files")
         return result
     for path in logs:
         try:
-            file_result = analyze_file(path, estimator, system)
+            file_result = analyze_file(path, estimator, system, quality_gate)
         except (FormatError, LhlinkError) as e:
             result.problems.append(f"{path}: {e}")
             continue
@@ -159,6 +184,8 @@ def to_json(results: list[FolderResult]) -> dict:
             files[f.name] = {**f.accuracy.as_dict(), "offsets_ms": list(f.alignment.offsets_ms),
                              "rotation": f.alignment.rotation.tolist(),
                              "translation": f.alignment.translation.tolist()}
+            if f.quality is not None:
+                files[f.name]["quality"] = f.quality
         folders[r.name] = {"stationary": r.stationary,
                            "table2": {"files": len(r.files), "duration_s": r.duration_s},
                            "table3": table3,

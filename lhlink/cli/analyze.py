@@ -25,7 +25,13 @@ def add_parser(sub) -> None:
                         "whose sub-folders (or data/ sub-folders) are such folders")
     p.add_argument("--estimator", choices=ESTIMATORS, default="onboard",
                    help="the logged onboard estimates (default) or an offline crossing-beam replay")
-    p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON")
+    p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON (with, "
+                   "per crossing-beam file, how well delta and the quality score predict errors "
+                   "over 5 cm)")
+    p.add_argument("--quality-gate", type=float, metavar="MM",
+                   help="drop onboard crossing-beam estimates whose quality score (the four "
+                        "sensors' crossing points' departure from the deck's layout, mm) is above "
+                        "MM before the figures")
     p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures into DIR")
     p.add_argument("--export-tum", type=Path, metavar="DIR",
                    help="write aligned estimate and ground-truth trajectories (TUM format)")
@@ -36,8 +42,10 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     if args.json:
         refuse_overwrite(args.json, args.force)
+    if args.quality_gate is not None and not args.quality_gate > 0:
+        raise CliError(f"--quality-gate {args.quality_gate}: millimetres above 0")
     folders = [f for given in args.folders for f in scenario_folders(given)]
-    results = [analyze_folder(folder, args.estimator)
+    results = [analyze_folder(folder, args.estimator, args.quality_gate)
                for folder in progress(folders, "analysing", unit="folder")]
     if not any(r.files for r in results):
         problems = [problem for r in results for problem in r.problems]
@@ -46,6 +54,8 @@ def run(args) -> int:
         # each problem names what and where: the last one is the error itself
         raise CliError(problems[-1] if problems else "nothing could be analysed")
     _print_tables(results)
+    if args.quality_gate is not None:
+        _print_gate(results, args.quality_gate)
     swarms = {str(given): swarm_separations(given, results) for given in args.folders
               if (Path(given) / swarm_file.FILE_NAME).is_file()}
     for given, pairs in swarms.items():
@@ -106,6 +116,16 @@ def _print_tables(results: list[FolderResult]) -> None:
             a = r.accuracy
             print(f"  {r.name + ' (all)':<34}{a.n:>7}{a.mean_m:>10.4f}{a.median_m:>9.4f}"
                   f"{a.p95_m:>9.4f}{a.max_m:>9.4f}")
+
+
+def _print_gate(results: list[FolderResult], gate: float) -> None:
+    print(f"\nQuality gate: estimates scoring above {gate:g} mm dropped before the figures")
+    for r in results:
+        for f in r.files:
+            if f.quality is not None and f.quality.get("gated") is not None:
+                kept = len(f.series)
+                print(f"  {r.name + '/' + f.name:<34}{f.quality['gated']:>7} of "
+                      f"{kept + f.quality['gated']} dropped")
 
 
 def _print_separations(folder: str, pairs: list) -> None:

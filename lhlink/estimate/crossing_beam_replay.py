@@ -278,9 +278,10 @@ def free_running(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
                      np.concatenate([r[2] for r in results])[order])
 
 
-def oracle(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
-           dtype=np.float32) -> Estimates | None:
-    """At each logged ``lhCrossingBeam`` event, the estimate from the latest corrected angles."""
+def oracle_state(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
+                 dtype=np.float32) -> tuple[np.ndarray, tuple[int, int]] | None:
+    """At each logged ``lhCrossingBeam`` event, the latest corrected angles
+    ``(event, sensor, 2 stations, 2 sweeps)`` of the station pair the estimate used."""
     if "lhCrossingBeam" not in log or len(system.stations) < 2:
         return None
     names = [et.name for et in log.event_types]
@@ -296,8 +297,17 @@ def oracle(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
         pick = latest[np.maximum(n_before - 1, 0)]
         pick = np.where(n_before > 0, pick, -1)
         state[pick >= 0, s] = corrected[pick[pick >= 0]]
-    pos, delta, _ = crossing_beam.estimate(state.reshape(-1, N_SENSORS, 2, N_SWEEPS),
-                                           system, pair, dtype)
+    return state.reshape(-1, N_SENSORS, 2, N_SWEEPS), pair
+
+
+def oracle(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
+           dtype=np.float32) -> Estimates | None:
+    """At each logged ``lhCrossingBeam`` event, the estimate from the latest corrected angles."""
+    found = oracle_state(log, corrected, system, dtype)
+    if found is None:
+        return None
+    state, pair = found
+    pos, delta, _ = crossing_beam.estimate(state, system, pair, dtype)
     return Estimates(log["lhCrossingBeam"].timestamp_ms, pos, delta)
 
 

@@ -52,6 +52,7 @@ class AlignmentInput:
         t = series.t_ms
         first = max(int(np.searchsorted(t, start_ms + lo)) - 1, 0)
         last = int(np.searchsorted(t, end_ms + hi, side="right")) + 1
+        self.first = first  # the window's first estimate, in the series
         self.window = EstimateSeries(series.kind, t[first:last], series.position[first:last],
                                      None if series.delta is None else series.delta[first:last],
                                      series.angle_t_ms)
@@ -96,6 +97,7 @@ class Alignment:
     truth: np.ndarray  # (n, 3) interpolated mocap
     valid: np.ndarray  # (n,)
     error_m: np.ndarray  # (n_valid,) Euclidean error of the valid points
+    index: np.ndarray | None = None  # (n,) each point's estimate in the aligned series
 
     @property
     def mean_error_m(self) -> float:
@@ -238,7 +240,8 @@ def align(problem: AlignmentInput, offsets_ms: tuple[float, float]) -> Alignment
         problem, np.array([offsets_ms], np.float64), keep=True)
     keep = inside[0]
     return Alignment((float(offsets_ms[0]), float(offsets_ms[1])), r[0], t[0], t_s[0][keep],
-                     est[:, 0].T[keep], truth[:, 0].T[keep], valid[0][keep], err[0][valid[0]])
+                     est[:, 0].T[keep], truth[:, 0].T[keep], valid[0][keep], err[0][valid[0]],
+                     problem.first + np.flatnonzero(keep))
 
 
 def _grid(values_a, values_b) -> np.ndarray:

@@ -1,0 +1,82 @@
+"""The research issue's figures beside the firmware's own, on the dataset here.
+
+A. LH2 crossing beam from the deck's raw frames: per LH2 crossing-beam folder,
+   estimates per second (count over span) and the paper's frequency figure
+   (mean ± std of 1/dt), jitter, and the mean aligned error of each moving
+   file, for the onboard estimates (the baseline, what the Crazyflie logged)
+   and the three pulse processors. The processors' rules were developed on the
+   shared subset's lh2_crossingBeam_jitter, _flight and _move files; on a full
+   clone the other files are the held-out test.
+B. The quality score against delta: per crossing-beam file with errors over
+   5 cm, the ROC AUC of each feature and of the score, and the share of such
+   errors left after rejecting the worst 10 % by delta and by the score. The
+   score has no fitted parameter; its choice (the layout residual alone) was
+   made on the subset's lh2_crossingBeam_move/log00 and log01.
+
+Run: ``python3 bench/research.py`` (``LHLINK_DATASET`` as for the tests).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from _common import dataset_root
+
+from lhlink.analysis.core import quality as quality_core
+from lhlink.analysis.core.metrics import precision
+from lhlink.analysis.folders import analyze_folder
+from lhlink.estimate import quality
+from lhlink.estimate.series import FRAME_ESTIMATORS
+from lhlink.estimate.system import LighthouseSystem
+from lhlink.protocol import recording, system_config, usdlog
+
+
+def frames_report(folder) -> None:
+    print(f"\n{folder.name}")
+    print(f"  {'estimator':<30}{'per s':>7}{'1/dt [Hz]':>16}{'jitter [mm]':>13}  mean error per moving file [mm]")
+    base = None
+    for estimator in ("onboard", *FRAME_ESTIMATORS):
+        r = analyze_folder(folder, estimator)
+        p = r.precision
+        errors = [f"{f.accuracy.mean_m * 1000:.1f}" for f in r.files if f.accuracy is not None]
+        ratio = "" if base is None else f"  ({p.per_s / base:.2f}x onboard)"
+        base = base or p.per_s
+        print(f"  {estimator:<30}{p.per_s:>7.1f}{p.freq_mean_hz:>8.2f} ± {p.freq_std_hz:<5.2f}"
+              f"{p.jitter_mm:>13.3f}  {' '.join(errors) or '-'}{ratio}")
+
+
+def quality_report(folder) -> None:
+    system = LighthouseSystem.from_config(system_config.load(folder / recording.SYSTEM_CONFIG))
+    for f in analyze_folder(folder, "onboard").files:
+        if f.alignment is None:
+            continue
+        feats = quality.onboard_features(usdlog.load(folder / f.name), system)
+        used = f.alignment.index[f.alignment.valid]
+        large = f.alignment.error_m > quality_core.LARGE_ERROR_M
+        if feats is None or not large.any():
+            continue
+        aucs = {k: quality_core.auc(v[used], large) for k, v in feats.as_dict().items()}
+        q = f.quality
+        share = q["share_over_5cm"]
+        cut = {k: 1 - share[f"reject10_{k}"] / share["all"] for k in ("delta", "score")}
+        print(f"  {folder.name + '/' + f.name:<34} {int(large.sum()):>4} over 5 cm  "
+              f"AUC score {q['auc_score']:.2f} delta {q['auc_delta']:.2f}; worst 10 % rejected: "
+              f"score cuts {cut['score']:.0%}, delta {cut['delta']:.0%}")
+        print("    features: " + ", ".join(f"{k} {v:.2f}" for k, v in aucs.items()))
+
+
+def main() -> None:
+    data = dataset_root()
+    folders = sorted(p for p in data.iterdir() if p.is_dir() and recording.logs(p))
+    print("A. LH2 crossing beam from the raw frames (baseline: the onboard estimates)")
+    for folder in folders:
+        if folder.name.startswith("lh2_crossingBeam"):
+            frames_report(folder)
+    print("\nB. Quality score against delta (errors over 5 cm after alignment)")
+    for folder in folders:
+        if "crossingBeam" in folder.name and "jitter" not in folder.name:
+            quality_report(folder)
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    main()

@@ -1,0 +1,34 @@
+"""How well a per-estimate figure predicts a large aligned error: ROC AUC, and what rejecting
+the worst tenth by it leaves."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.stats import rankdata
+
+LARGE_ERROR_M = 0.05
+REJECT_SHARE = 0.10
+
+
+def auc(score: np.ndarray, large: np.ndarray) -> float | None:
+    """ROC AUC of ``score`` for the ``large`` errors (Mann-Whitney); None without both kinds."""
+    n_large = int(large.sum())
+    n_small = len(large) - n_large
+    if not n_large or not n_small:
+        return None
+    ranks = rankdata(score)
+    return float((ranks[large].sum() - n_large * (n_large + 1) / 2) / (n_large * n_small))
+
+
+def share_after_rejecting(score: np.ndarray, large: np.ndarray) -> float:
+    """The share of large errors among the estimates left once the worst tenth is dropped."""
+    keep = score <= np.quantile(score, 1 - REJECT_SHARE)
+    return float(large[keep].mean()) if keep.any() else float("nan")
+
+
+def report(score: np.ndarray, delta: np.ndarray, error_m: np.ndarray) -> dict:
+    """``files[LOG].quality`` of ``lhlink analyze --json``, for the aligned valid estimates."""
+    large = error_m > LARGE_ERROR_M
+    return {"auc_delta": auc(delta, large), "auc_score": auc(score, large),
+            "share_over_5cm": {"all": float(large.mean()) if len(large) else None,
+                               "reject10_delta": share_after_rejecting(delta, large),
+                               "reject10_score": share_after_rejecting(score, large)}}

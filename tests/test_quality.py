@@ -1,0 +1,73 @@
+"""The crossing-beam quality score: a displaced ray raises it, and on real hand-held
+recordings it predicts the large aligned errors that delta does not."""
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import dataset_logs, needs_dataset
+from lhlink.analysis.core import quality as quality_core
+from lhlink.cli.main import main
+from lhlink.estimate import quality
+from lhlink.estimate.constants import N_SENSORS, SENSOR_POSITIONS_M
+from lhlink.estimate.measurement import predict
+from lhlink.estimate.system import LighthouseSystem
+from lhlink.protocol import system_config
+from test_device import SCENE_CONFIG
+
+
+def _ideal_angles(system: LighthouseSystem, position) -> np.ndarray:
+    """Angles ``(1, sensor, 2 stations, 2 sweeps)`` of a level deck at ``position``, without
+    calibration distortion (so they are the corrected angles too)."""
+    out = np.zeros((1, N_SENSORS, 2, 2))
+    for k, station in enumerate(system.stations[:2]):
+        for sweep in (0, 1):
+            out[0, :, k, sweep] = predict(np.asarray(position, float), SENSOR_POSITIONS_M, system,
+                                          station, sweep, dtype=np.float64)[0]
+    return out
+
+
+def test_one_displaced_ray_raises_the_score_and_barely_moves_delta():
+    system = LighthouseSystem.from_config(system_config.load(SCENE_CONFIG))
+    system = replace(system, calibrations=np.zeros_like(system.calibrations))
+    clean = _ideal_angles(system, [0.2, 0.1, 1.0])
+    displaced = clean.copy()
+    displaced[0, 2, 0, 0] += 0.003  # sensor 2, station 0, first sweep: within its light plane
+    pair = tuple(system.stations[:2])
+    a = quality.features(clean, system, pair, np.array([0.0]))
+    b = quality.features(displaced, system, pair, np.array([0.0]))
+    assert quality.score(a)[0] < 0.01 < 1.0 < quality.score(b)[0]
+
+
+def test_auc_and_rejection_on_known_labels():
+    large = np.array([False, False, False, True, False, True])
+    assert quality_core.auc(np.array([1, 2, 3, 10, 4, 9.0]), large) == 1.0
+    assert quality_core.auc(np.array([10, 9, 8, 1, 7, 2.0]), large) == 0.0
+    assert quality_core.auc(np.ones(3), np.zeros(3, bool)) is None
+
+
+def test_a_quality_gate_must_be_positive(capsys):
+    assert main(["analyze", ".", "--quality-gate", "0"]) == 2
+    assert "--quality-gate 0" in capsys.readouterr().err
+
+
+@needs_dataset
+def test_on_hand_held_lh2_files_the_score_predicts_large_errors_better_than_delta(tmp_path):
+    """Labels are the aligned errors over 5 cm (the paper's alignment, as lhlink analyze runs
+    it); the score has no parameter fitted to these files."""
+    folders = sorted({p.parent for p in dataset_logs("lh2_crossingBeam_move")})
+    if not folders:
+        pytest.skip("no hand-held LH2 crossing-beam folder in the dataset here")
+    out = tmp_path / "a.json"
+    assert main(["analyze", *map(str, folders), "--json", str(out)]) == 0
+    files = [f for folder in json.loads(out.read_text())["folders"].values()
+             for f in folder["files"].values() if f["quality"]["auc_score"] is not None]
+    assert files
+    for f in files:
+        q = f["quality"]
+        assert q["auc_score"] > q["auc_delta"]
+        assert q["share_over_5cm"]["reject10_score"] < q["share_over_5cm"]["all"]
+    assert np.mean([f["quality"]["auc_score"] for f in files]) >= 0.75
