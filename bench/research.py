@@ -12,6 +12,11 @@ B. The quality score against delta: per crossing-beam file with errors over
    errors left after rejecting the worst 10 % by delta and by the score. The
    score has no fitted parameter; its choice (the layout residual alone) was
    made on the subset's lh2_crossingBeam_move/log00 and log01.
+C. Geometry refined from motion capture: fitted on each system's hand-held
+   crossing-beam folder (``*_crossingBeam_move``; LH1 has none in the shared
+   subset, so its flight is fitted and judged on itself, said as such), the
+   crossing-beam replay's mean aligned error on the flights with the recorded
+   and the refined geometry.
 
 Run: ``python3 bench/research.py`` (``LHLINK_DATASET`` as for the tests).
 """
@@ -22,8 +27,8 @@ import numpy as np
 from _common import dataset_root
 
 from lhlink.analysis.core import quality as quality_core
-from lhlink.analysis.core.metrics import precision
-from lhlink.analysis.folders import analyze_folder
+from lhlink.analysis.calibrate import refine_folders
+from lhlink.analysis.folders import analyze_file, analyze_folder
 from lhlink.estimate import quality
 from lhlink.estimate.series import FRAME_ESTIMATORS
 from lhlink.estimate.system import LighthouseSystem
@@ -64,6 +69,26 @@ def quality_report(folder) -> None:
         print("    features: " + ", ".join(f"{k} {v:.2f}" for k, v in aucs.items()))
 
 
+def calibration_report(data) -> None:
+    for system_name in ("lh1", "lh2"):
+        flights = sorted((data / f"{system_name}_crossingBeam_flight").glob("log[0-9][0-9]"))
+        hand_held = data / f"{system_name}_crossingBeam_move"
+        fit_on = hand_held if hand_held.is_dir() else data / f"{system_name}_crossingBeam_flight"
+        if not flights:
+            continue
+        recorded = system_config.load(fit_on / recording.SYSTEM_CONFIG)
+        refinement = refine_folders([fit_on], recorded)
+        held_out = "held out" if fit_on == hand_held else "IN SAMPLE: fitted on these flights"
+        print(f"  {system_name.upper()}: fitted on {fit_on.name} ({refinement.samples} estimates; "
+              f"station {refinement.station} moved {refinement.moved_mm:.1f} mm, turned "
+              f"{refinement.turned_deg:.2f} deg); flights {held_out}")
+        for path in flights:
+            errors = [analyze_file(path, "replay-cb", LighthouseSystem.from_config(c)).accuracy.mean_m
+                      for c in (recorded, refinement.config)]
+            print(f"    {path.parent.name}/{path.name}: mean error {errors[0] * 1000:.1f} mm recorded, "
+                  f"{errors[1] * 1000:.1f} mm refined ({errors[1] / errors[0]:.2f}x)")
+
+
 def main() -> None:
     data = dataset_root()
     folders = sorted(p for p in data.iterdir() if p.is_dir() and recording.logs(p))
@@ -75,6 +100,8 @@ def main() -> None:
     for folder in folders:
         if "crossingBeam" in folder.name and "jitter" not in folder.name:
             quality_report(folder)
+    print("\nC. Geometry refined from motion capture (crossing-beam replay of the flights)")
+    calibration_report(data)
 
 
 if __name__ == "__main__":

@@ -10,12 +10,12 @@ from lhlink.protocol.errors import FormatError
 from ..errors import LhlinkError
 
 from .. import __version__
-from . import (analyze, config, decode, demo, download, geometry, mock, replay, session, status,
-               tune, usd)
+from . import (analyze, calibrate, config, decode, demo, download, geometry, mock, replay,
+               session, status, tune, usd)
 from .common import CliError
 
 SUBCOMMANDS = (demo, status, geometry, usd, download, session, config, decode, replay, analyze,
-               tune, mock)
+               calibrate, tune, mock)
 
 
 def build_parser() -> argparse.ArgumentParser:

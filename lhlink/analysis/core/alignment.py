@@ -191,7 +191,7 @@ def rigid_transform(a: np.ndarray, b: np.ndarray, weight: np.ndarray):
     reflection is corrected as in the published code.
     """
     w = weight.astype(np.float64)
-    total = w.sum(axis=1)
+    total = np.maximum(w.sum(axis=1), 1.0)  # a fit with no point: identity, judged by its count
     ca = (w @ a) / total[:, None]
     cb = b.sum(axis=2).T / total[:, None]
     # sum w (a - ca)(b - cb)^T = sum w a b^T - total ca cb^T; b is already zero off the weights

@@ -1,0 +1,83 @@
+"""Base-station geometry refined from motion capture: a known pose error is found again."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from conftest import dataset_logs, needs_dataset
+from lhlink.analysis.calibrate import Samples, refine
+from lhlink.cli.main import main
+from lhlink.estimate.constants import N_SENSORS, SENSOR_POSITIONS_M
+from lhlink.estimate.measurement import predict
+from lhlink.estimate.system import LighthouseSystem
+from lhlink.protocol import system_config
+from lhlink.protocol.lighthouse_mem import Geometry
+from test_device import SCENE_CONFIG
+
+
+def _track(n: int = 400) -> np.ndarray:
+    t = np.linspace(0, 2 * np.pi, n)
+    return np.stack([0.6 * np.sin(t), 0.5 * np.sin(2 * t), 1.0 + 0.3 * np.cos(3 * t)], axis=1)
+
+
+def _samples(truth_config, track) -> Samples:
+    """What a recording of ``track`` in the true room gives: ideal sweep angles (no calibration
+    distortion, so they are the corrected angles) and the track in a motion-capture frame."""
+    system = LighthouseSystem.from_config(truth_config)
+    system = replace(system, calibrations=np.zeros_like(system.calibrations))
+    corrected = np.zeros((len(track), N_SENSORS, 2, 2))
+    for k, station in enumerate(system.stations[:2]):
+        for sweep in (0, 1):
+            corrected[:, :, k, sweep] = predict(track[:, None, :], SENSOR_POSITIONS_M[None], system,
+                                                station, sweep, dtype=np.float64)[0]
+    mocap_r = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    mocap_t = np.array([1.0, -2.0, 0.1])
+    return Samples(corrected, track @ mocap_r.T + mocap_t,
+                   Rotation.from_euler("z", 29, degrees=True).as_matrix(), mocap_t + 0.01)
+
+
+def test_a_known_pose_error_of_the_second_station_is_refined_away():
+    truth = system_config.load(SCENE_CONFIG)
+    station = truth.stations[1]
+    geo = truth.geometries[station]
+    error = Rotation.from_euler("xyz", [0.4, -0.3, 0.5], degrees=True).as_matrix()
+    wrong = replace(truth, geometries={**truth.geometries, station: Geometry(
+        geo.origin + np.array([0.02, -0.015, 0.01]), error @ geo.rotation, True)})
+    result = refine(_samples(truth, _track()), wrong)
+    found = result.config.geometries[station]
+    assert np.linalg.norm(found.origin - geo.origin) < 0.001
+    turn = Rotation.from_matrix(found.rotation.astype(np.float64) @ geo.rotation.T.astype(np.float64))
+    assert np.degrees(turn.magnitude()) < 0.05
+    assert result.rms_after_mm < 0.1 < 5 < result.rms_before_mm
+
+
+def test_calibrate_refuses_to_overwrite_and_needs_moving_recordings(tmp_path, capsys):
+    out = tmp_path / "refined.yaml"
+    out.write_text("mine")
+    assert main(["calibrate", str(tmp_path), "--config", str(SCENE_CONFIG), "-o", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err and out.read_text() == "mine"
+    assert main(["calibrate", str(tmp_path), "--config", str(SCENE_CONFIG), "-o",
+                 str(tmp_path / "new.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "moving recordings" in err
+
+
+@needs_dataset
+def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_on():
+    """The issue's target: the crossing-beam replay of LH2 flights with the geometry refined on
+    the hand-held recordings is at least 40 % more accurate than with the recorded one."""
+    from lhlink.analysis.calibrate import refine_folders
+    from lhlink.analysis.folders import analyze_file
+    hand_held = sorted({p.parent for p in dataset_logs("lh2_crossingBeam_move")})
+    flights = dataset_logs("lh2_crossingBeam_flight")
+    if not hand_held or not flights:
+        pytest.skip("needs the LH2 hand-held and flight crossing-beam folders")
+    recorded = system_config.load(hand_held[0] / "system-config.yaml")
+    refined = refine_folders(hand_held, recorded).config
+    for path in flights:
+        before = analyze_file(path, "replay-cb", LighthouseSystem.from_config(recorded))
+        after = analyze_file(path, "replay-cb", LighthouseSystem.from_config(refined))
+        assert after.accuracy.mean_m <= 0.6 * before.accuracy.mean_m, path
