@@ -2,6 +2,8 @@
 on frames built from known angles, and against what the dataset's firmware logged."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -68,7 +70,7 @@ def log_of(rows) -> usdlog.UsdLog:
 
 
 def test_the_firmware_processor_reads_back_the_sweep_angles_of_every_revolution():
-    p = frames._Processor(SYSTEM, relaxed=False)
+    p = frames.PulseProcessor(SYSTEM, relaxed=False)
     for f in frames.frames_of(log_of(revolutions())):
         p.feed(f)
     assert len(p.out) == 5  # the last revolution's second sweeps wait for a next group
@@ -82,15 +84,15 @@ def test_two_offsets_in_a_block_reject_its_group_in_the_firmware_but_not_relaxed
     rows = revolutions(change={(2, 1, 1): {"offsets_at": (1, 3)}})  # station 1, third revolution
     firmware = frames.replay_frames(log_of(rows), SYSTEM, "firmware")
     relaxed = frames.replay_frames(log_of(rows), SYSTEM, "relaxed")
-    assert firmware.sweep_pairs == {0: 6, 1: 5} and len(firmware.estimates.t_ms) == 5
-    assert relaxed.sweep_pairs == {0: 6, 1: 6} and len(relaxed.estimates.t_ms) == 6
+    assert firmware.sweep_pairs == {0: 6, 1: 4} and len(firmware.estimates.t_ms) == 4
+    assert relaxed.sweep_pairs == {0: 6, 1: 5} and len(relaxed.estimates.t_ms) == 5
 
 
 def test_a_dropped_hit_costs_the_estimate_except_with_three_sensor_blocks():
     rows = revolutions(change={(1, 0, 0): {"drop": (2,)}})
     counts = {name: len(frames.replay_frames(log_of(rows), SYSTEM, name).estimates.t_ms)
               for name in frames.PROCESSORS}
-    assert counts == {"firmware": 5, "relaxed": 5, "three-sensor": 6}
+    assert counts == {"firmware": 4, "relaxed": 4, "three-sensor": 5}
 
 
 def test_an_lh1_config_is_refused_in_one_line(tmp_path, capsys):
@@ -159,3 +161,30 @@ def test_estimates_from_frames_are_as_accurate_as_the_onboard_ones_on_moving_fil
         relaxed = {f.name: f.accuracy for f in analyze_folder(folder, "replay-frames-relaxed").files}
         for name, acc in onboard.items():
             assert relaxed[name].mean_m <= acc.mean_m + 0.001, name
+
+
+def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_path):
+    """One code path for both: the mock's deck simulates the FPGA's frames and runs the
+    firmware's pulse processor on them; the offline replay of the frames it logged finds
+    exactly the estimates it logged."""
+    from lhlink.mock.scene import SCENES, _motion, load
+    from lhlink.mock.server import MockServer
+    still = {"kind": "stationary", "position": [0.1, -0.2, 0.0]}
+    scene = replace(load(SCENES / "default.yaml"), pulse_processor="firmware",
+                    motion=_motion(still), motion_spec=still)
+    card = tmp_path / "card"
+    card.mkdir()
+    config = (SCENES / "config.txt").read_text() + "on:lhUartFrame\n"
+    (card / "config.txt").write_text(config)
+    cf = MockServer(scene, card=card).cf
+    cf.set_param("lighthouse.method", 0)
+    cf.usd.set_logging(1, cf.cf_us(cf.t))
+    cf.advance(cf.t + 6.0)
+    cf.usd.set_logging(0, cf.cf_us(cf.t))
+    log = usdlog.load(sorted(card.glob("log[0-9][0-9]"))[-1])
+    onboard = log["lhCrossingBeam"]
+    assert len(log["lhUartFrame"]) > 4 * 2 * 2 * 50 * 5  # every sensor, sweep and station
+    replayed = frames.replay_frames(log, SYSTEM, "firmware").estimates
+    assert len(onboard) > 20 and np.array_equal(replayed.t_ms, onboard.timestamp_ms)
+    logged = np.stack([onboard["x"], onboard["y"], onboard["z"]], axis=-1)
+    assert np.array_equal(replayed.position, logged)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from ..estimate.frames import PROCESSORS
 from ..mock.decks import CATALOG
 from ..mock.radio import air, install
 from ..mock.scene import DEFAULT_SCENE, checked_decks, load
@@ -44,6 +45,10 @@ def add_parser(sub) -> None:
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
                    help="probability of losing a memory-read reply")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
+    p.add_argument("--pulse-processor", choices=PROCESSORS, metavar="|".join(PROCESSORS),
+                   help="LH2: simulate the deck's FPGA frames (logged as lhUartFrame when the "
+                        "card asks) and run this pulse processor on them, instead of ideal sweeps "
+                        "(firmware: the dataset firmware's, with its crossing-beam trigger)")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--swarm", type=int, default=1, metavar="N",
                    help="N Crazyflies in one room, at consecutive UDP ports and radio addresses, "
@@ -101,6 +106,8 @@ def run(args) -> int:
     scene = load(args.scene or DEFAULT_SCENE)
     if args.seed is not None:
         scene.seed = args.seed
+    if args.pulse_processor is not None:
+        scene.pulse_processor = args.pulse_processor
     if args.decks is not None:
         names = [] if args.decks == "none" else [d.strip() for d in args.decks.split(",") if d.strip()]
         try:

@@ -82,7 +82,7 @@ def _abs_diff_larger(a: int, b: int, limit: int) -> bool:
 
 
 @dataclass
-class _Frame:
+class Frame:
     sensor: int
     channel: int | None
     offset: int  # 0: none
@@ -110,18 +110,18 @@ class FrameReplay:
     sweep_pairs: dict = field(default_factory=dict)  # channel -> angle sets made
 
 
-def frames_of(log: UsdLog) -> list[_Frame]:
+def frames_of(log: UsdLog) -> list[Frame]:
     if "lhUartFrame" not in log:
         raise EstimatorInputError("the log has no lhUartFrame events (the deck's raw frames): "
                                   "record with them in config.txt to replay from frames")
     e = log["lhUartFrame"]
     channel = e["basestation"].astype(int)
-    return [_Frame(int(s), (int(c) if c < NO_CHANNEL else None), int(o), int(ts) & MASK, int(t))
+    return [Frame(int(s), (int(c) if c < NO_CHANNEL else None), int(o), int(ts) & MASK, int(t))
             for s, c, o, ts, t in zip(e["sensor"], channel, e["offset"], e["timestampFPGA"],
                                       e.timestamp_raw)]
 
 
-def _firmware_block(slots: list[_Frame]) -> _Block | None:
+def _firmware_block(slots: list[Frame]) -> _Block | None:
     """processWorkspaceBlock: four frames of four sensors, one channel, exactly one offset."""
     if {f.sensor for f in slots} != set(range(N_SENSORS)):
         return None
@@ -138,14 +138,14 @@ def _firmware_block(slots: list[_Frame]) -> _Block | None:
     return _Block(channels.pop(), offsets, _diff(base.ts, base.offset))
 
 
-def _by_channel(slots: list[_Frame], min_sensors: int) -> list[list[_Frame]]:
+def _by_channel(slots: list[Frame], min_sensors: int) -> list[list[Frame]]:
     """A group's blocks, one per channel: two stations' sweeps may overlap in one group, their
     frames interleaved. A frame whose channel did not decode joins the channel, lacking its
     sensor, whose decoded frames it is nearest in time (within JOIN_TICKS: one sweep crosses
     the deck in about 700 ticks); otherwise it is dropped. Blocks of ``min_sensors`` or more
     are kept (three: the FPGA drops a hit due within microseconds of another's, and a
     position needs only one of the deck's two diagonals, see :func:`_three_sensor_position`)."""
-    by_channel: dict[int, list[_Frame]] = {}
+    by_channel: dict[int, list[Frame]] = {}
     for f in slots:
         if f.channel is not None:
             by_channel.setdefault(f.channel, []).append(f)
@@ -157,32 +157,36 @@ def _by_channel(slots: list[_Frame], min_sensors: int) -> list[list[_Frame]]:
             near = [(d, ch) for d, ch in near if d <= JOIN_TICKS]
             if near:
                 ch = min(near)[1]
-                by_channel[ch].append(_Frame(f.sensor, ch, f.offset, f.ts, f.t_us))
+                by_channel[ch].append(Frame(f.sensor, ch, f.offset, f.ts, f.t_us))
     blocks = [fs for fs in by_channel.values()
               if len(fs) >= min_sensors and len({g.sensor for g in fs}) == len(fs)]
     return sorted(blocks, key=lambda fs: min(g.t_us for g in fs))
 
 
-def _augment(slots: list[_Frame]) -> list[_Frame]:
+def _augment(slots: list[Frame]) -> list[Frame]:
     """augmentFramesInWorkspace: a frame without a channel takes that of a later frame."""
     out, channel = [], None
     for f in reversed(slots):
         if f.channel is not None:
             channel = f.channel
         out.append(f if f.channel is not None or channel is None else
-                   _Frame(f.sensor, channel, f.offset, f.ts, f.t_us))
+                   Frame(f.sensor, channel, f.offset, f.ts, f.t_us))
     return out[::-1]
 
 
-class _Processor:
-    """The pulse processor and the crossing-beam trigger, frame by frame."""
+class PulseProcessor:
+    """The pulse processor and the crossing-beam trigger, frame by frame: ``feed`` a frame,
+    read the triggered estimates' raw angles from ``out`` (``(t_us, stations, raw)``); the
+    mock's Lighthouse deck runs one on the frames it simulates."""
 
-    def __init__(self, system: LighthouseSystem, relaxed: bool, min_sensors: int = N_SENSORS):
+    def __init__(self, system: LighthouseSystem, relaxed: bool, min_sensors: int = N_SENSORS,
+                 on_angles=None):
+        self.on_angles = on_angles  # on_angles(channel, t_us, raw (sensor, sweep)): a station done
         self.system = system
         self.relaxed = relaxed
         self.min_sensors = min_sensors
         self.n_channels = len(CYCLE_PERIODS) if relaxed else FIRMWARE_STATIONS
-        self.slots: list[_Frame] = []
+        self.slots: list[Frame] = []
         self.latest_ts = 0
         self.previous: dict[int, _Block] = {}  # per channel, the block waiting for its partner
         self.angles: dict[int, np.ndarray] = {}  # per channel, raw (sensor, sweep) angles
@@ -193,7 +197,7 @@ class _Processor:
         self.shapes: dict = {}  # relaxed: per (channel, sweep), the last block's sensor offsets
         self.out: list[tuple[int, tuple[int, int], np.ndarray]] = []  # (t_us, stations, raw)
 
-    def feed(self, f: _Frame) -> None:
+    def feed(self, f: Frame) -> None:
         self._clear_stale(f.t_us)
         if _abs_diff_larger(f.ts, self.latest_ts, MAX_TICKS_SENSOR_TO_SENSOR):
             blocks = self._group_blocks(self.slots)
@@ -206,17 +210,13 @@ class _Processor:
         else:
             self.slots = []
 
-    def finish(self, t_us: int) -> None:
-        for block in self._group_blocks(self.slots):
-            self._use_block(block, t_us)
-
     def _clear_stale(self, t_us: int) -> None:
         for ch in list(self.angles):
             if t_us - self.angles_us[ch] > CYCLE_PERIODS[ch] // TICKS_PER_US:
                 del self.angles[ch]
 
     # grouping: the workspace's frames into blocks of four sensors
-    def _group_blocks(self, slots: list[_Frame]) -> list[_Block]:
+    def _group_blocks(self, slots: list[Frame]) -> list[_Block]:
         if not slots:
             return []
         self.groups += 1
@@ -233,7 +233,7 @@ class _Processor:
             self.groups_used += 1
         return blocks
 
-    def _relaxed_block(self, slots: list[_Frame]) -> _Block | None:
+    def _relaxed_block(self, slots: list[Frame]) -> _Block | None:
         starts = [_diff(f.ts, f.offset) for f in slots if f.offset]
         if not starts or any(_abs_diff_larger(t, starts[0], RELAXED_AGREE_TICKS) for t in starts):
             return None  # no rotor phase, or offsets that disagree (a misdecoded beam word)
@@ -291,6 +291,8 @@ class _Processor:
         self.angles[ch] = raw
         self.angles_us[ch] = t_us
         self.pairs[ch] = self.pairs.get(ch, 0) + 1
+        if self.on_angles is not None:
+            self.on_angles(ch, t_us, raw)
         self._second_sweep(ch, t_us)
 
     def _second_sweep(self, ch: int, t_us: int) -> None:
@@ -320,12 +322,10 @@ def replay_frames(log: UsdLog, system: LighthouseSystem, processor: str = "firmw
         raise EstimatorInputError("estimates from frames are for LH2 (beam-word offsets); "
                                   "the config is LH1")
     frames = frames_of(log)
-    p = _Processor(system, processor != "firmware",
+    p = PulseProcessor(system, processor != "firmware",
                    N_SENSORS - 1 if processor == "three-sensor" else N_SENSORS)
     for f in frames:
-        p.feed(f)
-    if frames:
-        p.finish(frames[-1].t_us)
+        p.feed(f)  # the last workspace is never processed: no frame came after it onboard either
     estimates = _estimate(p.out, system, dtype, three_sensor=processor == "three-sensor")
     return FrameReplay(estimates, processor, len(frames), p.groups, p.groups_used, dict(p.pairs))
 

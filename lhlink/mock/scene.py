@@ -72,6 +72,7 @@ class Scene:
     seed: int = 1
     decks: tuple = PAPER_DECKS  # top to bottom: the paper's three unless the scene says otherwise
     motion_spec: dict = field(default_factory=dict)  # the scene file's motion (what rebuilds it)
+    pulse_processor: str | None = None  # LH2: simulate the deck's FPGA frames, run this processor
 
     def moved(self, offset, seed: int) -> "Scene":
         """The same scene with its own body (started ``offset`` metres away) and random seed: one
@@ -82,6 +83,13 @@ class Scene:
         default = [0.0, 0.0, 1.0] if key == "center" else [0.0, 0.0, 0.0]
         spec[key] = (np.asarray(spec.get(key, default), float) + offset).tolist()
         return replace(self, motion=_motion(spec), motion_spec=spec, seed=seed)
+
+
+def _pulse_processor(name):
+    from ..estimate.frames import PROCESSORS
+    if name is not None and name not in PROCESSORS:
+        raise ValueError(f"pulse_processor {name!r}: one of {', '.join(PROCESSORS)}")
+    return name
 
 
 def load(path: str | Path = DEFAULT_SCENE) -> Scene:
@@ -106,7 +114,8 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
                      gyro_std_dps=float(data.get("imu", {}).get("gyro_std_dps", 0.05)),
                      acc_std_g=float(data.get("imu", {}).get("acc_std_g", 0.002)),
                      battery_v=float(data.get("battery_v", 4.1)), seed=int(data.get("seed", 1)),
-                     decks=checked_decks(data.get("decks", list(PAPER_DECKS))))
+                     decks=checked_decks(data.get("decks", list(PAPER_DECKS))),
+                     pulse_processor=_pulse_processor(data.get("pulse_processor")))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None
 

@@ -10,6 +10,7 @@ geometry, exactly as ``lhlink.estimate`` replays it offline.
 """
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,13 +19,15 @@ from lhlink.protocol.system_config import SystemConfig
 
 from ...estimate import crossing_beam, measurement
 from ...estimate.calibration import correct
-from ...estimate.constants import LH1, N_SENSORS, SENSOR_POSITIONS_M
+from ...estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
+from ...estimate.frames import CYCLE_PERIODS, PulseProcessor
 from ...estimate.live import LiveCrossingBeam
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
+from . import fpga
 
 LH1_FRAME_HZ = 30.0
-LH2_FRAME_HZ = (50.03, 49.97, 50.09, 49.91)  # channel-dependent rotor rates
+LH2_FRAME_HZ = (50.03, 49.97, 50.09, 49.91)  # ideal sweeps: channel-dependent rotor rates
 RECEIVING_TIMEOUT_S = 0.5
 STATUS_INTERVAL_S = 0.2  # lighthouse_core.c: the system status (bsReceive ...) every fifth second
 BODY_RADIUS_M = 0.06  # a Crazyflie 2.1 with its decks, seen from a station: a sphere around it
@@ -73,6 +76,13 @@ class LighthouseDeck:
         self._onboard = None
         self._live = None
         self.others = lambda: []  # the positions of the room's other bodies (a swarm), now
+        # pulse_processor (LH2): None feeds ideal sweep angles to the pipeline; a name of
+        # lhlink.estimate.frames.PROCESSORS simulates the FPGA's frames and runs that processor
+        self.pulse_processor: str | None = None
+        self._processor = None
+        self._frames: list = []  # (t_us, n, frame) due to reach the pulse processor
+        self._frame_seq = 0
+        self._cf_us = None
         stations = self.truth.stations
         if self.truth.system_type == LH1:
             self._period = {s: 1 / LH1_FRAME_HZ for s in stations}
@@ -102,7 +112,9 @@ class LighthouseDeck:
     def fire(self, t_s: float, cf_us, body) -> None:
         """The next due station frame: raw angles at the body's true pose, then the onboard pipeline."""
         station = min(self._next, key=self._next.get)
-        self._next[station] += self._period[station]
+        frames = self.pulse_processor is not None and self.system_type == LH2
+        # the FPGA frames need the rotors' true periods per channel (pulse_processor_v2.c)
+        self._next[station] += CYCLE_PERIODS[station] / 24e6 if frames else self._period[station]
         raw = np.full((N_SENSORS, 2), np.nan, np.float32)
         position, attitude = body.position(t_s), body.attitude(t_s)
         for sweep, angle in enumerate(self._true_angles(station, position, attitude)):
@@ -120,7 +132,48 @@ class LighthouseDeck:
         if np.isfinite(raw).any():
             self._received_ws |= 1 << station
         self.last_frame_s = t_s
+        if frames:
+            self._cf_us = cf_us
+            for frame in fpga.revolution_frames(raw, station, int(round(t_s * 24e6)), cf_us(t_s),
+                                                self.rng):
+                self._frame_seq += 1
+                heapq.heappush(self._frames, (frame.t_us, self._frame_seq, frame))
+            self._process_frames(cf_us(t_s))
+            return
         self.feed(cf_us(t_s), station, raw)
+
+    def _process_frames(self, now_us: int) -> None:
+        """The frames due by now, through the pulse processor (``pulse_processor``), logged as
+        ``lhUartFrame`` events; its angle sets are what the pipeline gets, and its crossing-beam
+        trigger (the dataset firmware's) makes the estimates."""
+        if self._processor is None or self._processor.system is not self.onboard():
+            previous = self._processor
+            self._processor = PulseProcessor(
+                self.onboard(), self.pulse_processor != "firmware",
+                N_SENSORS - 1 if self.pulse_processor == "three-sensor" else N_SENSORS,
+                on_angles=lambda ch, t_us, raw: self.feed(t_us, ch, raw, live=False))
+            if previous is not None:
+                self._processor.latest_ts = previous.latest_ts
+        p = self._processor
+        while self._frames and self._frames[0][0] <= now_us:
+            _, _, frame = heapq.heappop(self._frames)
+            self.emit("lhUartFrame", frame.t_us, fpga.uart_payload(frame))
+            done = len(p.out)
+            p.feed(frame)
+            for t_us, pair, raw in p.out[done:]:
+                if self.method == 0:
+                    self._estimate_from(t_us, pair, raw)
+            p.out.clear()
+
+    def _estimate_from(self, t_us: int, pair, raw: np.ndarray) -> None:
+        onboard = self.onboard()
+        corrected = np.empty_like(raw)
+        for k, station in enumerate(pair):
+            calib = np.broadcast_to(onboard.calibrations[station], (N_SENSORS, 2, 7))
+            corrected[:, k] = correct(raw[:, k], calib, self.system_type)
+        pos, delta, ok = crossing_beam.estimate(corrected[None], onboard, tuple(pair))
+        if ok[0]:
+            self._estimate(t_us, pos[0], float(delta[0]))
 
     def _true_angles(self, station: int, position: np.ndarray, attitude: np.ndarray) -> tuple:
         """The station's two sweep angles at each sensor; a pose held still reuses the last ones."""
@@ -172,6 +225,8 @@ class LighthouseDeck:
         self.on_estimate(np.asarray(position, float), delta)
 
     def update_status(self, t_s: float) -> None:
+        if self._frames and self._cf_us is not None:
+            self._process_frames(self._cf_us(t_s))
         if t_s >= self._next_status_s:
             self.received, self._received_ws = self._received_ws, 0
             self._next_status_s = t_s + STATUS_INTERVAL_S
