@@ -26,16 +26,15 @@ whose channel did not decode joins the channel whose frames are nearest, the
 sweep is told from the offsets (the first sweep sits near a third of the
 period, the second near two thirds) rather than from arrival order, and a
 block whose sensors moved relative to each other by more than motion can (a
-frame of the other station taken in) is dropped.
+frame of the other station taken in) is dropped. Tried and left out, since
+they raised the jitter on the shared LH2 stationary files: carrying a
+channel's rotor phase into blocks that have no offset (0.25 -> 0.60 mm, no
+more estimates), and estimating whenever either station completes (twice the
+estimates, twice the jitter).
 
-``three-sensor``: ``relaxed`` with blocks of three sensors too (the FPGA drops
-a hit due within microseconds of another's): a position from one of the
-deck's two diagonals, whose midpoint is the centre the four sensors' mean
-gives. Tried and left out, since they raised
-the jitter on the shared LH2 stationary files: carrying a channel's rotor
-phase into blocks that have no offset (0.25 -> 0.60 mm, no more estimates),
-and estimating whenever either station completes (twice the estimates, twice
-the jitter).
+``three-sensor``: ``relaxed`` with blocks of three sensors too (the FPGA loses
+one of two hits that come close together): a position from one of the deck's
+two diagonals, whose midpoint is the centre the four sensors' mean gives.
 """
 from __future__ import annotations
 
