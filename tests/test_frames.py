@@ -188,3 +188,45 @@ def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_
     assert len(onboard) > 20 and np.array_equal(replayed.t_ms, onboard.timestamp_ms)
     logged = np.stack([onboard["x"], onboard["y"], onboard["z"]], axis=-1)
     assert np.array_equal(replayed.position, logged)
+
+
+def _mock_recording(system_config_, position, yaw_deg, processor, seed, seconds, tmp_path):
+    from lhlink.mock.scene import SCENES, standing
+    from lhlink.mock.server import MockServer
+    card = tmp_path / f"card-{processor}-{seed}"
+    card.mkdir()
+    (card / "config.txt").write_text((SCENES / "config.txt").read_text())
+    cf = MockServer(standing(system_config_, position, yaw_deg, processor, seed), card=card).cf
+    cf.set_param("lighthouse.method", 0)
+    cf.usd.set_logging(1, cf.cf_us(cf.t))
+    cf.advance(cf.t + seconds)
+    cf.usd.set_logging(0, cf.cf_us(cf.t))
+    cb = usdlog.load(sorted(card.glob("log[0-9][0-9]"))[-1])["lhCrossingBeam"]
+    return cb.timestamp_ms, np.stack([cb["x"], cb["y"], cb["z"]], axis=-1).astype(np.float64)
+
+
+@needs_dataset
+def test_the_mock_restaging_the_stationary_lh2_recordings_gives_their_figures(tmp_path):
+    """Each LH2 stationary crossing-beam recording re-staged in the mock (its room, the pose its
+    own log shows, the packaged noise) with the firmware's pulse processor: pooled, its figures
+    against the real ones (the onboard estimates the firmware logged; for relaxed, the relaxed
+    replay of the real frames): estimates per second within 20 %, the paper's frequency within
+    5 Hz (mean and std), jitter within 30 %."""
+    from lhlink.estimate.pose import stationary_pose
+    logs, system = _lh2_folder("lh2_crossingBeam_jitter")
+    config = system_config.load(dataset_logs("lh2_crossingBeam_jitter")[0].parent / "system-config.yaml")
+    for processor in ("firmware", "relaxed"):
+        t, p = [], []
+        for k, log in enumerate(logs):
+            position, yaw = stationary_pose(log, system)
+            span_s = (log["lhCrossingBeam"].timestamp_ms[-1] - log["lhCrossingBeam"].timestamp_ms[0]) / 1000
+            tk, pk = _mock_recording(config, position, yaw, processor, k + 1, span_s, tmp_path)
+            t.append(tk)
+            p.append(pk)
+        mock = precision(t, p)
+        real = _pooled(logs, system, None if processor == "firmware" else "relaxed")
+        assert abs(mock.per_s - real.per_s) <= 0.2 * real.per_s, (processor, mock, real)
+        if processor == "firmware":
+            assert abs(mock.freq_mean_hz - real.freq_mean_hz) <= 5
+            assert abs(mock.freq_std_hz - real.freq_std_hz) <= 5
+            assert abs(mock.jitter_mm - real.jitter_mm) <= 0.3 * real.jitter_mm

@@ -22,8 +22,15 @@ IDENTITY = np.eye(3)
 
 
 class Stationary:
-    def __init__(self, position):
+    """A Crazyflie standing still, level, turned ``yaw_deg`` about the vertical (which of the
+    deck's hits fall close together, and so what its FPGA loses, depends on it)."""
+
+    def __init__(self, position, yaw_deg: float = 0.0):
         self.p = np.asarray(position, float)
+        half = np.radians(yaw_deg) / 2
+        self.quaternion = (float(np.cos(half)), 0.0, 0.0, float(np.sin(half)))
+        c, s = np.cos(2 * half), np.sin(2 * half)
+        self.attitude_matrix = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
     def position(self, t: float) -> np.ndarray:
         return self.p.copy()
@@ -71,7 +78,8 @@ class ScriptedBody:
 
     def _state(self, t: float) -> BodyState:
         return BodyState(list(self.motion.position(t)), list(self.motion.velocity(t)),
-                         (1.0, 0.0, 0.0, 0.0), [0.0, 0.0, 0.0], list(self.motion.acceleration(t)))
+                         getattr(self.motion, "quaternion", (1.0, 0.0, 0.0, 0.0)), [0.0, 0.0, 0.0],
+                         list(self.motion.acceleration(t)))
 
     at_rest = False  # its motion runs on whatever the motors do
 
@@ -83,7 +91,7 @@ class ScriptedBody:
         return np.asarray(self.motion.position(t), float)
 
     def attitude(self, t: float) -> np.ndarray:
-        return IDENTITY
+        return getattr(self.motion, "attitude_matrix", IDENTITY)
 
     def accelerometer_g(self) -> tuple[float, float, float]:
         a = self.state.acceleration

@@ -6,7 +6,7 @@ every key is optional. Paths are relative to the scene file.
 ```yaml
 system_config: default-system-config.yaml   # the true stations
 preload_geometry: true      # the Crazyflie starts knowing them (else: upload first)
-motion: {kind: stationary, position: [0, 0, 0]}   # or sweep, or flight (flown by its motors)
+motion: {kind: stationary, position: [0, 0, 0], yaw_deg: 0}   # or sweep, or flight (its motors)
 noise: {angle_std_rad: 2.0e-5, occlusion_prob: 0.0}
 clock_drift_ppm: 150        # Crazyflie clock against true time
 mocap: {rate_hz: 300, latency_ms: 15, dropout_prob: 0.002, noise_std_m: 4.0e-5, clock_drift_ppm: -40,
@@ -85,6 +85,17 @@ class Scene:
         return replace(self, motion=_motion(spec), motion_spec=spec, seed=seed)
 
 
+def standing(system: SystemConfig, position, yaw_deg: float = 0.0,
+             pulse_processor: str | None = None, seed: int = 1) -> Scene:
+    """A Crazyflie standing still at ``position``, turned ``yaw_deg``, in the room ``system``
+    (the packaged scene's noise, IMU and motion capture): a stationary recording re-staged, as
+    :func:`lhlink.estimate.pose.stationary_pose` finds it in a real log."""
+    base = load(DEFAULT_SCENE)
+    spec = {"kind": "stationary", "position": [float(v) for v in position], "yaw_deg": float(yaw_deg)}
+    return replace(base, system=system, motion=_motion(spec), motion_spec=spec, seed=seed,
+                   pulse_processor=_pulse_processor(pulse_processor))
+
+
 def _pulse_processor(name):
     from ..estimate.frames import PROCESSORS
     if name is not None and name not in PROCESSORS:
@@ -132,7 +143,7 @@ def checked_decks(names) -> tuple:
 def _motion(spec: dict):
     kind = spec.get("kind", "stationary")
     if kind == "stationary":
-        return Stationary(spec.get("position", [0.0, 0.0, 0.0]))
+        return Stationary(spec.get("position", [0.0, 0.0, 0.0]), float(spec.get("yaw_deg", 0.0)))
     if kind == "sweep":
         return Sweep(spec.get("center", [0.0, 0.0, 1.0]), spec.get("amplitude", [0.8, 0.8, 0.4]),
                      spec.get("period_s", (6.0, 8.5, 4.0)))

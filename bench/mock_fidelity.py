@@ -1,0 +1,81 @@
+"""The mock's Lighthouse deck at the FPGA's frame level against the real deck.
+
+Each LH2 stationary crossing-beam recording of the dataset is re-staged in the
+mock: its room (system-config.yaml), where and which way the Crazyflie stood
+(:func:`lhlink.estimate.pose.stationary_pose` on its own log), the packaged
+scene's noise, as long as it recorded. The mock's log, and the real one,
+analysed alike: estimates per second, the paper's frequency (mean ± std of
+1/dt) and jitter, per file and pooled; the real figures are the firmware's own
+logged estimates (for ``relaxed``: the relaxed replay of the real frames), the
+mock's ideal sweeps the baseline the frame level replaces.
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from _common import dataset_root
+
+from lhlink.analysis.core.metrics import precision
+from lhlink.estimate.frames import replay_frames
+from lhlink.estimate.pose import stationary_pose
+from lhlink.estimate.system import LighthouseSystem
+from lhlink.mock.scene import SCENES, standing
+from lhlink.mock.server import MockServer
+from lhlink.protocol import recording, system_config, usdlog
+
+
+def _cb(log):
+    cb = log["lhCrossingBeam"]
+    return cb.timestamp_ms, np.stack([cb["x"], cb["y"], cb["z"]], axis=-1).astype(np.float64)
+
+
+def mock_log(config, position, yaw, processor, seed, seconds, card: Path):
+    card.mkdir()
+    (card / "config.txt").write_text((SCENES / "config.txt").read_text())
+    cf = MockServer(standing(config, position, yaw, processor, seed), card=card).cf
+    cf.set_param("lighthouse.method", 0)
+    cf.usd.set_logging(1, cf.cf_us(cf.t))
+    cf.advance(cf.t + seconds)
+    cf.usd.set_logging(0, cf.cf_us(cf.t))
+    return usdlog.load(sorted(card.glob("log[0-9][0-9]"))[-1])
+
+
+def row(name, t, p) -> str:
+    pr = precision(t, p)
+    return f"  {name:<34}{pr.per_s:>7.1f}{pr.freq_mean_hz:>8.1f} ± {pr.freq_std_hz:<5.1f}{pr.jitter_mm:>10.3f}"
+
+
+def main() -> None:
+    folder = dataset_root() / "lh2_crossingBeam_jitter"
+    config = system_config.load(folder / recording.SYSTEM_CONFIG)
+    system = LighthouseSystem.from_config(config)
+    logs = [usdlog.load(p) for p in recording.logs(folder)]
+    print(f"{'':36}{'per s':>5}{'1/dt [Hz]':>14}{'jitter [mm]':>12}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for processor in (None, "firmware", "relaxed"):
+            real_t, real_p, mock_t, mock_p = [], [], [], []
+            for k, log in enumerate(logs):
+                position, yaw = stationary_pose(log, system)
+                t, p = _cb(log)
+                if processor == "relaxed":
+                    e = replay_frames(log, system, "relaxed").estimates
+                    t, p = e.t_ms, e.position.astype(np.float64)
+                real_t.append(t)
+                real_p.append(p)
+                m = mock_log(config, position, yaw, processor, k + 1, (t[-1] - t[0]) / 1000,
+                             Path(tmp) / f"{processor}-{k}")
+                mt, mp = _cb(m)
+                mock_t.append(mt)
+                mock_p.append(mp)
+                print(f"  log {k} at {np.round(position, 3)}, yaw {yaw:.1f} deg")
+                print(row("    real" + (" (relaxed replay)" if processor == "relaxed" else ""), [t], [p]))
+                print(row(f"    mock ({processor or 'ideal sweeps'})", [mt], [mp]))
+            print(row(f"pooled real{' (relaxed)' if processor == 'relaxed' else ''}", real_t, real_p))
+            print(row(f"pooled mock ({processor or 'ideal sweeps'})", mock_t, mock_p))
+
+
+if __name__ == "__main__":
+    main()
