@@ -1,9 +1,11 @@
 """The mock's Lighthouse deck at the FPGA's frame level against the real deck.
 
-Each LH2 stationary crossing-beam recording of the dataset is re-staged in the
-mock: its room (system-config.yaml), where and which way the Crazyflie stood
-(:func:`lhlink.estimate.pose.stationary_pose` on its own log), the packaged
-scene's noise, as long as it recorded. The mock's log, and the real one,
+Each stationary crossing-beam recording of the dataset (LH2, and LH1 with
+ideal sweeps: its frames are not simulated yet) is re-staged in the mock: its
+room (system-config.yaml), where and which way the Crazyflie stood
+(:func:`lhlink.estimate.pose.stationary_pose` on its own log), the measured
+sweep noise of its system (``Noise.measured``, fitted on these same files), as
+long as it recorded. The mock's log, and the real one,
 analysed alike: estimates per second, the paper's frequency (mean ± std of
 1/dt) and jitter, per file and pooled; the real figures are the firmware's own
 logged estimates (for ``relaxed``: the relaxed replay of the real frames), the
@@ -49,13 +51,20 @@ def row(name, t, p) -> str:
 
 
 def main() -> None:
-    folder = dataset_root() / "lh2_crossingBeam_jitter"
+    for name, processors in (("lh2_crossingBeam_jitter", (None, "firmware", "relaxed")),
+                             ("lh1_crossingBeam_jitter", (None,))):
+        folder = dataset_root() / name
+        if folder.is_dir():
+            print(f"\n{name}{'':<16}{'per s':>5}{'1/dt [Hz]':>14}{'jitter [mm]':>12}")
+            compare(folder, processors)
+
+
+def compare(folder: Path, processors) -> None:
     config = system_config.load(folder / recording.SYSTEM_CONFIG)
     system = LighthouseSystem.from_config(config)
     logs = [usdlog.load(p) for p in recording.logs(folder)]
-    print(f"{'':36}{'per s':>5}{'1/dt [Hz]':>14}{'jitter [mm]':>12}")
     with tempfile.TemporaryDirectory() as tmp:
-        for processor in (None, "firmware", "relaxed"):
+        for processor in processors:
             real_t, real_p, mock_t, mock_p = [], [], [], []
             for k, log in enumerate(logs):
                 position, yaw = stationary_pose(log, system)

@@ -206,16 +206,23 @@ def _mock_recording(system_config_, position, yaw_deg, processor, seed, seconds,
 
 
 @needs_dataset
-def test_the_mock_restaging_the_stationary_lh2_recordings_gives_their_figures(tmp_path):
-    """Each LH2 stationary crossing-beam recording re-staged in the mock (its room, the pose its
-    own log shows, the packaged noise) with the firmware's pulse processor: pooled, its figures
-    against the real ones (the onboard estimates the firmware logged; for relaxed, the relaxed
-    replay of the real frames): estimates per second within 20 %, the paper's frequency within
-    5 Hz (mean and std), jitter within 30 %."""
+@pytest.mark.parametrize("folder, processors", [("lh2_crossingBeam_jitter", ("firmware", "relaxed")),
+                                                ("lh1_crossingBeam_jitter", (None,))])
+def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_path, folder,
+                                                                          processors):
+    """Each stationary crossing-beam recording re-staged in the mock (its room, the pose its own
+    log shows, the measured noise of its system) with the firmware's pulse processor (LH2; LH1
+    with ideal sweeps): pooled, its figures against the real ones (the onboard estimates the
+    firmware logged; for relaxed, the relaxed replay of the real frames): estimates per second
+    within 20 %, the paper's frequency within 5 Hz (mean and std), jitter within 30 %."""
     from lhlink.estimate.pose import stationary_pose
-    logs, system = _lh2_folder("lh2_crossingBeam_jitter")
-    config = system_config.load(dataset_logs("lh2_crossingBeam_jitter")[0].parent / "system-config.yaml")
-    for processor in ("firmware", "relaxed"):
+    paths = dataset_logs(folder)
+    if not paths:
+        pytest.skip(f"no {folder} in the dataset here")
+    config = system_config.load(paths[0].parent / "system-config.yaml")
+    system = LighthouseSystem.from_config(config)
+    logs = [usdlog.load(path) for path in paths]
+    for processor in processors:
         t, p = [], []
         for k, log in enumerate(logs):
             position, yaw = stationary_pose(log, system)
@@ -224,9 +231,9 @@ def test_the_mock_restaging_the_stationary_lh2_recordings_gives_their_figures(tm
             t.append(tk)
             p.append(pk)
         mock = precision(t, p)
-        real = _pooled(logs, system, None if processor == "firmware" else "relaxed")
+        real = _pooled(logs, system, "relaxed" if processor == "relaxed" else None)
         assert abs(mock.per_s - real.per_s) <= 0.2 * real.per_s, (processor, mock, real)
-        if processor == "firmware":
-            assert abs(mock.freq_mean_hz - real.freq_mean_hz) <= 5
-            assert abs(mock.freq_std_hz - real.freq_std_hz) <= 5
-            assert abs(mock.jitter_mm - real.jitter_mm) <= 0.3 * real.jitter_mm
+        if processor != "relaxed":
+            assert abs(mock.freq_mean_hz - real.freq_mean_hz) <= 5, (mock, real)
+            assert abs(mock.freq_std_hz - real.freq_std_hz) <= 5, (mock, real)
+            assert abs(mock.jitter_mm - real.jitter_mm) <= 0.3 * real.jitter_mm, (mock, real)

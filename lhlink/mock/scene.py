@@ -88,11 +88,13 @@ class Scene:
 def standing(system: SystemConfig, position, yaw_deg: float = 0.0,
              pulse_processor: str | None = None, seed: int = 1) -> Scene:
     """A Crazyflie standing still at ``position``, turned ``yaw_deg``, in the room ``system``
-    (the packaged scene's noise, IMU and motion capture): a stationary recording re-staged, as
+    (the measured sweep noise of that system, the packaged scene's IMU and motion capture): a
+    stationary recording re-staged, as
     :func:`lhlink.estimate.pose.stationary_pose` finds it in a real log."""
     base = load(DEFAULT_SCENE)
     spec = {"kind": "stationary", "position": [float(v) for v in position], "yaw_deg": float(yaw_deg)}
     return replace(base, system=system, motion=_motion(spec), motion_spec=spec, seed=seed,
+                   noise=Noise.measured(system.system_type),
                    pulse_processor=_pulse_processor(pulse_processor))
 
 
@@ -119,7 +121,8 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
         return Scene(system=system, motion=_motion(data.get("motion", {})),
                      motion_spec=dict(data.get("motion", {})),
                      preload_geometry=bool(data.get("preload_geometry", True)),
-                     noise=Noise(**data.get("noise", {})),
+                     noise=(Noise(**data["noise"]) if "noise" in data
+                            else Noise.measured(system.system_type)),
                      clock_drift_ppm=float(data.get("clock_drift_ppm", 150.0)),
                      mocap=MocapSettings(**data.get("mocap", {})),
                      gyro_std_dps=float(data.get("imu", {}).get("gyro_std_dps", 0.05)),

@@ -52,6 +52,16 @@ class Noise:
     angle_std_rad: float = 0.0
     occlusion_prob: float = 0.0  # chance a sensor misses a sweep
 
+    @classmethod
+    def measured(cls, system_type: int) -> "Noise":
+        """The sweep-angle noise that reproduces the real deck's stationary jitter (Table III),
+        fitted on the shared lh1/lh2_crossingBeam_jitter recordings re-staged in the mock
+        (``bench/mock_fidelity.py``): what a scene naming no noise of its own gets."""
+        return cls(MEASURED_ANGLE_STD_RAD[system_type], 0.0)
+
+
+MEASURED_ANGLE_STD_RAD = {LH1: 1.2e-4, LH2: 2.3e-5}
+
 
 class LighthouseDeck:
     def __init__(self, truth: SystemConfig, memory: LighthouseMemory, noise: Noise,
