@@ -18,6 +18,9 @@ from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
 
 SCENE_CONFIG = SCENES / "default-system-config.yaml"
+# link timeouts for sessions run as processes: a loaded machine fetches the TOC slowly, and these
+# tests are about what an interrupt or a lost link does, not about how fast a connection is
+PATIENT = ("--timeout", "60", "--op-timeout", "30")
 
 
 @pytest.fixture
@@ -167,7 +170,7 @@ def test_flight_session_is_accurate(mock, capsys, tmp_path):
 def test_ctrl_c_mid_session_leaves_the_crazyflie_safe(mock, tmp_path):
     env = dict(os.environ)
     proc = subprocess.Popen([sys.executable, "-m", "lhlink.cli.main", "session", mock.uri, "--out",
-                             str(tmp_path / "s"), "--duration", "600"],
+                             str(tmp_path / "s"), "--duration", "600", *PATIENT],
                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
     for line in proc.stderr:
         if "recording" in line:
@@ -186,7 +189,7 @@ def test_a_second_ctrl_c_stops_the_download_leaving_the_log_on_the_card(mock, tm
     mock.link.disconnect_after_reads = 8
     out = tmp_path / "s"
     proc = subprocess.Popen([sys.executable, "-m", "lhlink.cli.main", "session", mock.uri, "--out",
-                             str(out), "--duration", "600"],
+                             str(out), "--duration", "600", *PATIENT],
                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     seen = []
     for line in proc.stderr:
@@ -212,7 +215,7 @@ def test_a_second_ctrl_c_stops_the_download_leaving_the_log_on_the_card(mock, tm
 def test_a_mock_killed_mid_session_is_reported_as_a_lost_link(tmp_path):
     server = MockServer(port=0, card=tmp_path / "card", speed=4.0).start()
     proc = subprocess.Popen([sys.executable, "-m", "lhlink.cli.main", "session", server.uri,
-                             "--out", str(tmp_path / "s"), "--duration", "600"],
+                             "--out", str(tmp_path / "s"), "--duration", "600", *PATIENT[:2]],
                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     for line in proc.stderr:
         if "recording" in line:
