@@ -11,9 +11,11 @@ into the motion-capture frame, by robust least squares on every aligned
 crossing-beam estimate of every recording given. (The marker centroid's offset
 from the sensors is a translation of the whole track while the deck stays
 level, which the transform takes; the active-marker recordings have no
-orientation that would tell it apart.) The estimates are recomputed from the corrected
-sweep angles the Crazyflie held (lhAngle events), so any recording with
-crossing-beam estimates and motion capture serves.
+orientation that would tell it apart.) The estimates are recomputed from the
+corrected sweep angles the Crazyflie held (lhAngle events), so any recording
+with crossing-beam estimates and motion capture serves; the rays must meet as
+well as land on the track (a pose that only moved the midpoints fits better
+and is wrong). Only the pose is refined, not the calibration parameters.
 """
 from __future__ import annotations
 
@@ -100,7 +102,7 @@ def _residuals(params, samples: Samples, system: LighthouseSystem, pair):
 
 
 def refine(samples: Samples, config: SystemConfig) -> Refinement:
-    """The second station's pose (and alignment, marker height) that best fits the track."""
+    """The second station's pose (and the alignment) that best fits the track, the rays meeting."""
     system = LighthouseSystem.from_config(config)
     pair = tuple(system.stations[:2])
     if len(pair) < 2:
