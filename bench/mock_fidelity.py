@@ -24,25 +24,14 @@ from lhlink.analysis.core.metrics import precision
 from lhlink.estimate.frames import replay_frames
 from lhlink.estimate.pose import stationary_pose
 from lhlink.estimate.system import LighthouseSystem
-from lhlink.mock.scene import SCENES, standing
-from lhlink.mock.server import MockServer
+from lhlink.estimate.series import onboard
+from lhlink.mock.restage import record_standing
 from lhlink.protocol import recording, system_config, usdlog
 
 
 def _cb(log):
-    cb = log["lhCrossingBeam"]
-    return cb.timestamp_ms, np.stack([cb["x"], cb["y"], cb["z"]], axis=-1).astype(np.float64)
-
-
-def mock_log(config, position, yaw, processor, seed, seconds, card: Path):
-    card.mkdir()
-    (card / "config.txt").write_text((SCENES / "config.txt").read_text())
-    cf = MockServer(standing(config, position, yaw, processor, seed), card=card).cf
-    cf.set_param("lighthouse.method", 0)
-    cf.usd.set_logging(1, cf.cf_us(cf.t))
-    cf.advance(cf.t + seconds)
-    cf.usd.set_logging(0, cf.cf_us(cf.t))
-    return usdlog.load(sorted(card.glob("log[0-9][0-9]"))[-1])
+    series = onboard(log)
+    return series.t_ms, series.position
 
 
 def row(name, t, p) -> str:
@@ -74,8 +63,8 @@ def compare(folder: Path, processors) -> None:
                     t, p = e.t_ms, e.position.astype(np.float64)
                 real_t.append(t)
                 real_p.append(p)
-                m = mock_log(config, position, yaw, processor, k + 1, (t[-1] - t[0]) / 1000,
-                             Path(tmp) / f"{processor}-{k}")
+                m = record_standing(config, position, yaw, (t[-1] - t[0]) / 1000,
+                                    Path(tmp) / f"{processor}-{k}", processor, k + 1)
                 mt, mp = _cb(m)
                 mock_t.append(mt)
                 mock_p.append(mp)

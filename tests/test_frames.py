@@ -190,21 +190,6 @@ def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_
     assert np.array_equal(replayed.position, logged)
 
 
-def _mock_recording(system_config_, position, yaw_deg, processor, seed, seconds, tmp_path):
-    from lhlink.mock.scene import SCENES, standing
-    from lhlink.mock.server import MockServer
-    card = tmp_path / f"card-{processor}-{seed}"
-    card.mkdir()
-    (card / "config.txt").write_text((SCENES / "config.txt").read_text())
-    cf = MockServer(standing(system_config_, position, yaw_deg, processor, seed), card=card).cf
-    cf.set_param("lighthouse.method", 0)
-    cf.usd.set_logging(1, cf.cf_us(cf.t))
-    cf.advance(cf.t + seconds)
-    cf.usd.set_logging(0, cf.cf_us(cf.t))
-    cb = usdlog.load(sorted(card.glob("log[0-9][0-9]"))[-1])["lhCrossingBeam"]
-    return cb.timestamp_ms, np.stack([cb["x"], cb["y"], cb["z"]], axis=-1).astype(np.float64)
-
-
 @needs_dataset
 @pytest.mark.parametrize("folder, processors", [("lh2_crossingBeam_jitter", ("firmware", "relaxed")),
                                                 ("lh1_crossingBeam_jitter", (None,))])
@@ -216,6 +201,8 @@ def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_pa
     firmware logged; for relaxed, the relaxed replay of the real frames): estimates per second
     within 20 %, the paper's frequency within 5 Hz (mean and std), jitter within 30 %."""
     from lhlink.estimate.pose import stationary_pose
+    from lhlink.estimate.series import onboard
+    from lhlink.mock.restage import record_standing
     paths = dataset_logs(folder)
     if not paths:
         pytest.skip(f"no {folder} in the dataset here")
@@ -227,9 +214,10 @@ def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_pa
         for k, log in enumerate(logs):
             position, yaw = stationary_pose(log, system)
             span_s = (log["lhCrossingBeam"].timestamp_ms[-1] - log["lhCrossingBeam"].timestamp_ms[0]) / 1000
-            tk, pk = _mock_recording(config, position, yaw, processor, k + 1, span_s, tmp_path)
-            t.append(tk)
-            p.append(pk)
+            mock_log = record_standing(config, position, yaw, span_s,
+                                       tmp_path / f"card-{processor}-{k}", processor, k + 1)
+            t.append(onboard(mock_log).t_ms)
+            p.append(onboard(mock_log).position)
         mock = precision(t, p)
         real = _pooled(logs, system, "relaxed" if processor == "relaxed" else None)
         assert abs(mock.per_s - real.per_s) <= 0.2 * real.per_s, (processor, mock, real)
