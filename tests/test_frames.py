@@ -163,14 +163,15 @@ def test_estimates_from_frames_are_as_accurate_as_the_onboard_ones_on_moving_fil
             assert relaxed[name].mean_m <= acc.mean_m + 0.001, name
 
 
-def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_path):
+@pytest.mark.parametrize("processor", ["firmware", "three-sensor"])
+def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_path, processor):
     """One code path for both: the mock's deck simulates the FPGA's frames and runs the
     firmware's pulse processor on them; the offline replay of the frames it logged finds
     exactly the estimates it logged."""
     from lhlink.mock.scene import SCENES, _motion, load
     from lhlink.mock.server import MockServer
     still = {"kind": "stationary", "position": [0.1, -0.2, 0.0]}
-    scene = replace(load(SCENES / "default.yaml"), pulse_processor="firmware",
+    scene = replace(load(SCENES / "default.yaml"), pulse_processor=processor,
                     motion=_motion(still), motion_spec=still)
     card = tmp_path / "card"
     card.mkdir()
@@ -184,7 +185,7 @@ def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_
     log = usdlog.load(sorted(card.glob("log[0-9][0-9]"))[-1])
     onboard = log["lhCrossingBeam"]
     assert len(log["lhUartFrame"]) > 4 * 2 * 2 * 50 * 5  # every sensor, sweep and station
-    replayed = frames.replay_frames(log, SYSTEM, "firmware").estimates
+    replayed = frames.replay_frames(log, SYSTEM, processor).estimates
     assert len(onboard) > 20 and np.array_equal(replayed.t_ms, onboard.timestamp_ms)
     logged = np.stack([onboard["x"], onboard["y"], onboard["z"]], axis=-1)
     assert np.array_equal(replayed.position, logged)

@@ -196,6 +196,14 @@ class PulseProcessor:
         self.shapes: dict = {}  # relaxed: per (channel, sweep), the last block's sensor offsets
         self.out: list[tuple[int, tuple[int, int], np.ndarray]] = []  # (t_us, stations, raw)
 
+    @classmethod
+    def named(cls, processor: str, system: LighthouseSystem, on_angles=None) -> "PulseProcessor":
+        """The processor a name of :data:`PROCESSORS` stands for."""
+        if processor not in PROCESSORS:
+            raise ValueError(f"unknown pulse processor {processor!r} (one of {', '.join(PROCESSORS)})")
+        return cls(system, processor != "firmware",
+                   N_SENSORS - 1 if processor == "three-sensor" else N_SENSORS, on_angles)
+
     def feed(self, f: Frame) -> None:
         self._clear_stale(f.t_us)
         if _abs_diff_larger(f.ts, self.latest_ts, MAX_TICKS_SENSOR_TO_SENSOR):
@@ -315,22 +323,23 @@ class PulseProcessor:
 def replay_frames(log: UsdLog, system: LighthouseSystem, processor: str = "firmware",
                   dtype=np.float32) -> FrameReplay:
     """Crossing-beam estimates from the log's raw frames with the named pulse processor."""
-    if processor not in PROCESSORS:
-        raise ValueError(f"unknown pulse processor {processor!r} (one of {', '.join(PROCESSORS)})")
+    p = PulseProcessor.named(processor, system)
     if system.system_type != LH2:
         raise EstimatorInputError("estimates from frames are for LH2 (beam-word offsets); "
                                   "the config is LH1")
     frames = frames_of(log)
-    p = PulseProcessor(system, processor != "firmware",
-                   N_SENSORS - 1 if processor == "three-sensor" else N_SENSORS)
     for f in frames:
         p.feed(f)  # the last workspace is never processed: no frame came after it onboard either
-    estimates = _estimate(p.out, system, dtype, three_sensor=processor == "three-sensor")
+    estimates = estimate_triggered(p.out, system, processor, dtype)
     return FrameReplay(estimates, processor, len(frames), p.groups, p.groups_used, dict(p.pairs))
 
 
-def _estimate(out, system: LighthouseSystem, dtype, three_sensor: bool = False) -> Estimates:
-    """Calibrate and cross the rays of every triggered estimate, all at once."""
+def estimate_triggered(out, system: LighthouseSystem, processor: str = "firmware",
+                       dtype=np.float32) -> Estimates:
+    """Calibrate and cross the rays of triggered estimates (a processor's ``out``), all at once;
+    ``three-sensor`` ones may use a diagonal, corrected by the last four-sensor estimate among
+    them."""
+    three_sensor = processor == "three-sensor"
     if not out:
         return Estimates(np.zeros(0), np.zeros((0, 3), dtype), np.zeros(0, dtype))
     t = np.array([o[0] for o in out], np.float64) / 1000.0

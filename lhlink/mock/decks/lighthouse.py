@@ -20,7 +20,8 @@ from lhlink.protocol.system_config import SystemConfig
 from ...estimate import crossing_beam, measurement
 from ...estimate.calibration import correct
 from ...estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
-from ...estimate.frames import CYCLE_PERIODS, PulseProcessor
+from ...estimate.frames import (CYCLE_PERIODS, DIAGONAL_MEMORY_MS, PulseProcessor,
+                                estimate_triggered)
 from ...estimate.live import LiveCrossingBeam
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
@@ -92,6 +93,7 @@ class LighthouseDeck:
         self._processor = None
         self._frames: list = []  # (t_us, n, frame) due to reach the pulse processor
         self._frame_seq = 0
+        self._recent: list = []  # triggered estimates of the last DIAGONAL_MEMORY_MS
         self._cf_us = None
         stations = self.truth.stations
         if self.truth.system_type == LH1:
@@ -158,9 +160,8 @@ class LighthouseDeck:
         trigger (the dataset firmware's) makes the estimates."""
         if self._processor is None or self._processor.system is not self.onboard():
             previous = self._processor
-            self._processor = PulseProcessor(
-                self.onboard(), self.pulse_processor != "firmware",
-                N_SENSORS - 1 if self.pulse_processor == "three-sensor" else N_SENSORS,
+            self._processor = PulseProcessor.named(
+                self.pulse_processor, self.onboard(),
                 on_angles=lambda ch, t_us, raw: self.feed(t_us, ch, raw, live=False))
             if previous is not None:
                 self._processor.latest_ts = previous.latest_ts
@@ -176,14 +177,13 @@ class LighthouseDeck:
             p.out.clear()
 
     def _estimate_from(self, t_us: int, pair, raw: np.ndarray) -> None:
-        onboard = self.onboard()
-        corrected = np.empty_like(raw)
-        for k, station in enumerate(pair):
-            calib = np.broadcast_to(onboard.calibrations[station], (N_SENSORS, 2, 7))
-            corrected[:, k] = correct(raw[:, k], calib, self.system_type)
-        pos, delta, ok = crossing_beam.estimate(corrected[None], onboard, tuple(pair))
-        if ok[0]:
-            self._estimate(t_us, pos[0], float(delta[0]))
+        """The triggered estimate, computed as the offline replay does (with the recent ones:
+        a three-sensor estimate is corrected by the last four-sensor one)."""
+        self._recent = [e for e in self._recent if t_us - e[0] <= DIAGONAL_MEMORY_MS * 1000]
+        self._recent.append((t_us, pair, raw))
+        est = estimate_triggered(self._recent, self.onboard(), self.pulse_processor)
+        if len(est.t_ms) and est.t_ms[-1] == t_us / 1000:
+            self._estimate(t_us, est.position[-1], float(est.delta[-1]))
 
     def _true_angles(self, station: int, position: np.ndarray, attitude: np.ndarray) -> tuple:
         """The station's two sweep angles at each sensor; a pose held still reuses the last ones."""
