@@ -2,10 +2,10 @@
 interruption, and the separations analysis.
 
 The four mocks run in this process; the lhlink commands run as a user runs them, in a process
-of their own. The sessions reach the mocks on udp:// (their radio addresses, through the
-virtual Crazyradio, serve cflib's sbs_swarm.py in test_cflib_examples.py): four simulations
-and the radio chips' thread in one interpreter answer a shared dongle's polls too slowly for
-a suite that must stay short (a swarm session over radio:// takes minutes here, see the notes).
+of their own. The recording runs twice: on udp://, and on radio:// with all four sharing one
+virtual Crazyradio (slower: one dongle's packets for four, and four simulations and their radio
+chips in one interpreter). The interruption runs on udp:// (the same code leaves the
+Crazyflies safe whatever the link).
 """
 from __future__ import annotations
 
@@ -15,15 +15,18 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from lhlink.analysis.core.separation import separation
 from lhlink.cli.main import main
+from lhlink.device.swarm import SWARM_GROUP
 from lhlink.mock.decks.lighthouse import shadowed
 from lhlink.mock.radio.air import AIR_ENV, AirConditions, RadioAddress
 from lhlink.mock.radio.install import environment
+from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.swarm import Swarm
 from lhlink.protocol import swarm as swarm_file
 from lhlink.protocol import usdlog
@@ -76,8 +79,8 @@ def _lhlink(*argv, timeout=600, **popen):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
 
 
-def _uris(swarm) -> list[str]:
-    return [server.uri for server in swarm.servers]
+def _uris(swarm, link: str = "udp") -> list[str]:
+    return [server.radio_uri if link == "radio" else server.uri for server in swarm.servers]
 
 
 CARD_CONFIG = """1
@@ -108,26 +111,33 @@ def swarm(tmp_path_factory):
     for k in range(4):
         (base / "cards" / f"cf{k}").mkdir(parents=True)
         (base / "cards" / f"cf{k}" / "config.txt").write_text(CARD_CONFIG)
-    with Swarm(4, card=base / "cards", port=0, radio=FIRST,
+    scene = load(DEFAULT_SCENE)  # motion capture at 100 Hz: a third of the bytes to download
+    scene = replace(scene, mocap=replace(scene.mocap, rate_hz=100.0))
+    with Swarm(4, scene=scene, card=base / "cards", port=0, radio=FIRST,
                conditions=AirConditions(rtt_ms=0.5)) as mocks:
         yield mocks
     patch.undo()
 
 
-def _session(swarm, out, *extra):
-    return _lhlink("session", *_uris(swarm), "--out", out, *extra, "--timeout", "60",
+def _session(swarm, out, *extra, link="udp"):
+    return _lhlink("session", *_uris(swarm, link), "--out", out, *extra, "--timeout", "60",
                    "--op-timeout", "20")
 
 
-def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys):
-    assert [s.cf.body.position(0)[0] for s in swarm.servers] == \
-        pytest.approx([0.1 + dx for dx, _, _ in swarm_file.row(4, 0.5)])  # from the scene's start
+@pytest.mark.parametrize("link", ["udp", "radio"])
+def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys,
+                                                                           link):
+    if not any(s.cf.flight_s for s in swarm.servers):  # the module's first flight: the start
+        assert [s.cf.body.position(0)[0] for s in swarm.servers] == \
+            pytest.approx([0.1 + dx for dx, _, _ in swarm_file.row(4, 0.5)])  # scene's start
     for kind, extra in (("stationary", ["--duration", "1"]),
                         ("flight", ["--fly", "sweep", "--velocity", "1.0", "--duration", "4"])):
-        run = _session(swarm, tmp_path / kind, *extra)
+        run = _session(swarm, tmp_path / kind, *extra, link=link)
         out, err = run.communicate(timeout=600)
         assert run.returncode == 0, err[-3000:]
         assert all(not s.cf.usd.logging and s.cf.led_mode == 0 for s in swarm.servers)
+    # the flight's commands went to the swarm's group, which every member joined
+    assert [s.cf.stabilizer.planner.group_mask for s in swarm.servers] == [SWARM_GROUP] * 4
     for kind in ("stationary", "flight"):
         members = swarm_file.load(tmp_path / kind / swarm_file.FILE_NAME)
         assert [m.name for m in members] == ["cf0", "cf1", "cf2", "cf3"]

@@ -54,6 +54,7 @@ class SessionOptions:
     min_battery_v: float = MIN_BATTERY_V
     seed: int = 0
     offset: tuple = (0.0, 0.0, 0.0)  # added to every set point of the pattern (a swarm's member)
+    group_mask: int = 0  # the high-level commander's group: 0, every Crazyflie (cflib's ALL_GROUPS)
 
 
 def pattern(kind: str, box, rng: np.random.Generator, count: int = 12) -> list[np.ndarray]:
@@ -262,7 +263,10 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say, sync=
     # any low-level setpoint (cflib sends a zero one when it closes a link) outranks the
     # high-level commander until the firmware is told the low-level stream has stopped
     device.cf.commander.send_notify_setpoint_stop()
-    hl.takeoff(options.height_m, TAKEOFF_S)
+    group = options.group_mask
+    if group:  # the Crazyflie joins the group, and the commands are addressed to the group
+        hl.set_group_mask(group)
+    hl.takeoff(options.height_m, TAKEOFF_S, group_mask=group)
     if not tele.wait_until(tele.t_ms + 1000 * TAKEOFF_S, stop):
         return
     position = np.array([tele.values[f"stateEstimate.{a}"] for a in "xyz"])
@@ -282,7 +286,7 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say, sync=
         if not _wait_for_the_others(sync, "set point", stop, say):
             break
         duration = max(float(np.linalg.norm(target - position)) / options.velocity_m_s, 1.0)
-        hl.go_to(*target, 0.0, duration)
+        hl.go_to(*target, 0.0, duration, group_mask=group)
         if not tele.wait_until(tele.t_ms + 1000 * duration, stop):
             break
         position = target
@@ -292,7 +296,7 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say, sync=
             break
         if options.duration_s and planned_s >= options.duration_s:
             break
-    hl.land(0.0, LAND_S)
+    hl.land(0.0, LAND_S, group_mask=group)
     tele.wait_until(tele.t_ms + 1000 * LAND_S)
 
 

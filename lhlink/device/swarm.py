@@ -5,7 +5,9 @@ in a thread of its own (cflib's links are independent; on one Crazyradio
 cflib's shared radio thread interleaves their packets), and the threads wait
 for each other twice: once every Crazyflie has passed its checks (so none
 starts logging unless all can), and once every one logs with its LEDs on
-(so the flights start together). Each Crazyflie's log and motion-capture
+(so the flights start together); the pattern's set points are sent to the
+swarm's high-level commander group (:data:`SWARM_GROUP`), each with the
+member's offset, and every set point waits for all. Each Crazyflie's log and motion-capture
 track share their own LED event, as for one. A failure on one (a check, a
 lost link) or an interrupt stops them all: each lands, switches its LEDs and
 logging off, and downloads what it logged, concurrently with the others,
@@ -27,6 +29,9 @@ from .link import Device
 from .session import SessionOptions, run_session
 
 SYNC_TIMEOUT_S = 60.0
+SWARM_GROUP = 0b1
+"""The high-level commander group a recording swarm's members join; the pattern's commands are
+addressed to it (and landing when leaving, to every group, whatever a user's script set)."""
 
 
 class SwarmError(LhlinkError):
@@ -66,7 +71,8 @@ def run_swarm(members: list[Member], connect: Callable[[str], object], options: 
         tell = lambda text: say(f"{member.name}: {text}")  # noqa: E731
         try:
             records[member.name] = run_session(
-                device, replace(options, out=out / member.name, offset=member.offset), stop, tell,
+                device, replace(options, out=out / member.name, offset=member.offset,
+                                group_mask=SWARM_GROUP), stop, tell,
                 progress(member.name) if progress else None,
                 on_clock if member is members[0] else None, sync=sync, abort=abort)
         except _SwarmBrokeUp:  # another member failed (that failure is the one to report)

@@ -91,7 +91,7 @@ class Listener:
     pid: int
 
 
-SWITCH_INTERVAL_S = 0.0005
+SWITCH_INTERVAL_S = 0.0001
 _switch = {"users": 0, "previous": None}
 _switch_lock = threading.Lock()
 

@@ -224,6 +224,7 @@ class _VirtualDevice:
     def __init__(self, firmware: CrazyradioFirmware):
         self.firmware = firmware
         self.configuration = 0
+        self.lock = threading.Lock()  # one packet at a time per dongle, as its USB endpoint
 
 
 class VirtualBackend(usb.backend.IBackend):
@@ -233,7 +234,6 @@ class VirtualBackend(usb.backend.IBackend):
         self.real = real
         self.devices = [_VirtualDevice(CrazyradioFirmware(k, None if seed is None else seed + k))
                         for k in range(count)]
-        self._lock = threading.Lock()
 
     def _mine(self, dev) -> bool:
         return isinstance(dev, _VirtualDevice)
@@ -319,7 +319,7 @@ class VirtualBackend(usb.backend.IBackend):
     def bulk_write(self, dev_handle, ep, intf, data, timeout):
         if not self._mine(dev_handle):
             return self.real.bulk_write(dev_handle, ep, intf, data, timeout)
-        with self._lock:
+        with dev_handle.lock:  # per dongle: two dongles carry their packets side by side
             dev_handle.firmware.write(bytes(data))
         return len(data)
 
