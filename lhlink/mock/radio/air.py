@@ -98,9 +98,11 @@ _switch_lock = threading.Lock()
 
 def shorten_thread_switch(on: bool) -> None:
     """While a radio end (a mock's radio chip, or a virtual dongle) lives in this process, the
-    interpreter hands the GIL over every 0.5 ms instead of 5: a radio round trip is shorter than
+    interpreter hands the GIL over every 0.1 ms instead of 5: a radio round trip is shorter than
     the default switch, and the other end may wait on whatever else computes here (the
-    simulation, cflib). Counted, so the default comes back when the last end goes."""
+    simulation, cflib; each socket call gives the GIL away and waits up to a switch to get it
+    back: at 0.5 ms four swarm members took twice as long to connect). Counted, so the default
+    comes back when the last end goes."""
     with _switch_lock:
         if on:
             if _switch["users"] == 0:
