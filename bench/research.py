@@ -16,7 +16,9 @@ C. Geometry refined from motion capture: fitted on each system's hand-held
    crossing-beam folder (``*_crossingBeam_move``; LH1 has none in the shared
    subset, so its flight is fitted and judged on itself, said as such), the
    crossing-beam replay's mean aligned error on the flights with the recorded
-   and the refined geometry.
+   and the refined geometry, and beside them what a smooth position correction
+   (a quadratic error field, fitted on the same files) reaches: the bound of
+   what a better calibration can give.
 
 Run: ``python3 bench/research.py`` (``LHLINK_DATASET`` as for the tests).
 """
@@ -28,6 +30,7 @@ from _common import dataset_root
 
 from lhlink.analysis.core import quality as quality_core
 from lhlink.analysis.calibrate import refine_folders
+from lhlink.analysis.core.alignment import rigid_transform
 from lhlink.analysis.folders import analyze_file, analyze_folder
 from lhlink.estimate import quality
 from lhlink.estimate.series import FRAME_ESTIMATORS
@@ -82,11 +85,45 @@ def calibration_report(data) -> None:
         print(f"  {system_name.upper()}: fitted on {fit_on.name} ({refinement.samples} estimates; "
               f"station {refinement.station} moved {refinement.moved_mm:.1f} mm, turned "
               f"{refinement.turned_deg:.2f} deg); flights {held_out}")
+        system = LighthouseSystem.from_config(recorded)
+        correction = smooth_correction([_aligned(p, system) for p in recording.logs(fit_on)])
         for path in flights:
             errors = [analyze_file(path, "replay-cb", LighthouseSystem.from_config(c)).accuracy.mean_m
                       for c in (recorded, refinement.config)]
+            bound = corrected_error(_aligned(path, system), correction)
             print(f"    {path.parent.name}/{path.name}: mean error {errors[0] * 1000:.1f} mm recorded, "
-                  f"{errors[1] * 1000:.1f} mm refined ({errors[1] / errors[0]:.2f}x)")
+                  f"{errors[1] * 1000:.1f} mm refined ({errors[1] / errors[0]:.2f}x); a smooth "
+                  f"position correction fitted on the same files: {bound * 1000:.1f} mm (the bound)")
+
+
+def _aligned(path, system) -> tuple[np.ndarray, np.ndarray]:
+    """A file's valid replayed estimates and the motion capture, both in the Lighthouse frame."""
+    result = analyze_file(path, "replay-cb", system)
+    a = result.alignment
+    estimate = result.series.position[a.index[a.valid]].astype(np.float64)
+    truth = (a.truth[a.valid] - a.translation) @ a.rotation  # mocap frame -> Lighthouse frame
+    return estimate, truth
+
+
+def _basis(p: np.ndarray) -> np.ndarray:
+    """Quadratic in position: 10 terms per axis (a smooth room-fixed error field)."""
+    x, y, z = p.T
+    return np.stack([np.ones_like(x), x, y, z, x * x, y * y, z * z, x * y, x * z, y * z], axis=1)
+
+
+def smooth_correction(pairs) -> np.ndarray:
+    """Least-squares coefficients of the error (estimate minus truth) as a quadratic field."""
+    estimate = np.concatenate([e for e, _ in pairs])
+    error = estimate - np.concatenate([t for _, t in pairs])
+    return np.linalg.lstsq(_basis(estimate), error, rcond=None)[0]
+
+
+def corrected_error(pair, coefficients) -> float:
+    """Mean error after the correction, the rigid alignment fitted again (it absorbs any offset)."""
+    estimate, truth = pair
+    corrected = estimate - _basis(estimate) @ coefficients
+    r, t = rigid_transform(corrected, truth.T[:, None, :], np.ones((1, len(truth))))
+    return float(np.linalg.norm(corrected @ r[0].T + t[0] - truth, axis=1).mean())
 
 
 def main() -> None:

@@ -390,3 +390,26 @@ def test_mock_command_serves_until_interrupted(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=10) == 130
+
+
+def test_the_demo_scene_simulates_the_frames_and_says_so(tmp_path):
+    """lhlink demo's scene: the packaged room with the dataset deck's frames, its 2021 pulse
+    processor and the noise measured for LH2; the packaged default keeps ideal sweeps and its
+    own noise. The line the demo and ``lhlink mock`` print names both."""
+    from lhlink.cli.demo import DEMO_SCENE
+    from lhlink.mock.decks.lighthouse import MEASURED_ANGLE_STD_RAD
+    demo, default = load(DEMO_SCENE), load(DEFAULT_SCENE)
+    assert demo.pulse_processor == "firmware" and default.pulse_processor is None
+    assert demo.noise.angle_std_rad == MEASURED_ANGLE_STD_RAD[2] and demo.noise.occlusion_prob == 0
+    assert "'firmware' pulse processor" in demo.deck_model()
+    assert "measured LH2 sweep noise, 2.3e-05 rad" in demo.deck_model()
+    assert "ideal sweeps" in default.deck_model() and "scene's sweep noise" in default.deck_model()
+    # the frames are what the deck logs: a few simulated seconds give lhUartFrame events
+    (tmp_path / "config.txt").write_text("1\n4096\nlog\n0\non:lhUartFrame\non:lhCrossingBeam\n")
+    cf = SimCrazyflie(demo, tmp_path)
+    cf.set_param("lighthouse.method", 0)
+    cf.set_param("usd.logging", 1)
+    cf.advance(3.0)
+    cf.set_param("usd.logging", 0)
+    log = usdlog.load(tmp_path / cf.usd.last_name)
+    assert len(log["lhUartFrame"]) > 1000 and 0 < len(log["lhCrossingBeam"]) < 3 * 50

@@ -2,9 +2,9 @@
 interruption, and the separations analysis.
 
 The four mocks run in this process; the lhlink commands run as a user runs them, in a process
-of their own. The recording runs twice: on udp://, and on radio:// with all four sharing one
-virtual Crazyradio (slower: one dongle's packets for four, and four simulations and their radio
-chips in one interpreter). The interruption runs on udp:// (the same code leaves the
+of their own. The recording runs on udp://, and its flight again on radio:// with all four
+sharing one virtual Crazyradio (slower: one dongle's packets for four, and four simulations and
+their radio chips in one interpreter). The interruption runs on udp:// (the same code leaves the
 Crazyflies safe whatever the link).
 """
 from __future__ import annotations
@@ -130,15 +130,18 @@ def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm
     if not any(s.cf.flight_s for s in swarm.servers):  # the module's first flight: the start
         assert [s.cf.body.position(0)[0] for s in swarm.servers] == \
             pytest.approx([0.1 + dx for dx, _, _ in swarm_file.row(4, 0.5)])  # scene's start
-    for kind, extra in (("stationary", ["--duration", "1"]),
-                        ("flight", ["--fly", "sweep", "--velocity", "1.0", "--duration", "4"])):
+    kinds = (("stationary", ["--duration", "1"]),
+             ("flight", ["--fly", "sweep", "--velocity", "1.0", "--duration", "4"]))
+    if link == "radio":  # the flight only: its session starts as a stationary one does
+        kinds = kinds[1:]
+    for kind, extra in kinds:
         run = _session(swarm, tmp_path / kind, *extra, link=link)
         out, err = run.communicate(timeout=600)
         assert run.returncode == 0, err[-3000:]
         assert all(not s.cf.usd.logging and s.cf.led_mode == 0 for s in swarm.servers)
     # the flight's commands went to the swarm's group, which every member joined
     assert [s.cf.stabilizer.planner.group_mask for s in swarm.servers] == [SWARM_GROUP] * 4
-    for kind in ("stationary", "flight"):
+    for kind, _ in kinds:
         members = swarm_file.load(tmp_path / kind / swarm_file.FILE_NAME)
         assert [m.name for m in members] == ["cf0", "cf1", "cf2", "cf3"]
         for member in members:

@@ -17,10 +17,14 @@ from pathlib import Path
 from ..mock.radio import air
 from ..mock.radio.install import install, uninstall
 from ..mock.scene import SCENES
+from ..mock.scene import load as load_scene
 from ..mock.server import MockServer
 from . import analyze, geometry, session
 from .common import CliError
 
+DEMO_SCENE = SCENES / "demo.yaml"
+"""The packaged scene with the deck as the dataset's: frames, the 2021 pulse processor, the
+measured noise (so the demo's figures are the real deck's kind, not ideal sweeps')."""
 DEMO_SPEED = 3.0  # simulated seconds per wall second: the sessions wait on the Crazyflie's clock
 
 
@@ -43,6 +47,7 @@ def run(args) -> int:
     if out.exists() and any(out.iterdir()) and not args.force:
         raise CliError(f"{out} is not empty; pass --force to add to it, or choose --out")
     mock = _radio_mock(air.RadioAddress.parse("80/2M/E7E7E7E7E7")) if args.radio else _udp_mock()
+    print(f"== the mock: {load_scene(DEMO_SCENE).deck_model()}", flush=True)
     with mock as uri:
         link = ["--timeout", "30", "--op-timeout", "10"]
         steps = [
@@ -66,7 +71,7 @@ def run(args) -> int:
 
 @contextmanager
 def _udp_mock():
-    with MockServer(port=0, speed=DEMO_SPEED) as mock:
+    with MockServer(load_scene(DEMO_SCENE), port=0, speed=DEMO_SPEED) as mock:
         yield mock.uri
 
 
@@ -78,6 +83,7 @@ def _radio_mock(radio: air.RadioAddress):
         os.environ[air.AIR_ENV] = str(Path(tmp) / "air")  # heard by nobody else
         process = subprocess.Popen(
             [sys.executable, "-m", "lhlink.cli.main", "mock", "--port", "0", "--radio", str(radio),
+             "--scene", str(DEMO_SCENE),
              "--speed", str(DEMO_SPEED), "--card", str(Path(tmp) / "card")],
             stdout=subprocess.PIPE, text=True)
         try:

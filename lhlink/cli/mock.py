@@ -45,10 +45,12 @@ def add_parser(sub) -> None:
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
                    help="probability of losing a memory-read reply")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
-    p.add_argument("--pulse-processor", choices=PROCESSORS, metavar="|".join(PROCESSORS),
+    p.add_argument("--pulse-processor", choices=(*PROCESSORS, "ideal"),
+                   metavar="|".join((*PROCESSORS, "ideal")),
                    help="LH2: simulate the deck's FPGA frames (logged as lhUartFrame when the "
-                        "card asks) and run this pulse processor on them, instead of ideal sweeps "
-                        "(firmware: the dataset firmware's, with its crossing-beam trigger)")
+                        "card asks) and run this pulse processor on them (firmware: the dataset "
+                        "firmware's, with its crossing-beam trigger; the packaged scene's), or "
+                        "'ideal': every sweep a sensor sees becomes an angle")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--swarm", type=int, default=1, metavar="N",
                    help="N Crazyflies in one room, at consecutive UDP ports and radio addresses, "
@@ -107,7 +109,7 @@ def run(args) -> int:
     if args.seed is not None:
         scene.seed = args.seed
     if args.pulse_processor is not None:
-        scene.pulse_processor = args.pulse_processor
+        scene.pulse_processor = None if args.pulse_processor == "ideal" else args.pulse_processor
     if args.decks is not None:
         names = [] if args.decks == "none" else [d.strip() for d in args.decks.split(",") if d.strip()]
         try:
@@ -143,6 +145,8 @@ def run(args) -> int:
                               + ([f"serial://{args.serial} ({server.uart.device})"]
                                  if server.uart else []))
             print(f"mock Crazyflie on {where} (card {server.card}); Ctrl-C to stop", flush=True)
+        if "lighthouse" in scene.decks:
+            print(f"  {scene.deck_model()}", flush=True)
     try:
         if not command:
             threads = served._threads  # serve until interrupted, or until a thread fails

@@ -74,6 +74,25 @@ class Scene:
     motion_spec: dict = field(default_factory=dict)  # the scene file's motion (what rebuilds it)
     pulse_processor: str | None = None  # LH2: simulate the deck's FPGA frames, run this processor
 
+    def deck_model(self) -> str:
+        """One line saying how the Lighthouse deck is simulated (processor and noise): a rate,
+        precision or accuracy measured on the mock is only as real as these."""
+        system = self.system.system_type
+        name = {1: "LH1", 2: "LH2"}.get(system, f"system {system}")
+        if self.pulse_processor and system == 2:
+            deck = (f"{name} deck at the FPGA's frames, through the '{self.pulse_processor}' pulse "
+                    "processor")
+        else:
+            deck = f"{name} deck with ideal sweeps (every sweep a sensor sees becomes an angle)"
+        noise = self.noise
+        if noise == Noise.measured(system):
+            told = f"the measured {name} sweep noise, {noise.angle_std_rad:.2g} rad (Noise.measured)"
+        else:
+            told = f"the scene's sweep noise, {noise.angle_std_rad:.2g} rad"
+        if noise.occlusion_prob:
+            told += f", {noise.occlusion_prob:.2g} of sweeps missed"
+        return f"{deck}; {told}"
+
     def moved(self, offset, seed: int) -> "Scene":
         """The same scene with its own body (started ``offset`` metres away) and random seed: one
         Crazyflie of a swarm in the room."""
