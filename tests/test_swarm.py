@@ -2,10 +2,10 @@
 interruption, and the separations analysis.
 
 The four mocks run in this process; the lhlink commands run as a user runs them, in a process
-of their own. The recording runs on udp://, and its flight again on radio:// with all four
-sharing one virtual Crazyradio (slower: one dongle's packets for four, and four simulations and
-their radio chips in one interpreter). The interruption runs on udp:// (the same code leaves the
-Crazyflies safe whatever the link).
+of their own. The sessions run on udp:// (their radio addresses, through the virtual
+Crazyradio, serve cflib's sbs_swarm.py in test_cflib_examples.py; a swarm session over radio://
+through one dongle takes minutes here, four simulations and their radio chips sharing one
+interpreter, see the notes).
 """
 from __future__ import annotations
 
@@ -124,18 +124,14 @@ def _session(swarm, out, *extra, link="udp"):
                    "--op-timeout", "20")
 
 
-@pytest.mark.parametrize("link", ["udp", "radio"])
-def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys,
-                                                                           link):
+def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys):
     if not any(s.cf.flight_s for s in swarm.servers):  # the module's first flight: the start
         assert [s.cf.body.position(0)[0] for s in swarm.servers] == \
             pytest.approx([0.1 + dx for dx, _, _ in swarm_file.row(4, 0.5)])  # scene's start
     kinds = (("stationary", ["--duration", "1"]),
              ("flight", ["--fly", "sweep", "--velocity", "1.0", "--duration", "4"]))
-    if link == "radio":  # the flight only: its session starts as a stationary one does
-        kinds = kinds[1:]
     for kind, extra in kinds:
-        run = _session(swarm, tmp_path / kind, *extra, link=link)
+        run = _session(swarm, tmp_path / kind, *extra)
         out, err = run.communicate(timeout=600)
         assert run.returncode == 0, err[-3000:]
         assert all(not s.cf.usd.logging and s.cf.led_mode == 0 for s in swarm.servers)

@@ -92,37 +92,25 @@ class Listener:
 
 
 SWITCH_INTERVAL_S = 0.0005
-CROWDED_SWITCH_INTERVAL_S = 0.0001
-CROWDED = 3
-"""From this many radio ends in one process (a swarm's mocks, in one interpreter with their
-simulations) the GIL goes round every 0.1 ms: each socket call gives it away and waits up to a
-switch to get it back, and at 0.5 ms four members' connect through one dongle took twice as
-long (20-25 s against 10-12 s) and a swarm's radio flight test 224 s against 91 s. Not below
-that: at 0.1 ms with one mock, the interpreter's threads (cflib's, the simulation's) hand the
-GIL over so often that a single mock's flight session ran twice as long."""
 _switch = {"users": 0, "previous": None}
 _switch_lock = threading.Lock()
 
 
 def shorten_thread_switch(on: bool) -> None:
     """While a radio end (a mock's radio chip, or a virtual dongle) lives in this process, the
-    interpreter hands the GIL over every 0.5 ms instead of 5 (0.1 ms when :data:`CROWDED`): a
-    radio round trip is shorter than the default switch, and the other end may wait on whatever
-    else computes here (the simulation, cflib). Counted, so the default comes back when the
-    last end goes."""
+    interpreter hands the GIL over every 0.5 ms instead of 5: a radio round trip is shorter than
+    the default switch, and the other end may wait on whatever else computes here (the
+    simulation, cflib). Counted, so the default comes back when the last end goes."""
     with _switch_lock:
         if on:
             if _switch["users"] == 0:
                 _switch["previous"] = sys.getswitchinterval()
+                sys.setswitchinterval(min(SWITCH_INTERVAL_S, _switch["previous"]))
             _switch["users"] += 1
         elif _switch["users"] > 0:
             _switch["users"] -= 1
-        if _switch["users"] == 0:
-            if _switch["previous"] is not None:
+            if _switch["users"] == 0:
                 sys.setswitchinterval(_switch["previous"])
-        else:
-            short = CROWDED_SWITCH_INTERVAL_S if _switch["users"] >= CROWDED else SWITCH_INTERVAL_S
-            sys.setswitchinterval(min(short, _switch["previous"]))
 
 
 def air_folder() -> Path:
