@@ -217,20 +217,16 @@ class MockServer:
             timeout = max(0.0, min(timeout, due))
         return timeout
 
-    def tick(self, between=None) -> None:
-        """Simulated time up to now, and what the Crazyflie sent meanwhile on its way.
+    def advance_slice(self, target: float) -> bool:
+        """One slice of simulated time towards ``target`` (and the radio's packets first);
+        True once the Crazyflie is there."""
+        with self.lock:
+            self._handle_radio_packets()
+            self.cf.advance(min(target, self.cf.t + SLICE_S))
+            return self.cf.t >= target
 
-        Time moves in slices, with ``between()`` (the loop's look at its sockets) after each, so a
-        request or a radio packet never waits for more than a slice of simulation."""
-        target = self.sim_time()
-        while True:
-            with self.lock:
-                self._handle_radio_packets()
-                self.cf.advance(min(target, self.cf.t + SLICE_S))
-                done = self.cf.t >= target
-            if done or between is None:
-                break
-            between()
+    def flush(self) -> None:
+        """What the Crazyflie sent meanwhile, on its way (serial, radio queue or UDP)."""
         with self.lock:
             if self.uart is not None:
                 self.uart.tick()
@@ -423,8 +419,21 @@ def serve(servers: list[MockServer], stop: threading.Event) -> None:
         while not stop.is_set():
             listen()
             answer(min(server.wake_in() for server in servers))
+            # simulated time up to now, every Crazyflie a slice at a time in turn (the sockets
+            # looked at between slices): a request never waits for more than a round of slices,
+            # and the Crazyflies of a swarm stay within a slice of each other however far the
+            # machine lets the simulation fall behind (one catching up alone would fly ahead)
+            targets = [server.sim_time() for server in servers]
+            behind = list(zip(servers, targets))
+            while behind:
+                still = []
+                for server, target in behind:
+                    if not server.advance_slice(target):
+                        still.append((server, target))
+                    answer()
+                behind = still
             for server in servers:
-                server.tick(between=answer)
+                server.flush()
     finally:
         sel.close()
 
