@@ -86,19 +86,20 @@ def calibration_report(data) -> None:
               f"station {refinement.station} moved {refinement.moved_mm:.1f} mm, turned "
               f"{refinement.turned_deg:.2f} deg); flights {held_out}")
         system = LighthouseSystem.from_config(recorded)
-        correction = smooth_correction([_aligned(p, system) for p in recording.logs(fit_on)])
+        correction = smooth_correction([_aligned(analyze_file(p, "replay-cb", system))
+                                        for p in recording.logs(fit_on)])
         for path in flights:
-            errors = [analyze_file(path, "replay-cb", LighthouseSystem.from_config(c)).accuracy.mean_m
-                      for c in (recorded, refinement.config)]
-            bound = corrected_error(_aligned(path, system), correction)
+            as_recorded = analyze_file(path, "replay-cb", system)
+            refined = analyze_file(path, "replay-cb", LighthouseSystem.from_config(refinement.config))
+            errors = [as_recorded.accuracy.mean_m, refined.accuracy.mean_m]
+            bound = corrected_error(_aligned(as_recorded), correction)
             print(f"    {path.parent.name}/{path.name}: mean error {errors[0] * 1000:.1f} mm recorded, "
                   f"{errors[1] * 1000:.1f} mm refined ({errors[1] / errors[0]:.2f}x); a smooth "
                   f"position correction fitted on the same files: {bound * 1000:.1f} mm (the bound)")
 
 
-def _aligned(path, system) -> tuple[np.ndarray, np.ndarray]:
+def _aligned(result) -> tuple[np.ndarray, np.ndarray]:
     """A file's valid replayed estimates and the motion capture, both in the Lighthouse frame."""
-    result = analyze_file(path, "replay-cb", system)
     a = result.alignment
     estimate = result.series.position[a.index[a.valid]].astype(np.float64)
     truth = (a.truth[a.valid] - a.translation) @ a.rotation  # mocap frame -> Lighthouse frame

@@ -400,6 +400,7 @@ def test_the_demo_scene_simulates_the_frames_and_says_so(tmp_path):
     from lhlink.mock.decks.lighthouse import MEASURED_ANGLE_STD_RAD
     demo, default = load(DEMO_SCENE), load(DEFAULT_SCENE)
     assert demo.pulse_processor == "firmware" and default.pulse_processor is None
+    assert demo.mocap == default.mocap and demo.motion_spec == default.motion_spec  # like: default
     assert demo.noise.angle_std_rad == MEASURED_ANGLE_STD_RAD[2] and demo.noise.occlusion_prob == 0
     assert "'firmware' pulse processor" in demo.deck_model()
     assert "measured LH2 sweep noise, 2.3e-05 rad" in demo.deck_model()

@@ -14,6 +14,9 @@ from ..mock.scene import DEFAULT_SCENE, checked_decks, load
 from ..mock.server import BASE_PORT, LinkSettings, MockServer
 from ..mock.swarm import SPACING_M, Swarm
 
+DECK_MODELS = (*PROCESSORS, "ideal")
+"""What --pulse-processor takes: a pulse processor on simulated frames, or ideal sweeps."""
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("mock", help="run a simulated Crazyflie on udp://127.0.0.1:PORT (and radio)",
@@ -45,8 +48,7 @@ def add_parser(sub) -> None:
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
                    help="probability of losing a memory-read reply")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
-    p.add_argument("--pulse-processor", choices=(*PROCESSORS, "ideal"),
-                   metavar="|".join((*PROCESSORS, "ideal")),
+    p.add_argument("--pulse-processor", choices=DECK_MODELS, metavar="|".join(DECK_MODELS),
                    help="LH2: simulate the deck's FPGA frames (logged as lhUartFrame when the "
                         "card asks) and run this pulse processor on them (firmware: the dataset "
                         "firmware's, with its crossing-beam trigger; the packaged scene's), or "

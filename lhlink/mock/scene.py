@@ -31,6 +31,7 @@ from lhlink.protocol.mocap import Mocap
 from lhlink.protocol.system_config import SystemConfig
 
 from ..errors import LhlinkError
+from ..estimate.constants import LH1, LH2
 from .decks import CATALOG, PAPER_DECKS
 from .decks.lighthouse import Noise
 from .motion import FlownBody, Stationary, Sweep
@@ -78,8 +79,8 @@ class Scene:
         """One line saying how the Lighthouse deck is simulated (processor and noise): a rate,
         precision or accuracy measured on the mock is only as real as these."""
         system = self.system.system_type
-        name = {1: "LH1", 2: "LH2"}.get(system, f"system {system}")
-        if self.pulse_processor and system == 2:
+        name = {LH1: "LH1", LH2: "LH2"}.get(system, f"system {system}")
+        if self.pulse_processor and system == LH2:
             deck = (f"{name} deck at the FPGA's frames, through the '{self.pulse_processor}' pulse "
                     "processor")
         else:
@@ -124,8 +125,8 @@ def _pulse_processor(name):
     return name
 
 
-def load(path: str | Path = DEFAULT_SCENE) -> Scene:
-    path = Path(path)
+def load_settings(path: Path) -> dict:
+    """A scene file's mapping of settings, as written (one line naming the file when it is not)."""
     try:
         data = yaml.safe_load(path.read_bytes().decode("utf-8")) or {}
     except UnicodeDecodeError as e:
@@ -134,13 +135,24 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
         raise SceneError(f"{path}: {getattr(e, 'strerror', None) or e}") from None
     if not isinstance(data, dict):
         raise SceneError(f"{path}: a scene is a mapping of settings")
+    return data
+
+
+def load(path: str | Path = DEFAULT_SCENE) -> Scene:
+    """A scene file. ``like: OTHER.yaml`` starts from that scene's settings; ``noise: measured``
+    (or no noise line) is the sweep noise measured for the room's system."""
+    path = Path(path)
+    data = load_settings(path)
+    if "like" in data:  # another scene's settings (a file beside this one), these over them
+        base = load_settings(path.parent / str(data["like"]))
+        data = {**base, **data}
     try:
         system = system_config.load(path.parent / data.get("system_config",
                                                            "default-system-config.yaml"))
         return Scene(system=system, motion=_motion(data.get("motion", {})),
                      motion_spec=dict(data.get("motion", {})),
                      preload_geometry=bool(data.get("preload_geometry", True)),
-                     noise=(Noise(**data["noise"]) if "noise" in data
+                     noise=(Noise(**data["noise"]) if data.get("noise", "measured") != "measured"
                             else Noise.measured(system.system_type)),
                      clock_drift_ppm=float(data.get("clock_drift_ppm", 150.0)),
                      mocap=MocapSettings(**data.get("mocap", {})),

@@ -423,8 +423,7 @@ def serve(servers: list[MockServer], stop: threading.Event) -> None:
             # looked at between slices): a request never waits for more than a round of slices,
             # and the Crazyflies of a swarm stay within a slice of each other however far the
             # machine lets the simulation fall behind (one catching up alone would fly ahead)
-            targets = [server.sim_time() for server in servers]
-            behind = list(zip(servers, targets))
+            behind = [(server, server.sim_time()) for server in servers]
             while behind:
                 still = []
                 for server, target in behind:

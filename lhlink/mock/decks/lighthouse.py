@@ -179,8 +179,11 @@ class LighthouseDeck:
     def _estimate_from(self, t_us: int, pair, raw: np.ndarray) -> None:
         """The triggered estimate, computed as the offline replay does (with the recent ones:
         a three-sensor estimate is corrected by the last four-sensor one)."""
-        self._recent = [e for e in self._recent if t_us - e[0] <= DIAGONAL_MEMORY_MS * 1000]
-        self._recent.append((t_us, pair, raw))
+        if self.pulse_processor == "three-sensor":  # only it looks back; the others need one
+            self._recent = [e for e in self._recent if t_us - e[0] <= DIAGONAL_MEMORY_MS * 1000]
+            self._recent.append((t_us, pair, raw))
+        else:
+            self._recent = [(t_us, pair, raw)]
         est = estimate_triggered(self._recent, self.onboard(), self.pulse_processor)
         if len(est.t_ms) and est.t_ms[-1] == t_us / 1000:
             self._estimate(t_us, est.position[-1], float(est.delta[-1]))
