@@ -33,6 +33,8 @@ def mock(tmp_path, monkeypatch):
 def run(capsys, *argv) -> tuple[int, str, str]:
     code = main([str(a) for a in argv])
     out, err = capsys.readouterr()
+    if err:  # to the process's stderr as well: a failing test's report then shows every command's
+        print(f"lhlink {' '.join(map(str, argv))}: {err}", file=sys.__stderr__)
     return code, out, err
 
 

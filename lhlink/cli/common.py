@@ -7,6 +7,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from ..device.timeouts import CONNECT_TIMEOUT_S, OPERATION_TIMEOUT_S
+
 
 class CliError(Exception):
     """A user-facing failure: printed as one line, exit status 2."""
@@ -63,10 +65,11 @@ def progress(items, description: str, unit: str = "item"):
 
 
 def add_link_options(p) -> None:
-    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
-                   help="seconds to wait for the Crazyflie to answer the connection (default 10)")
-    p.add_argument("--op-timeout", type=float, default=5.0, metavar="S",
-                   help="seconds to wait for each operation's answer (default 5)")
+    p.add_argument("--timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
+                   help="seconds to wait for the Crazyflie to answer the connection and send its "
+                        f"tables (default {CONNECT_TIMEOUT_S:g})")
+    p.add_argument("--op-timeout", type=float, default=OPERATION_TIMEOUT_S, metavar="S",
+                   help=f"seconds to wait for each operation's answer (default {OPERATION_TIMEOUT_S:g})")
 
 
 def open_device(args, uri: str | None = None):

@@ -16,9 +16,8 @@ from cflib.crazyflie import Crazyflie
 from lhlink.protocol.crtp import LINK_TAKEN
 
 from ..errors import LhlinkError
+from .timeouts import CONNECT_TIMEOUT_S, OPERATION_TIMEOUT_S
 
-CONNECT_TIMEOUT_S = 10.0
-OPERATION_TIMEOUT_S = 5.0
 _drivers_ready = False
 
 

@@ -104,6 +104,7 @@ class SimCrazyflie:
         self.usd = UsdDeck(self.card, self.logvars, self.console, mounted="usd" in self.scene.decks)
         self.lighthouse = LighthouseDeck(self.scene.system, self.lighthouse_memory, self.scene.noise,
                                          self.rng, self._emit, self._on_estimate)
+        self.lighthouse.logs = self.usd.logs
         self.lighthouse.pulse_processor = self.scene.pulse_processor
         if self.storage.get(LH_STORAGE + "systemType") is not None:
             self.lighthouse.system_type = self.storage.get(LH_STORAGE + "systemType")[0]

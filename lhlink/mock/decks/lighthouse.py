@@ -73,6 +73,7 @@ class LighthouseDeck:
         self.rng = rng
         self._angles_cache: dict = {}  # station -> (pose key, true angles of both sweeps)
         self.emit = emit  # emit(event name, t_us, payload)
+        self.logs = lambda event: True  # whether an emitted event is kept (the uSD deck's config)
         self.on_estimate = on_estimate  # on_estimate(position, delta)
         self.system_type = truth.system_type
         self.method = 1  # lighthouse.method: the firmware's default feeds the sweeps to the EKF
@@ -201,17 +202,21 @@ class LighthouseDeck:
     def feed(self, t_us: int, station: int, raw: np.ndarray, live: bool = True) -> np.ndarray | None:
         """Onboard processing of one station frame; returns its corrected angles (NaN where missed).
 
-        With ``live`` the crossing beam follows the firmware's arrival rule;
-        replay sources estimate per recorded cycle instead (``feed_cycle``).
+        With ``live`` the crossing beam follows the firmware's arrival rule and corrects the
+        angles itself, so they are corrected here only for the log's lhAngle events (returning
+        None otherwise: the hot path of an idle mock); replay sources estimate per recorded
+        cycle instead (``feed_cycle``) from the angles returned.
         """
         onboard = self.onboard()
         if not onboard.valid[station]:
             self.status = 1
             return None
         self.status = 2
-        corrected = np.full_like(raw, np.nan)
+        corrected = None
         both = ~np.isnan(raw).any(axis=1)
-        if both.any():
+        if not live or self.logs("lhAngle"):
+            corrected = np.full_like(raw, np.nan)
+        if corrected is not None and both.any():
             calib = np.broadcast_to(onboard.calibrations[station], (int(both.sum()), 2, 7))
             corrected[both] = correct(raw[both], calib, self.system_type)
             for sensor in np.flatnonzero(both):

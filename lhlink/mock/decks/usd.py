@@ -133,9 +133,13 @@ class UsdDeck:
         self.file.close()
         self.logging = False
 
+    def logs(self, name: str) -> bool:
+        """Whether an event of this name would be logged now (a deck skips what none reads)."""
+        return self.logging and name in self._types
+
     def event(self, name: str, now_us: int, payload=()) -> None:
         """Log an event if it is configured, with its extra variables' current values."""
-        if not self.logging or name not in self._types:
+        if not self.logs(name):
             return
         _, extra = self._types[name]
         record = self._writer.record(name, now_us, list(payload) + [v.get() for v in extra])
