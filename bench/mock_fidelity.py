@@ -21,6 +21,7 @@ import numpy as np
 from _common import dataset_root
 
 from lhlink.analysis.core.metrics import precision
+from lhlink.estimate.crossing_beam_replay import lone_sweeps
 from lhlink.estimate.frames import replay_frames
 from lhlink.estimate.pose import stationary_pose
 from lhlink.estimate.system import LighthouseSystem
@@ -34,9 +35,11 @@ def _cb(log):
     return series.t_ms, series.position
 
 
-def row(name, t, p) -> str:
+def row(name, t, p, logs) -> str:
     pr = precision(t, p)
-    return f"  {name:<34}{pr.per_s:>7.1f}{pr.freq_mean_hz:>8.1f} ± {pr.freq_std_hz:<5.1f}{pr.jitter_mm:>10.3f}"
+    lone = np.concatenate([lone_sweeps(log) for log in logs])
+    return (f"  {name:<34}{pr.per_s:>7.1f}{pr.freq_mean_hz:>8.1f} ± {pr.freq_std_hz:<5.1f}"
+            f"{pr.jitter_mm:>10.3f}{100 * lone.mean():>9.2f}")
 
 
 def main() -> None:
@@ -44,7 +47,7 @@ def main() -> None:
                              ("lh1_crossingBeam_jitter", (None,))):
         folder = dataset_root() / name
         if folder.is_dir():
-            print(f"\n{name}{'':<16}{'per s':>5}{'1/dt [Hz]':>14}{'jitter [mm]':>12}")
+            print(f"\n{name}{'':<16}{'per s':>5}{'1/dt [Hz]':>14}{'jitter [mm]':>12}{'lone [%]':>9}")
             compare(folder, processors)
 
 
@@ -54,7 +57,7 @@ def compare(folder: Path, processors) -> None:
     logs = [usdlog.load(p) for p in recording.logs(folder)]
     with tempfile.TemporaryDirectory() as tmp:
         for processor in processors:
-            real_t, real_p, mock_t, mock_p = [], [], [], []
+            real_t, real_p, mock_t, mock_p, mock_logs = [], [], [], [], []
             for k, log in enumerate(logs):
                 position, yaw = stationary_pose(log, system)
                 t, p = _cb(log)
@@ -66,13 +69,16 @@ def compare(folder: Path, processors) -> None:
                 m = record_standing(config, position, yaw, (t[-1] - t[0]) / 1000,
                                     Path(tmp) / f"{processor}-{k}", processor, k + 1)
                 mt, mp = _cb(m)
+                mock_logs.append(m)
                 mock_t.append(mt)
                 mock_p.append(mp)
                 print(f"  log {k} at {np.round(position, 3)}, yaw {yaw:.1f} deg")
-                print(row("    real" + (" (relaxed replay)" if processor == "relaxed" else ""), [t], [p]))
-                print(row(f"    mock ({processor or 'ideal sweeps'})", [mt], [mp]))
-            print(row(f"pooled real{' (relaxed)' if processor == 'relaxed' else ''}", real_t, real_p))
-            print(row(f"pooled mock ({processor or 'ideal sweeps'})", mock_t, mock_p))
+                print(row("    real" + (" (relaxed replay)" if processor == "relaxed" else ""), [t], [p],
+                          [log]))
+                print(row(f"    mock ({processor or 'ideal sweeps'})", [mt], [mp], [m]))
+            print(row(f"pooled real{' (relaxed)' if processor == 'relaxed' else ''}", real_t, real_p,
+                      logs))
+            print(row(f"pooled mock ({processor or 'ideal sweeps'})", mock_t, mock_p, mock_logs))
 
 
 if __name__ == "__main__":

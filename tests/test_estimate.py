@@ -9,7 +9,7 @@ from lhlink.errors import EstimatorInputError
 from lhlink.estimate import calibration, crossing_beam, measurement, rays
 from lhlink.estimate.arm_math import arm_cos_f32, arm_sin_f32
 from lhlink.estimate.constants import LH1, LH2, SENSOR_POSITIONS_M
-from lhlink.estimate.crossing_beam_replay import compare, recorded_cycles, replay
+from lhlink.estimate.crossing_beam_replay import compare, lone_sweeps, recorded_cycles, replay
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.lighthouse_mem import Calibration, Geometry, SweepCalibration
@@ -113,13 +113,7 @@ def test_predicted_angles_are_the_calibration_models(system_type):
 
 def _paired(log) -> np.ndarray:
     """Sweeps written with their partner (sweep 0 then 1 of one sensor and station)."""
-    a = log["lhAngle"]
-    s, b, w = a["sensor"], a["basestation"], a["sweep"]
-    pair = (s[1:] == s[:-1]) & (b[1:] == b[:-1]) & (w[:-1] == 0) & (w[1:] == 1)
-    paired = np.zeros(len(s), bool)
-    paired[:-1] |= pair
-    paired[1:] |= pair
-    return paired
+    return ~lone_sweeps(log)
 
 
 def _system_of(path) -> LighthouseSystem:

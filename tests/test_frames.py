@@ -226,3 +226,62 @@ def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_pa
             assert abs(mock.freq_mean_hz - real.freq_mean_hz) <= 5, (mock, real)
             assert abs(mock.freq_std_hz - real.freq_std_hz) <= 5, (mock, real)
             assert abs(mock.jitter_mm - real.jitter_mm) <= 0.3 * real.jitter_mm, (mock, real)
+
+
+@needs_dataset
+def test_a_simulated_hand_held_lh1_recording_loses_sweep_partners_as_the_real_lh1_logs(tmp_path):
+    """Lone sweeps (logged without their partner) in a minute of the mock swept by hand in the
+    LH1 room, against the real LH1 crossing-beam flight and stationary logs pooled (the shared
+    subset holds no LH1 hand-held file): within a factor of 2. Most real ones are a station's
+    sweep missed by all four sensors at once, the measured sync loss of ``Noise.measured``."""
+    from lhlink.estimate.crossing_beam_replay import lone_sweeps
+    from lhlink.estimate.series import onboard
+    from lhlink.mock.restage import record
+    from lhlink.mock.scene import hand_held
+    paths = dataset_logs("lh1_crossingBeam_flight") + dataset_logs("lh1_crossingBeam_jitter")
+    if not paths:
+        pytest.skip("no LH1 crossing-beam flight or stationary recordings in the dataset here")
+    real = np.concatenate([lone_sweeps(usdlog.load(path)) for path in paths]).mean()
+    flight = usdlog.load(paths[0])
+    center = np.nanmean(onboard(flight).position, axis=0)
+    config = system_config.load(paths[0].parent / "system-config.yaml")
+    simulated = record(hand_held(config, center, [0.5, 0.5, 0.3]), 60.0, tmp_path / "card")
+    share = lone_sweeps(simulated).mean()
+    assert real / 2 <= share <= 2 * real, (share, real)
+
+
+@needs_dataset
+def test_the_mocks_card_stalls_leave_the_gaps_of_the_real_logs(tmp_path):
+    """The LH2 stationary recordings re-staged with the dataset's config.txt (its 2048-byte
+    ring and the raw frames), the card stalling as ``CardStalls`` says: the ``fixedFrequency``
+    gaps (where the ring filled and events were dropped), pooled, number within 50 % of the
+    real logs' and none longer than the real longest by more than 25 ms; a card that never
+    stalls leaves none."""
+    from lhlink.estimate.pose import stationary_pose
+    from lhlink.mock.restage import record
+    from lhlink.mock.scene import standing
+    from conftest import dataset_file
+    paths = dataset_logs("lh2_crossingBeam_jitter")
+    if not paths:
+        pytest.skip("no lh2_crossingBeam_jitter in the dataset here")
+    config = system_config.load(paths[0].parent / "system-config.yaml")
+    card_config = dataset_file("config.txt").read_text()
+
+    def gaps(log):
+        dt = np.diff(log["fixedFrequency"].timestamp_ms)
+        return dt[dt > 15]
+
+    real, mock = [], []
+    for k, path in enumerate(paths):
+        log = usdlog.load(path)
+        position, yaw = stationary_pose(log, LighthouseSystem.from_config(config))
+        span_s = (log["fixedFrequency"].timestamp_ms[-1] - log["fixedFrequency"].timestamp_ms[0]) / 1000
+        scene = standing(config, position, yaw, "firmware", k + 1)
+        mock.append(gaps(record(replace(scene, card_stalls=True), span_s, tmp_path / f"c{k}",
+                                card_config)))
+        real.append(gaps(log))
+        if k == 0:
+            assert len(gaps(record(scene, span_s, tmp_path / "steady", card_config))) == 0
+    real, mock = np.concatenate(real), np.concatenate(mock)
+    assert abs(len(mock) - len(real)) <= 0.5 * len(real), (mock, real)
+    assert mock.max() <= real.max() + 25, (mock, real)

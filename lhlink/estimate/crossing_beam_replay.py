@@ -51,6 +51,27 @@ def angle_events(log: UsdLog):
     return log["lhAngle"]
 
 
+def _partners(sensor: np.ndarray, station: np.ndarray, sweep: np.ndarray) -> np.ndarray:
+    """Each angle event's partner (its index), -1 for none: sweep 0 then sweep 1 of the same
+    sensor and station, side by side, are a pair the firmware wrote together."""
+    n = len(sensor)
+    idx = np.arange(n)
+    pair = (sensor[1:] == sensor[:-1]) & (station[1:] == station[:-1]) \
+        & (sweep[:-1] == 0) & (sweep[1:] == 1)
+    partner = np.full(n, -1)
+    partner[:-1][pair] = idx[1:][pair]
+    partner[1:][pair] = idx[:-1][pair]
+    return partner
+
+
+def lone_sweeps(log: UsdLog) -> np.ndarray:
+    """Which ``lhAngle`` events were written without their partner sweep (a sweep the deck saw
+    alone, or whose partner the onboard ring buffer dropped)."""
+    a = angle_events(log)
+    return _partners(a["sensor"].astype(np.int64), a["basestation"].astype(np.int64),
+                     a["sweep"].astype(np.int64)) < 0
+
+
 def correct_angles(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> np.ndarray:
     """The calibrated angle of every ``lhAngle`` event, as the firmware logs it.
 
@@ -66,12 +87,7 @@ def correct_angles(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> n
     raw = np.asarray(a["angle"], dtype)
     n = len(raw)
     idx = np.arange(n)
-    same = (sensor[1:] == sensor[:-1]) & (station[1:] == station[:-1])
-    partner = np.full(n, -1)
-    # sweep 0 then sweep 1 of the same sensor and station: a written pair
-    pair = same & (sweep[:-1] == 0) & (sweep[1:] == 1)
-    partner[:-1][pair] = idx[1:][pair]
-    partner[1:][pair] = idx[:-1][pair]
+    partner = _partners(sensor, station, sweep)
     has = partner >= 0
     pairs = np.empty((n, 2), dtype)
     pairs[idx, sweep] = raw

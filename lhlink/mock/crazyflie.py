@@ -101,7 +101,9 @@ class SimCrazyflie:
         self.stabilizer = Stabilizer(self.body, self._param_value, self.console)
         self.lighthouse_memory = LighthouseMemory()
         self._load_lighthouse()
-        self.usd = UsdDeck(self.card, self.logvars, self.console, mounted="usd" in self.scene.decks)
+        self.usd = UsdDeck(self.card, self.logvars, self.console, mounted="usd" in self.scene.decks,
+                           stalls_rng=np.random.default_rng([self.scene.seed, 1])
+                           if self.scene.card_stalls else None)
         self.lighthouse = LighthouseDeck(self.scene.system, self.lighthouse_memory, self.scene.noise,
                                          self.rng, self._emit, self._on_estimate)
         self.lighthouse.logs = self.usd.logs

@@ -74,6 +74,7 @@ class Scene:
     decks: tuple = PAPER_DECKS  # top to bottom: the paper's three unless the scene says otherwise
     motion_spec: dict = field(default_factory=dict)  # the scene file's motion (what rebuilds it)
     pulse_processor: str | None = None  # LH2: simulate the deck's FPGA frames, run this processor
+    card_stalls: bool = False  # the uSD card stalls as the dataset's did (decks.usd.CardStalls)
 
     def deck_model(self) -> str:
         """One line saying how the Lighthouse deck is simulated (processor and noise): a rate,
@@ -92,7 +93,10 @@ class Scene:
             told = f"the scene's sweep noise, {noise.angle_std_rad:.2g} rad"
         if noise.occlusion_prob:
             told += f", {noise.occlusion_prob:.2g} of sweeps missed"
-        return f"{deck}; {told}"
+        if noise.sync_loss_prob and system == LH1:
+            told += f", {noise.sync_loss_prob:.2g} of a station's sweeps lost to every sensor"
+        card = "; the uSD card stalls as the dataset's did" if self.card_stalls else ""
+        return f"{deck}; {told}{card}"
 
     def moved(self, offset, seed: int) -> "Scene":
         """The same scene with its own body (started ``offset`` metres away) and random seed: one
@@ -116,6 +120,22 @@ def standing(system: SystemConfig, position, yaw_deg: float = 0.0,
     return replace(base, system=system, motion=_motion(spec), motion_spec=spec, seed=seed,
                    noise=Noise.measured(system.system_type),
                    pulse_processor=_pulse_processor(pulse_processor))
+
+
+def hand_held(system: SystemConfig, center, amplitude, seed: int = 1) -> Scene:
+    """A Crazyflie swept by hand (level, a Lissajous figure of ``amplitude`` about ``center``)
+    in the room ``system``, with that system's measured sweep noise: a hand-held recording
+    re-staged."""
+    scene = standing(system, center, 0.0, seed=seed)
+    spec = {"kind": "sweep", "center": [float(v) for v in center],
+            "amplitude": [float(v) for v in amplitude]}
+    return replace(scene, motion=_motion(spec), motion_spec=spec)
+
+
+def _card_stalls(value) -> bool:
+    if value not in ("measured", "none"):
+        raise ValueError(f"card_stalls {value!r}: measured (as the dataset's cards) or none")
+    return value == "measured"
 
 
 def _pulse_processor(name):
@@ -160,7 +180,8 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
                      acc_std_g=float(data.get("imu", {}).get("acc_std_g", 0.002)),
                      battery_v=float(data.get("battery_v", 4.1)), seed=int(data.get("seed", 1)),
                      decks=checked_decks(data.get("decks", list(PAPER_DECKS))),
-                     pulse_processor=_pulse_processor(data.get("pulse_processor")))
+                     pulse_processor=_pulse_processor(data.get("pulse_processor")),
+                     card_stalls=_card_stalls(data.get("card_stalls", "none")))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None
 

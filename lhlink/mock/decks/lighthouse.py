@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 from lhlink.protocol.system_config import SystemConfig
 
 from ...estimate import crossing_beam, measurement
@@ -52,16 +53,20 @@ def shadowed(origin: np.ndarray, sensors: np.ndarray, others: list[np.ndarray],
 class Noise:
     angle_std_rad: float = 0.0
     occlusion_prob: float = 0.0  # chance a sensor misses a sweep
+    sync_loss_prob: float = 0.0  # LH1: chance a station's sweep is lost for every sensor
 
     @classmethod
     def measured(cls, system_type: int) -> "Noise":
         """The sweep-angle noise that reproduces the real deck's stationary jitter (Table III),
         fitted on the shared lh1/lh2_crossingBeam_jitter recordings re-staged in the mock
-        (``bench/mock_fidelity.py``): what a scene naming no noise of its own gets."""
-        return cls(MEASURED_ANGLE_STD_RAD[system_type], 0.0)
+        (``bench/mock_fidelity.py``), and for LH1 the share of a station's sweeps missing for
+        all four sensors at once in the shared LH1 crossing-beam logs (42 of 18106, a sync
+        pulse missed): what a scene naming no noise of its own gets."""
+        return cls(MEASURED_ANGLE_STD_RAD[system_type], 0.0, MEASURED_SYNC_LOSS[system_type])
 
 
 MEASURED_ANGLE_STD_RAD = {LH1: 1.2e-4, LH2: 2.3e-5}
+MEASURED_SYNC_LOSS = {LH1: 0.0023, LH2: 0.0}  # LH2 stations send no sync pulse
 
 
 class LighthouseDeck:
@@ -96,6 +101,8 @@ class LighthouseDeck:
         self._frame_seq = 0
         self._recent: list = []  # triggered estimates of the last DIAGONAL_MEMORY_MS
         self._cf_us = None
+        # the firmware's corrected angle per sensor, station and sweep (zeroed memory at boot)
+        self._slots = np.zeros((N_SENSORS, MAX_STATIONS, 2), np.float32)
         stations = self.truth.stations
         if self.truth.system_type == LH1:
             self._period = {s: 1 / LH1_FRAME_HZ for s in stations}
@@ -136,6 +143,8 @@ class LighthouseDeck:
             raw[:, sweep] = angle
         if self.noise.occlusion_prob:
             raw[self.rng.random((N_SENSORS, 2)) < self.noise.occlusion_prob] = np.nan
+        if self.noise.sync_loss_prob and self.truth.system_type == LH1:
+            raw[:, self.rng.random(2) < self.noise.sync_loss_prob] = np.nan
         others = self.others()
         if others:
             sensors = position + SENSOR_POSITIONS_M.astype(float) @ attitude.T
@@ -213,16 +222,24 @@ class LighthouseDeck:
             return None
         self.status = 2
         corrected = None
-        both = ~np.isnan(raw).any(axis=1)
-        if not live or self.logs("lhAngle"):
+        seen = ~np.isnan(raw)
+        both = seen.all(axis=1)
+        logged = self.logs("lhAngle")
+        if not live or logged or self.system_type == LH1:  # LH1: the slots a lone sweep logs
             corrected = np.full_like(raw, np.nan)
         if corrected is not None and both.any():
             calib = np.broadcast_to(onboard.calibrations[station], (int(both.sum()), 2, 7))
             corrected[both] = correct(raw[both], calib, self.system_type)
-            for sensor in np.flatnonzero(both):
-                for sweep in (0, 1):
-                    self.emit("lhAngle", t_us, (int(sensor), station, sweep,
-                                                float(raw[sensor, sweep]), float(corrected[sensor, sweep])))
+            self._slots[both, station] = corrected[both]
+        if logged:
+            # the dataset's LH1 firmware logs a sweep seen without its partner too, uncorrected:
+            # its correctedAngle is what the slot last held (LH2's logs hold pairs only)
+            lone_logged = self.system_type == LH1
+            for sensor in np.flatnonzero(both | (seen.any(axis=1) & lone_logged)):
+                for sweep in np.flatnonzero(seen[sensor]):
+                    self.emit("lhAngle", t_us, (int(sensor), station, int(sweep),
+                                                float(raw[sensor, sweep]),
+                                                float(self._slots[sensor, station, sweep])))
         if self.method == 1 and self.sweep_sink is not None:
             for sensor, sweep in zip(*np.nonzero(~np.isnan(raw))):
                 self.sweep_sink(t_us / 1000, station, int(sensor), int(sweep), float(raw[sensor, sweep]))

@@ -2,8 +2,8 @@
 
 ``usd.logging`` 1 opens the first free ``<stem>NN``, writes the header and
 then every configured event into a ring buffer of the configured size, which
-drains to the card at the card's write rate: an event that does not fit is
-dropped, as onboard. ``usd.logging`` 0 flushes the buffer and writes the CRC.
+drains to the card at the card's write rate (with the card's stalls, when the
+scene asks for them): an event that does not fit is dropped, as onboard. ``usd.logging`` 0 flushes the buffer and writes the CRC.
 """
 from __future__ import annotations
 
@@ -25,14 +25,50 @@ CARD_WRITE_BYTES_PER_S = 150_000
 VERSION = 2
 
 
+class CardStalls:
+    """When the card stops taking data for a while (its own housekeeping), as the dataset's logs
+    show it: a ``fixedFrequency`` gap of 20-110 ms wherever the 2048-byte ring filled during a
+    stall. Implied stalls (gap plus the ring's filling time at the log's data rate) of 55-155 ms;
+    two in the first 5 kB of nearly every file (at 1.5-2.7 kB and 2.1-5.4 kB), then 1-3 more
+    in the first 500 kB, and one more in the 3 MB after that (18 shared logs)."""
+
+    EARLY_KB = ((1.5, 2.7), (2.1, 5.4))
+    MEAN_GAP_KB = ((512, 400.0), (float("inf"), 3000.0))  # up to that size: mean kB between stalls
+    DURATION_S = (0.055, 0.155)
+    WORKING_S = 0.05  # between two stalls the card writes at least this long (the early pairs)
+
+    def __init__(self, rng):
+        self.rng = rng
+        early = [self.rng.uniform(*kb) * 1024 for kb in self.EARLY_KB]
+        self._due = sorted(early)  # byte offsets of the file where the card stalls next
+
+    def after(self, written: int) -> float:
+        """The stall (seconds) the card takes once ``written`` bytes are in, or 0."""
+        if not self._due:
+            self._due.append(self._next_offset(written))
+        if written < self._due[0]:
+            return 0.0
+        self._due.pop(0)
+        if not self._due:
+            self._due.append(self._next_offset(written))
+        return float(self.rng.uniform(*self.DURATION_S))
+
+    def _next_offset(self, written: int) -> float:
+        mean_kb = next(mean for upto, mean in self.MEAN_GAP_KB if written < upto * 1024)
+        return written + self.rng.exponential(mean_kb * 1024)
+
+
 class UsdDeck:
     def __init__(self, card: Path, logvars: Registry, console, write_rate=CARD_WRITE_BYTES_PER_S,
-                 mounted: bool = True):
+                 mounted: bool = True, stalls_rng=None):
         self.card = Path(card)
         self.mounted = mounted  # no deck, no card: usd.canLog stays 0 and logging never starts
         self.logvars = logvars
         self.console = console
         self.write_rate = write_rate
+        self._stalls_rng = stalls_rng  # None: a card that never stalls
+        self._stalls = None
+        self._stalled_s = self._working_s = 0.0
         self.logging = False
         self.last_closed = b""
         self.last_name: str | None = None
@@ -110,6 +146,8 @@ class UsdDeck:
         self._written = bytearray()
         self._writer = LogWriter(VERSION, types, sink=self._to_card)
         self._ring = bytearray()
+        self._stalls = CardStalls(self._stalls_rng) if self._stalls_rng is not None else None
+        self._stalled_s = self._working_s = 0.0
         self.dropped = 0
         self.logging = True
         self.console(f"uSD: logging to {self.name}\n")
@@ -155,6 +193,15 @@ class UsdDeck:
             while self.next_sample_us <= now_us:
                 self.event(usdconfig.FIXED_FREQUENCY, self.next_sample_us)
                 self.next_sample_us += self.period_us
+        if self._stalls is not None:
+            if self._stalled_s > 0:  # the card busy: the ring only fills
+                self._stalled_s -= dt_s
+                return
+            self._working_s -= dt_s
+            if self._working_s <= 0:
+                self._stalled_s = self._stalls.after(len(self._written))
+                if self._stalled_s:
+                    self._working_s = CardStalls.WORKING_S
         self._drain(int(self.write_rate * dt_s))
 
     def _drain(self, n: int) -> None:
