@@ -3,7 +3,8 @@
 ``usd.logging`` 1 opens the first free ``<stem>NN``, writes the header and
 then every configured event into a ring buffer of the configured size, which
 drains to the card at the card's write rate (with the card's stalls, when the
-scene asks for them): an event that does not fit is dropped, as onboard. ``usd.logging`` 0 flushes the buffer and writes the CRC.
+scene asks for them): an event that does not fit is dropped, as onboard.
+``usd.logging`` 0 flushes the buffer and writes the CRC.
 """
 from __future__ import annotations
 
@@ -29,8 +30,9 @@ class CardStalls:
     """When the card stops taking data for a while (its own housekeeping), as the dataset's logs
     show it: a ``fixedFrequency`` gap of 20-110 ms wherever the 2048-byte ring filled during a
     stall. Implied stalls (gap plus the ring's filling time at the log's data rate) of 55-155 ms;
-    two in the first 5 kB of nearly every file (at 1.5-2.7 kB and 2.1-5.4 kB), then 1-3 more
-    in the first 500 kB, and one more in the 3 MB after that (18 shared logs)."""
+    two in the first 5 kB of nearly every file (at 1.5-2.7 kB and 2.1-5.4 kB), then about one
+    per 400 kB up to 512 kB and one per 3 MB after (18 shared logs: 0-3 more in their first
+    500 kB, one in the 3 MB after that)."""
 
     EARLY_KB = ((1.5, 2.7), (2.1, 5.4))
     MEAN_GAP_KB = ((512, 400.0), (float("inf"), 3000.0))  # up to that size: mean kB between stalls
@@ -44,8 +46,6 @@ class CardStalls:
 
     def after(self, written: int) -> float:
         """The stall (seconds) the card takes once ``written`` bytes are in, or 0."""
-        if not self._due:
-            self._due.append(self._next_offset(written))
         if written < self._due[0]:
             return 0.0
         self._due.pop(0)
