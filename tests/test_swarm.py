@@ -3,9 +3,9 @@ interruption, and the separations analysis.
 
 The four mocks run in this process; the lhlink commands run as a user runs them, in a process
 of their own. The sessions run on udp:// (their radio addresses, through the virtual
-Crazyradio, serve cflib's sbs_swarm.py in test_cflib_examples.py; a swarm session over radio://
-through one dongle takes minutes here, four simulations and their radio chips sharing one
-interpreter, see the notes).
+Crazyradio, serve cflib's sbs_swarm.py in test_cflib_examples.py). With $LHLINK_SLOW_TESTS set,
+the flight runs again over radio:// with all four sharing one virtual Crazyradio: a minute more
+here, four simulations and their radio chips sharing one interpreter.
 """
 from __future__ import annotations
 
@@ -124,17 +124,28 @@ def _session(swarm, out, *extra, link="udp"):
                    "--op-timeout", "20")
 
 
-def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys):
+SLOW = pytest.mark.skipif(not os.environ.get("LHLINK_SLOW_TESTS"),
+                          reason="a minute more: set $LHLINK_SLOW_TESTS to run it")
+
+
+@pytest.mark.parametrize("link", ["udp", pytest.param("radio", marks=SLOW)])
+def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys,
+                                                                           link):
     if not any(s.cf.flight_s for s in swarm.servers):  # the module's first flight: the start
         assert [s.cf.body.position(0)[0] for s in swarm.servers] == \
             pytest.approx([0.1 + dx for dx, _, _ in swarm_file.row(4, 0.5)])  # scene's start
     kinds = (("stationary", ["--duration", "1"]),
              ("flight", ["--fly", "sweep", "--velocity", "1.0", "--duration", "4"]))
+    if link == "radio":  # the flight only (a second one for these mocks): it starts as any does
+        kinds = kinds[1:]
     for kind, extra in kinds:
-        run = _session(swarm, tmp_path / kind, *extra)
+        run = _session(swarm, tmp_path / kind, *extra, link=link)
         out, err = run.communicate(timeout=600)
         assert run.returncode == 0, err[-3000:]
         assert all(not s.cf.usd.logging and s.cf.led_mode == 0 for s in swarm.servers)
+        # landed for the supervisor before the link closed: a link closed while it still
+        # counts a flight starves the commander's watchdog, and the Crazyflie locks
+        assert not any(s.cf.stabilizer.supervisor.is_flying for s in swarm.servers)
     # the flight's commands went to the swarm's group, which every member joined
     assert [s.cf.stabilizer.planner.group_mask for s in swarm.servers] == [SWARM_GROUP] * 4
     for kind, _ in kinds:

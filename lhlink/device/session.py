@@ -38,6 +38,8 @@ from .telemetry import Stream
 MIN_BATTERY_V = 3.6
 TAKEOFF_S = 2.0
 LAND_S = 2.5
+LANDED_WAIT_S = 3.0  # the supervisor's is-flying hysteresis (2 s), and a margin
+SUPERVISOR_IS_FLYING = 0x0010  # supervisor.info (supervisor.c)
 LIGHTHOUSE_SETTLE_MS = 3000
 
 
@@ -152,9 +154,9 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     started = threading.Event()  # the recording clock runs once the LEDs are on
     heard = (lambda t_ms: on_clock(t_ms) if started.is_set() else None) if on_clock else None
     try:
-        with Stream(device, ["pm.vbat", "lighthouse.status", "stateEstimate.x",
-                             "stateEstimate.y", "stateEstimate.z"], period_ms=50,
-                    on_sample=heard) as tele:
+        names = ["pm.vbat", "lighthouse.status", "stateEstimate.x", "stateEstimate.y",
+                 "stateEstimate.z"] + [v for v in ("supervisor.info",) if device.has_log(v)]
+        with Stream(device, names, period_ms=50, on_sample=heard) as tele:
             lh = _lighthouse_settled(tele)
             vbat = tele.values["pm.vbat"]
             if vbat < options.min_battery_v:
@@ -298,6 +300,21 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say, sync=
             break
     hl.land(0.0, LAND_S, group_mask=group)
     tele.wait_until(tele.t_ms + 1000 * LAND_S)
+    _wait_until_landed(tele)
+
+
+def _wait_until_landed(tele: Stream) -> None:
+    """Wait until the supervisor no longer counts the Crazyflie as flying (it does for 2 s after
+    the motors' last thrust). Closing the link before would lock it: cflib's close sends a
+    low-level zero set point, which outranks the high-level commander's, so the commander's
+    watchdog starves while the supervisor still sees a flight, and locks the Crazyflie until
+    a reboot. Firmware without ``supervisor.info`` gets the whole wait."""
+    end = tele.t_ms + 1000 * LANDED_WAIT_S
+    while tele.t_ms < end:
+        info = tele.values.get("supervisor.info")
+        if info is not None and not int(info) & SUPERVISOR_IS_FLYING:
+            return
+        tele.next()
 
 
 def _wait_for_the_others(sync, step: str, stop: threading.Event, say) -> bool:
