@@ -4,8 +4,8 @@ interruption, and the separations analysis.
 The four mocks run in this process; the lhlink commands run as a user runs them, in a process
 of their own. The sessions run on udp:// (their radio addresses, through the virtual
 Crazyradio, serve cflib's sbs_swarm.py in test_cflib_examples.py). With $LHLINK_SLOW_TESTS set,
-the flight runs again over radio:// with all four sharing one virtual Crazyradio: a minute more
-here, four simulations and their radio chips sharing one interpreter.
+the recording runs again over radio:// with all four sharing one virtual Crazyradio: 2 minutes
+more here, four simulations and their radio chips sharing one interpreter.
 """
 from __future__ import annotations
 
@@ -125,7 +125,7 @@ def _session(swarm, out, *extra, link="udp"):
 
 
 SLOW = pytest.mark.skipif(not os.environ.get("LHLINK_SLOW_TESTS"),
-                          reason="a minute more: set $LHLINK_SLOW_TESTS to run it")
+                          reason="2 minutes more: set $LHLINK_SLOW_TESTS to run it")
 
 
 @pytest.mark.parametrize("link", ["udp", pytest.param("radio", marks=SLOW)])
@@ -136,8 +136,6 @@ def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm
             pytest.approx([0.1 + dx for dx, _, _ in swarm_file.row(4, 0.5)])  # scene's start
     kinds = (("stationary", ["--duration", "1"]),
              ("flight", ["--fly", "sweep", "--velocity", "1.0", "--duration", "4"]))
-    if link == "radio":  # the flight only (a second one for these mocks): it starts as any does
-        kinds = kinds[1:]
     for kind, extra in kinds:
         run = _session(swarm, tmp_path / kind, *extra, link=link)
         out, err = run.communicate(timeout=600)
