@@ -69,7 +69,8 @@ def add_link_options(p) -> None:
                    help="seconds to wait for the Crazyflie to answer the connection and send its "
                         f"tables (default {CONNECT_TIMEOUT_S:g})")
     p.add_argument("--op-timeout", type=float, default=OPERATION_TIMEOUT_S, metavar="S",
-                   help=f"seconds to wait for each operation's answer (default {OPERATION_TIMEOUT_S:g})")
+                   help="seconds to wait for each operation's answer "
+                        f"(default {OPERATION_TIMEOUT_S:g})")
 
 
 def open_device(args, uri: str | None = None):
