@@ -241,9 +241,9 @@ def test_a_simulated_hand_held_lh1_recording_loses_sweep_partners_as_the_real_lh
     paths = dataset_logs("lh1_crossingBeam_flight") + dataset_logs("lh1_crossingBeam_jitter")
     if not paths:
         pytest.skip("no LH1 crossing-beam flight or stationary recordings in the dataset here")
-    real = np.concatenate([lone_sweeps(usdlog.load(path)) for path in paths]).mean()
-    flight = usdlog.load(paths[0])
-    center = np.nanmean(onboard(flight).position, axis=0)
+    logs = [usdlog.load(path) for path in paths]
+    real = np.concatenate([lone_sweeps(log) for log in logs]).mean()
+    center = np.nanmean(onboard(logs[0]).position, axis=0)  # where the flight flew
     config = system_config.load(paths[0].parent / "system-config.yaml")
     simulated = record(hand_held(config, center, [0.5, 0.5, 0.3]), 60.0, tmp_path / "card")
     share = lone_sweeps(simulated).mean()

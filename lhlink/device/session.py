@@ -155,7 +155,8 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
     heard = (lambda t_ms: on_clock(t_ms) if started.is_set() else None) if on_clock else None
     try:
         names = ["pm.vbat", "lighthouse.status", "stateEstimate.x", "stateEstimate.y",
-                 "stateEstimate.z"] + [v for v in ("supervisor.info",) if device.has_log(v)]
+                 "stateEstimate.z"] + (["supervisor.info"] if device.has_log("supervisor.info")
+                                       else [])
         with Stream(device, names, period_ms=50, on_sample=heard) as tele:
             lh = _lighthouse_settled(tele)
             vbat = tele.values["pm.vbat"]

@@ -38,19 +38,6 @@ def sweep_offsets(angles: np.ndarray, channel: int) -> np.ndarray:
     return (np.asarray(angles, np.float64) + shift) * period / (2 * np.pi)
 
 
-def lost_behind(ticks: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Which of one sweep's hits (FPGA ticks per sensor, NaN: not hit) the FPGA loses: a hit due
-    close after the previous one it kept may be lost, as ``DROP_CURVE`` says."""
-    lost = np.zeros(len(ticks), bool)
-    last = None
-    for sensor in sorted(np.flatnonzero(np.isfinite(ticks)), key=lambda s: ticks[s]):
-        if last is not None and rng.random() < np.interp(ticks[sensor] - last, *zip(*DROP_CURVE)):
-            lost[sensor] = True  # lost behind the previous hit
-            continue
-        last = ticks[sensor]
-    return lost
-
-
 def revolution_frames(angles: np.ndarray, channel: int, zero_tick: int, zero_us: float,
                       rng: np.random.Generator) -> list[Frame]:
     """The frames of one revolution of ``channel``'s rotor: ``angles`` ``(sensor, 2)`` are the
@@ -59,9 +46,14 @@ def revolution_frames(angles: np.ndarray, channel: int, zero_tick: int, zero_us:
     frames = []
     offsets = sweep_offsets(angles, channel)
     for sweep in (0, 1):
-        lost = lost_behind(offsets[:, sweep], rng)
-        kept = sorted((offsets[s, sweep], s) for s in range(len(offsets))
-                      if np.isfinite(offsets[s, sweep]) and not lost[s])
+        hits = [(offsets[s, sweep], s) for s in range(len(offsets)) if np.isfinite(offsets[s, sweep])]
+        hits.sort()
+        kept, last = [], None
+        for offset, sensor in hits:
+            if last is not None and rng.random() < np.interp(offset - last, *zip(*DROP_CURVE)):
+                continue  # lost behind the previous hit
+            kept.append((offset, sensor))
+            last = offset
         for k, (offset, sensor) in enumerate(kept):
             decoded = k > 0 and rng.random() < CHANNEL_DECODED
             carries = (k == 1 and rng.random() < OFFSET_ON_SECOND) or \

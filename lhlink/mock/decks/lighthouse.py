@@ -227,10 +227,10 @@ class LighthouseDeck:
         logged = self.logs("lhAngle")
         if not live or logged or self.system_type == LH1:  # LH1: the slots a lone sweep logs
             corrected = np.full_like(raw, np.nan)
-        if corrected is not None and both.any():
-            calib = np.broadcast_to(onboard.calibrations[station], (int(both.sum()), 2, 7))
-            corrected[both] = correct(raw[both], calib, self.system_type)
-            self._slots[both, station] = corrected[both]
+            if both.any():
+                calib = np.broadcast_to(onboard.calibrations[station], (int(both.sum()), 2, 7))
+                corrected[both] = correct(raw[both], calib, self.system_type)
+                self._slots[both, station] = corrected[both]
         if logged:
             # the dataset's LH1 firmware logs a sweep seen without its partner too, uncorrected:
             # its correctedAngle is what the slot last held (LH2's logs hold pairs only)

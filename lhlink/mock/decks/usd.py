@@ -43,15 +43,22 @@ class CardStalls:
         self.rng = rng
         early = [self.rng.uniform(*kb) * 1024 for kb in self.EARLY_KB]
         self._due = sorted(early)  # byte offsets of the file where the card stalls next
+        self._stalled_s = self._working_s = 0.0
 
-    def after(self, written: int) -> float:
-        """The stall (seconds) the card takes once ``written`` bytes are in, or 0."""
-        if written < self._due[0]:
-            return 0.0
-        self._due.pop(0)
-        if not self._due:
-            self._due.append(self._next_offset(written))
-        return float(self.rng.uniform(*self.DURATION_S))
+    def busy(self, written: int, dt_s: float) -> bool:
+        """Whether the card takes no data during the next ``dt_s``, ``written`` bytes into the
+        file (a stall starts once that many are in, and lasts its duration)."""
+        if self._stalled_s > 0:
+            self._stalled_s -= dt_s
+            return True
+        self._working_s -= dt_s
+        if self._working_s <= 0 and written >= self._due[0]:
+            self._due.pop(0)
+            if not self._due:
+                self._due.append(self._next_offset(written))
+            self._stalled_s = float(self.rng.uniform(*self.DURATION_S))
+            self._working_s = self.WORKING_S
+        return False
 
     def _next_offset(self, written: int) -> float:
         mean_kb = next(mean for upto, mean in self.MEAN_GAP_KB if written < upto * 1024)
@@ -68,7 +75,6 @@ class UsdDeck:
         self.write_rate = write_rate
         self._stalls_rng = stalls_rng  # None: a card that never stalls
         self._stalls = None
-        self._stalled_s = self._working_s = 0.0
         self.logging = False
         self.last_closed = b""
         self.last_name: str | None = None
@@ -147,7 +153,6 @@ class UsdDeck:
         self._writer = LogWriter(VERSION, types, sink=self._to_card)
         self._ring = bytearray()
         self._stalls = CardStalls(self._stalls_rng) if self._stalls_rng is not None else None
-        self._stalled_s = self._working_s = 0.0
         self.dropped = 0
         self.logging = True
         self.console(f"uSD: logging to {self.name}\n")
@@ -193,15 +198,8 @@ class UsdDeck:
             while self.next_sample_us <= now_us:
                 self.event(usdconfig.FIXED_FREQUENCY, self.next_sample_us)
                 self.next_sample_us += self.period_us
-        if self._stalls is not None:
-            if self._stalled_s > 0:  # the card busy: the ring only fills
-                self._stalled_s -= dt_s
-                return
-            self._working_s -= dt_s
-            if self._working_s <= 0:
-                self._stalled_s = self._stalls.after(len(self._written))
-                if self._stalled_s:
-                    self._working_s = CardStalls.WORKING_S
+        if self._stalls is not None and self._stalls.busy(len(self._written), dt_s):
+            return  # the card busy: the ring only fills
         self._drain(int(self.write_rate * dt_s))
 
     def _drain(self, n: int) -> None:
