@@ -5,6 +5,7 @@ import argparse
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from ..estimate.frames import PROCESSORS
@@ -153,7 +154,9 @@ def run(args) -> int:
         if not command:
             threads = served._threads  # serve until interrupted, or until a thread fails
             while all(thread.is_alive() for thread in threads):
-                threads[0].join(0.5)
+                # not join(): a Ctrl-C inside Thread.join can leave the thread's state wrong for
+                # the shutdown that follows (CPython 3.9-3.11, python/cpython#90882)
+                time.sleep(0.5)
             print("lhlink mock: the mock's server thread stopped (its traceback is above)",
                   file=sys.stderr)
             return 1

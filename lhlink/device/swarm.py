@@ -16,6 +16,7 @@ into ``OUT/NAME``. ``OUT/swarm.txt`` lists the members (a swarm file).
 from __future__ import annotations
 
 import threading
+import time
 from contextlib import ExitStack
 from dataclasses import replace
 from pathlib import Path
@@ -89,8 +90,8 @@ def run_swarm(members: list[Member], connect: Callable[[str], object], options: 
         for thread in threads:
             thread.start()
         for thread in threads:
-            while thread.is_alive():
-                thread.join(0.2)  # the main thread stays responsive to Ctrl-C
+            while thread.is_alive():  # the main thread stays responsive to Ctrl-C, and not in
+                time.sleep(0.2)  # Thread.join when it comes (python/cpython#90882)
     if not failures and len(records) < len(members):  # the barrier timed out
         failures = {m.name: f"did not reach the swarm's next step within {SYNC_TIMEOUT_S:g} s"
                     for m in members if m.name not in records}
