@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -91,6 +92,9 @@ def _radio_address(text: str) -> air.RadioAddress:
 
 def run(args) -> int:
     from .common import CliError
+    # Ctrl-C (SIGINT) stops the mock even when it was started in the background by a script,
+    # which starts it with SIGINT ignored: `kill -INT` is how such a script ends it
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if args.hook:
         for name, value in install.environment(args.dongles).items():
             print(f"{name}={value}")
