@@ -1,7 +1,7 @@
 """The mock's Lighthouse deck at the FPGA's frame level against the real deck.
 
-Each stationary crossing-beam recording of the dataset (LH2, and LH1 with
-ideal sweeps: its frames are not simulated yet) is re-staged in the mock: its
+Each stationary crossing-beam recording of the dataset (LH2 and LH1) is
+re-staged in the mock: its
 room (system-config.yaml), where and which way the Crazyflie stood
 (:func:`lhlink.estimate.pose.stationary_pose` on its own log), the measured
 sweep noise of its system (``Noise.measured``, fitted on these same files), as
@@ -44,7 +44,7 @@ def row(name, t, p, logs) -> str:
 
 def main() -> None:
     for name, processors in (("lh2_crossingBeam_jitter", (None, "firmware", "relaxed")),
-                             ("lh1_crossingBeam_jitter", (None,))):
+                             ("lh1_crossingBeam_jitter", (None, "firmware"))):
         folder = dataset_root() / name
         if folder.is_dir():
             print(f"\n{name}{'':<16}{'per s':>5}{'1/dt [Hz]':>14}{'jitter [mm]':>12}{'lone [%]':>9}")

@@ -193,12 +193,12 @@ def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_
 
 @needs_dataset
 @pytest.mark.parametrize("folder, processors", [("lh2_crossingBeam_jitter", ("firmware", "relaxed")),
-                                                ("lh1_crossingBeam_jitter", (None,))])
+                                                ("lh1_crossingBeam_jitter", ("firmware",))])
 def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_path, folder,
                                                                           processors):
     """Each stationary crossing-beam recording re-staged in the mock (its room, the pose its own
-    log shows, the measured noise of its system) with the firmware's pulse processor (LH2; LH1
-    with ideal sweeps): pooled, its figures against the real ones (the onboard estimates the
+    log shows, the measured noise of its system) at the FPGA's frames, through the firmware's
+    pulse processor (LH2's, LH1's): pooled, its figures against the real ones (the onboard estimates the
     firmware logged; for relaxed, the relaxed replay of the real frames): estimates per second
     within 20 %, the paper's frequency within 5 Hz (mean and std), jitter within 30 %."""
     from lhlink.estimate.pose import stationary_pose

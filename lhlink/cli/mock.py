@@ -51,10 +51,10 @@ def add_parser(sub) -> None:
                    help="probability of losing a memory-read reply")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     p.add_argument("--pulse-processor", choices=DECK_MODELS, metavar="|".join(DECK_MODELS),
-                   help="LH2: simulate the deck's FPGA frames (logged as lhUartFrame when the "
-                        "card asks) and run this pulse processor on them (firmware: the dataset "
-                        "firmware's, with its crossing-beam trigger; the packaged scene's), or "
-                        "'ideal': every sweep a sensor sees becomes an angle")
+                   help="simulate the deck's FPGA frames (logged as lhUartFrame when the card "
+                        "asks) and run this pulse processor on them (firmware: the dataset "
+                        "firmware's, with its crossing-beam trigger; the demo scene's; the only "
+                        "one for LH1), or 'ideal': every sweep a sensor sees becomes an angle")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--swarm", type=int, default=1, metavar="N",
                    help="N Crazyflies in one room, at consecutive UDP ports and radio addresses, "
@@ -78,7 +78,7 @@ def add_parser(sub) -> None:
     radio.add_argument("--hook", action="store_true",
                        help="print the environment that gives any Python virtual Crazyradios "
                             "(for a shell's export) and exit")
-    p.add_argument("command", nargs=argparse.REMAINDER, metavar="-- COMMAND",
+    p.add_argument("child", nargs=argparse.REMAINDER, metavar="-- COMMAND",
                    help="run COMMAND with virtual Crazyradios, serving until it exits")
     p.set_defaults(run=run)
 
@@ -99,7 +99,7 @@ def run(args) -> int:
         for name, value in install.environment(args.dongles).items():
             print(f"{name}={value}")
         return 0
-    command = args.command[1:] if args.command[:1] == ["--"] else args.command
+    command = args.child[1:] if args.child[:1] == ["--"] else args.child
     if not 0 <= args.air_loss < 1:
         raise CliError(f"--air-loss {args.air_loss}: a probability below 1")
     if not 0 <= args.port <= 65535:

@@ -87,6 +87,7 @@ class Frame:
     offset: int  # 0: none
     ts: int
     t_us: int
+    width: int = 0  # the pulse's length in ticks: what tells an LH1 flash from a sweep
 
 
 @dataclass

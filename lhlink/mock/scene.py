@@ -73,7 +73,7 @@ class Scene:
     seed: int = 1
     decks: tuple = PAPER_DECKS  # top to bottom: the paper's three unless the scene says otherwise
     motion_spec: dict = field(default_factory=dict)  # the scene file's motion (what rebuilds it)
-    pulse_processor: str | None = None  # LH2: simulate the deck's FPGA frames, run this processor
+    pulse_processor: str | None = None  # simulate the deck's FPGA frames, run this processor
     card_stalls: bool = False  # the uSD card stalls as the dataset's did (decks.usd.CardStalls)
 
     def deck_model(self) -> str:
@@ -84,6 +84,8 @@ class Scene:
         if self.pulse_processor and system == LH2:
             deck = (f"{name} deck at the FPGA's frames, through the '{self.pulse_processor}' pulse "
                     "processor")
+        elif self.pulse_processor and system == LH1:
+            deck = f"{name} deck at the FPGA's frames, through the firmware's LH1 pulse processor"
         else:
             deck = f"{name} deck with ideal sweeps (every sweep a sensor sees becomes an angle)"
         noise = self.noise

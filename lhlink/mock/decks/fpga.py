@@ -1,4 +1,5 @@
-"""The Lighthouse deck's FPGA, as the firmware sees it: one frame per sensor hit (LH2).
+"""The Lighthouse deck's FPGA, as the firmware sees it: one frame per sensor hit (LH2; LH1:
+``fpga_lh1``).
 
 A station's rotor sweeps two light planes per revolution; each sensor hit is
 reported as a frame with the FPGA's 24 MHz timestamp (24 bits), the sensor,

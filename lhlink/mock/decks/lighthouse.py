@@ -4,9 +4,12 @@ The scene's stations (true geometry and calibration) sweep the deck's four
 sensors at their rates: LH1 stations take turns at 30 frames/s each, LH2
 stations spin at slightly different rates near 50/s. Each frame's raw angles
 come from the calibration measurement model at the true pose, with noise and
-occlusion. The onboard side only knows what the Lighthouse memory holds:
-it corrects the raw angles with that calibration and estimates with that
-geometry, exactly as ``lhlink.estimate`` replays it offline.
+occlusion. With a pulse processor named, those angles become the FPGA's
+frames (``fpga``, ``fpga_lh1``) and the firmware's pulse processor turns them
+back into angles, losing what it loses. The onboard side only knows what the
+Lighthouse memory holds: it corrects the raw angles with that calibration and
+estimates with that geometry, exactly as ``lhlink.estimate`` replays it
+offline.
 """
 from __future__ import annotations
 
@@ -21,12 +24,13 @@ from lhlink.protocol.system_config import SystemConfig
 from ...estimate import crossing_beam, measurement
 from ...estimate.calibration import correct
 from ...estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
-from ...estimate.frames import (CYCLE_PERIODS, DIAGONAL_MEMORY_MS, PulseProcessor,
-                                estimate_triggered)
+from ...estimate.frames import (CYCLE_PERIODS, DIAGONAL_MEMORY_MS, MASK, TICKS_PER_US, Frame,
+                                PulseProcessor, estimate_triggered)
 from ...estimate.live import LiveCrossingBeam
+from ...estimate.pulse_v1 import PulseProcessorV1, Sweep
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
-from . import fpga
+from . import fpga, fpga_lh1
 
 LH1_FRAME_HZ = 30.0
 LH2_FRAME_HZ = (50.03, 49.97, 50.09, 49.91)  # ideal sweeps: channel-dependent rotor rates
@@ -93,11 +97,15 @@ class LighthouseDeck:
         self._onboard = None
         self._live = None
         self.others = lambda: []  # the positions of the room's other bodies (a swarm), now
-        # pulse_processor (LH2): None feeds ideal sweep angles to the pipeline; a name of
+        # pulse_processor: None feeds ideal sweep angles to the pipeline; a name of
         # lhlink.estimate.frames.PROCESSORS simulates the FPGA's frames and runs that processor
+        # (LH1: 'firmware', lhlink.estimate.pulse_v1)
         self.pulse_processor: str | None = None
         self._processor = None
-        self._frames: list = []  # (t_us, n, frame) due to reach the pulse processor
+        self._frames: list = []  # (t_us, n, frame, logged) due to reach the pulse processor
+        self._uart_free_us = 0.0  # LH1: when the deck's UART is done with the frames before
+        self._v1: PulseProcessorV1 | None = None
+        self._lh1_waiting: dict = {}  # LH1: station -> (t_us, station, raw) awaiting axis 2
         self._frame_seq = 0
         self._recent: list = []  # triggered estimates of the last DIAGONAL_MEMORY_MS
         self._cf_us = None
@@ -133,6 +141,7 @@ class LighthouseDeck:
         """The next due station frame: raw angles at the body's true pose, then the onboard pipeline."""
         station = min(self._next, key=self._next.get)
         frames = self.pulse_processor is not None and self.system_type == LH2
+        lh1_frames = self.pulse_processor is not None and self.truth.system_type == LH1
         # the FPGA frames need the rotors' true periods per channel (pulse_processor_v2.c)
         self._next[station] += CYCLE_PERIODS[station] / 24e6 if frames else self._period[station]
         raw = np.full((N_SENSORS, 2), np.nan, np.float32)
@@ -143,32 +152,57 @@ class LighthouseDeck:
             raw[:, sweep] = angle
         if self.noise.occlusion_prob:
             raw[self.rng.random((N_SENSORS, 2)) < self.noise.occlusion_prob] = np.nan
-        if self.noise.sync_loss_prob and self.truth.system_type == LH1:
+        if self.noise.sync_loss_prob and self.truth.system_type == LH1 and not lh1_frames:
             raw[:, self.rng.random(2) < self.noise.sync_loss_prob] = np.nan
         others = self.others()
+        sensors = position + SENSOR_POSITIONS_M.astype(float) @ attitude.T if others else None
         if others:
-            sensors = position + SENSOR_POSITIONS_M.astype(float) @ attitude.T
             raw[shadowed(self.truth.origins[station].astype(float), sensors, others)] = np.nan
         if self.system_type != self.truth.system_type:
             return  # the deck cannot decode the other system's light
         if np.isfinite(raw).any():
             self._received_ws |= 1 << station
         self.last_frame_s = t_s
-        if frames:
+        if frames or lh1_frames:
             self._cf_us = cf_us
-            for frame in fpga.revolution_frames(raw, station, int(round(t_s * 24e6)), cf_us(t_s),
-                                                self.rng):
-                self._frame_seq += 1
-                heapq.heappush(self._frames, (frame.t_us, self._frame_seq, frame))
+            if lh1_frames:
+                self._lh1_turn(t_s, station, raw, cf_us, sensors, others)
+            else:
+                for frame in fpga.revolution_frames(raw, station, int(round(t_s * 24e6)),
+                                                    cf_us(t_s), self.rng):
+                    self._push_frame(frame, True)
             self._process_frames(cf_us(t_s))
             return
         self.feed(cf_us(t_s), station, raw)
+
+    def _push_frame(self, frame: Frame, logged: bool) -> None:
+        self._frame_seq += 1
+        heapq.heappush(self._frames, (frame.t_us, self._frame_seq, frame, logged))
+
+    def _lh1_turn(self, t_s: float, station: int, raw: np.ndarray, cf_us, sensors, others) -> None:
+        """The FPGA's frames of the two LH1 periods in which ``station`` sweeps, each frame due
+        at the pulse processor when the UART has carried it."""
+        roles = sorted(self.truth.stations)[:2]  # the master (the firmware's station 0), the slave
+        seen = np.ones((2, len(roles), N_SENSORS), bool)
+        if self.noise.sync_loss_prob:  # a lost flash costs its station one sweep (pulse_v1), and
+            # every period has two flashes for one sweep
+            seen[self.rng.random((2, len(roles))) < self.noise.sync_loss_prob / 2] = False
+        for k, s in enumerate(roles if others else ()):
+            seen[:, k] &= ~shadowed(self.truth.origins[s].astype(float), sensors, others)
+        for p in fpga_lh1.station_turn(int(round(t_s * 24e6)), roles.index(station), len(roles),
+                                       raw, seen, self.rng):
+            done = max(cf_us(p.tick / 24e6) + p.width / TICKS_PER_US, self._uart_free_us) \
+                + fpga_lh1.UART_FRAME_US
+            self._uart_free_us = done
+            self._push_frame(Frame(p.sensor, None, 0, p.tick & MASK, int(done), p.width), p.logged)
 
     def _process_frames(self, now_us: int) -> None:
         """The frames due by now, through the pulse processor (``pulse_processor``), logged as
         ``lhUartFrame`` events; its angle sets are what the pipeline gets, and its crossing-beam
         trigger (the dataset firmware's) makes the estimates."""
-        if self._processor is None or self._processor.system is not self.onboard():
+        if self.truth.system_type == LH1:
+            self._v1 = self._v1 or PulseProcessorV1()
+        elif self._processor is None or self._processor.system is not self.onboard():
             previous = self._processor
             self._processor = PulseProcessor.named(
                 self.pulse_processor, self.onboard(),
@@ -177,14 +211,36 @@ class LighthouseDeck:
                 self._processor.latest_ts = previous.latest_ts
         p = self._processor
         while self._frames and self._frames[0][0] <= now_us:
-            _, _, frame = heapq.heappop(self._frames)
-            self.emit("lhUartFrame", frame.t_us, fpga.uart_payload(frame))
+            _, _, frame, logged = heapq.heappop(self._frames)
+            if logged:
+                self.emit("lhUartFrame", frame.t_us, fpga.uart_payload(frame))
+            if self.truth.system_type == LH1:
+                sweep = self._v1.feed(frame.sensor, frame.ts, frame.width)
+                if sweep is not None:
+                    self._lh1_sweep(sweep, frame.t_us)
+                continue
             done = len(p.out)
             p.feed(frame)
             for t_us, pair, raw in p.out[done:]:
                 if self.method == 0:
                     self._estimate_from(t_us, pair, raw)
             p.out.clear()
+
+    def _lh1_sweep(self, sweep: Sweep, t_us: int) -> None:
+        """A sweep from the LH1 pulse processor: a station's angles go on when its second axis
+        comes (``usePulseResult``); a first axis whose second never came goes on alone."""
+        station = sorted(self.truth.stations)[sweep.station]
+        waiting = self._lh1_waiting.pop(station, None)
+        if sweep.axis == 0 and waiting is not None:
+            self.feed(*waiting)
+            waiting = None
+        raw = waiting[2] if waiting is not None else np.full((N_SENSORS, 2), np.nan, np.float32)
+        for sensor, angle in sweep.angles.items():
+            raw[sensor, sweep.axis] = angle
+        if sweep.axis == 0:
+            self._lh1_waiting[station] = (t_us, station, raw)
+        else:
+            self.feed(t_us, station, raw)
 
     def _estimate_from(self, t_us: int, pair, raw: np.ndarray) -> None:
         """The triggered estimate, computed as the offline replay does (with the recent ones:
