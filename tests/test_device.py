@@ -296,7 +296,13 @@ def test_a_motion_commander_square_is_recorded_and_accurate(tmp_path, capsys, mo
         watcher.join()
         assert code == 0, err
         assert not mock.cf.usd.logging and mock.cf.led_mode == 0 and mock.cf.pose(mock.cf.t)[2] < 0.05
-    assert len(errors) > 100 and max(errors) < 0.05
+    # the packaged deck works as the dataset's (its frames, its 2021 pulse processor, which gives
+    # the EKF a station's sweeps when its second one comes): errors of the real deck's kind, whose
+    # EKF flight's mean error is 1.4 cm, its 95th percentile 2.5 cm (dataset README,
+    # lh2_kalman_flight)
+    # (a pose where the firmware's rule rejects every group a while leaves the EKF on its IMU:
+    # the largest errors, up to 10 cm, in such spells of 0.2 s)
+    assert len(errors) > 100 and np.median(errors) < 0.02 and np.percentile(errors, 95) < 0.05
     from lhlink.analysis.folders import analyze_folder
     result = analyze_folder(tmp_path / "square")
     flying = np.array(path)

@@ -172,7 +172,8 @@ def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_
     from lhlink.mock.server import MockServer
     still = {"kind": "stationary", "position": [0.1, -0.2, 0.0]}
     scene = replace(load(SCENES / "default.yaml"), pulse_processor=processor,
-                    motion=_motion(still), motion_spec=still)
+                    motion=_motion(still), motion_spec=still,
+                    card_stalls=False)  # every frame logged: the replay sees what the deck saw
     card = tmp_path / "card"
     card.mkdir()
     config = (SCENES / "config.txt").read_text() + "on:lhUartFrame\n"
@@ -255,8 +256,8 @@ def test_the_mocks_card_stalls_leave_the_gaps_of_the_real_logs(tmp_path):
     """The LH2 stationary recordings re-staged with the dataset's config.txt (its 2048-byte
     ring and the raw frames), the card stalling as ``CardStalls`` says: the ``fixedFrequency``
     gaps (where the ring filled and events were dropped), pooled, number within 50 % of the
-    real logs' and none longer than the real longest by more than 25 ms; a card that never
-    stalls leaves none."""
+    real logs' and none longer than the longest gap of any real log here (the dataset's cards'
+    longest pause) by more than 25 ms; a card that never stalls leaves none."""
     from lhlink.estimate.pose import stationary_pose
     from lhlink.mock.restage import record
     from lhlink.mock.scene import standing
@@ -277,11 +278,12 @@ def test_the_mocks_card_stalls_leave_the_gaps_of_the_real_logs(tmp_path):
         position, yaw = stationary_pose(log, LighthouseSystem.from_config(config))
         span_s = (log["fixedFrequency"].timestamp_ms[-1] - log["fixedFrequency"].timestamp_ms[0]) / 1000
         scene = standing(config, position, yaw, "firmware", k + 1)
-        mock.append(gaps(record(replace(scene, card_stalls=True), span_s, tmp_path / f"c{k}",
-                                card_config)))
+        mock.append(gaps(record(scene, span_s, tmp_path / f"c{k}", card_config)))
         real.append(gaps(log))
         if k == 0:
-            assert len(gaps(record(scene, span_s, tmp_path / "steady", card_config))) == 0
+            steady = replace(scene, card_stalls=False)
+            assert len(gaps(record(steady, span_s, tmp_path / "steady", card_config))) == 0
     real, mock = np.concatenate(real), np.concatenate(mock)
     assert abs(len(mock) - len(real)) <= 0.5 * len(real), (mock, real)
-    assert mock.max() <= real.max() + 25, (mock, real)
+    longest = max(gaps(usdlog.load(path)).max(initial=0) for path in dataset_logs())
+    assert mock.max() <= longest + 25, (mock, longest)

@@ -20,7 +20,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lhlink.analysis.core.separation import separation
+from lhlink.analysis.core.separation import MAX_GAP_S, separation
 from lhlink.cli.main import main
 from lhlink.device.swarm import SWARM_GROUP
 from lhlink.mock.decks.lighthouse import shadowed
@@ -169,9 +169,11 @@ def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm
             # in step up to each link's delay (a loaded machine delays a go_to by 0.1-0.2 s):
             # never near a collision (two 6 cm bodies)
             assert 0.2 < pair["true_min_m"] <= 0.55
-        # the separations differ by at most the two errors (triangle inequality), plus the
-        # interpolation between samples
-        bound = worst[pair["a"]] + worst[pair["b"]] + 0.005
+        # the separations differ by at most the two errors (triangle inequality), plus what
+        # interpolating each member's estimates (the deck's ~20 irregular ones a second) across
+        # the longest gap the resampling bridges (0.1 s) can cut off a turn flown at 1 m/s: a
+        # quarter of the 0.1 m flown, each
+        bound = worst[pair["a"]] + worst[pair["b"]] + 2 * 1.0 * MAX_GAP_S / 4
         assert abs(pair["estimated_min_m"] - pair["true_min_m"]) <= bound
         assert pair["worst_underestimate_m"] <= bound
 

@@ -22,9 +22,9 @@ from ..mock.server import MockServer
 from . import analyze, geometry, session
 from .common import CliError
 
-DEMO_SCENE = SCENES / "demo.yaml"
-"""The packaged scene with the deck as the dataset's: frames, the 2021 pulse processor, the
-measured noise (so the demo's figures are the real deck's kind, not ideal sweeps')."""
+DEMO_SCENE = SCENES / "default.yaml"
+"""The packaged scene, its deck as the dataset's: frames, the 2021 pulse processor, the
+measured noise, the card's stalls (so the demo's figures are the real deck's kind)."""
 DEMO_SPEED = 3.0  # simulated seconds per wall second: the sessions wait on the Crazyflie's clock
 
 

@@ -151,6 +151,11 @@ class FlownBody(Body):
         return tuple(a + w * (b - a) for a, b in zip(p0, p1)), q0
 
     def position(self, t: float) -> np.ndarray:
+        """Where the body was at ``t``; a moment ahead (a sweep due before the next step), where
+        its velocity takes it."""
+        ahead = t - self._history[-1][0]
+        if ahead > 0:
+            return np.asarray(self.state.position, float) + np.asarray(self.state.velocity) * ahead
         return np.asarray(self._at(t)[0], float)
 
     def attitude(self, t: float) -> np.ndarray:

@@ -73,8 +73,9 @@ class Scene:
     seed: int = 1
     decks: tuple = PAPER_DECKS  # top to bottom: the paper's three unless the scene says otherwise
     motion_spec: dict = field(default_factory=dict)  # the scene file's motion (what rebuilds it)
-    pulse_processor: str | None = None  # simulate the deck's FPGA frames, run this processor
-    card_stalls: bool = False  # the uSD card stalls as the dataset's did (decks.usd.CardStalls)
+    pulse_processor: str | None = "firmware"  # simulate the FPGA's frames, run this processor
+    # (None: ideal sweeps)
+    card_stalls: bool = True  # the uSD card stalls as the dataset's did (decks.usd.CardStalls)
 
     def deck_model(self) -> str:
         """One line saying how the Lighthouse deck is simulated (processor and noise): a rate,
@@ -112,7 +113,7 @@ class Scene:
 
 
 def standing(system: SystemConfig, position, yaw_deg: float = 0.0,
-             pulse_processor: str | None = None, seed: int = 1) -> Scene:
+             pulse_processor: str | None = "firmware", seed: int = 1) -> Scene:
     """A Crazyflie standing still at ``position``, turned ``yaw_deg``, in the room ``system``
     (the measured sweep noise of that system, the packaged scene's IMU and motion capture): a
     stationary recording re-staged, as
@@ -141,10 +142,12 @@ def _card_stalls(value) -> bool:
 
 
 def _pulse_processor(name):
+    """A scene's ``pulse_processor``: one of the frame processors, or ``ideal`` (None): every
+    sweep a sensor sees becomes an angle."""
     from ..estimate.frames import PROCESSORS
-    if name is not None and name not in PROCESSORS:
-        raise ValueError(f"pulse_processor {name!r}: one of {', '.join(PROCESSORS)}")
-    return name
+    if name is not None and name != "ideal" and name not in PROCESSORS:
+        raise ValueError(f"pulse_processor {name!r}: one of {', '.join(PROCESSORS)} or ideal")
+    return None if name == "ideal" else name
 
 
 def load_settings(path: Path) -> dict:
@@ -182,8 +185,8 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
                      acc_std_g=float(data.get("imu", {}).get("acc_std_g", 0.002)),
                      battery_v=float(data.get("battery_v", 4.1)), seed=int(data.get("seed", 1)),
                      decks=checked_decks(data.get("decks", list(PAPER_DECKS))),
-                     pulse_processor=_pulse_processor(data.get("pulse_processor")),
-                     card_stalls=_card_stalls(data.get("card_stalls", "none")))
+                     pulse_processor=_pulse_processor(data.get("pulse_processor", "firmware")),
+                     card_stalls=_card_stalls(data.get("card_stalls", "measured")))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None
 

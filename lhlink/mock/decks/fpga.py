@@ -40,13 +40,13 @@ def sweep_offsets(angles: np.ndarray, channel: int) -> np.ndarray:
 
 
 def revolution_frames(angles: np.ndarray, channel: int, zero_tick: int, zero_us: float,
-                      rng: np.random.Generator) -> list[Frame]:
-    """The frames of one revolution of ``channel``'s rotor: ``angles`` ``(sensor, 2)`` are the
-    sweep angles at the sensors (NaN: not hit), the rotor at zero at ``zero_tick`` (the FPGA's
-    clock, unwrapped) and ``zero_us`` (the Crazyflie's)."""
+                      rng: np.random.Generator, sweeps=(0, 1)) -> list[Frame]:
+    """The frames of one revolution of ``channel``'s rotor (of its ``sweeps``): ``angles``
+    ``(sensor, 2)`` are the sweep angles at the sensors (NaN: not hit), the rotor at zero at
+    ``zero_tick`` (the FPGA's clock, unwrapped) and ``zero_us`` (the Crazyflie's)."""
     frames = []
     offsets = sweep_offsets(angles, channel)
-    for sweep in (0, 1):
+    for sweep in sweeps:
         hits = [(offsets[s, sweep], s) for s in range(len(offsets)) if np.isfinite(offsets[s, sweep])]
         hits.sort()
         kept, last = [], None

@@ -42,13 +42,14 @@ class Pulse:
 
 
 def station_turn(first_tick: int, role: int, n_stations: int, angles: np.ndarray,
-                 flash_seen: np.ndarray, rng: np.random.Generator) -> list[Pulse]:
+                 flash_seen: np.ndarray, rng: np.random.Generator, axes=(0, 1)) -> list[Pulse]:
     """The pulses of the two periods in which one station sweeps (its first axis, then its
-    second), from ``first_tick``: ``role`` 0 for the master, 1 for the slave; ``angles``
-    ``(sensor, 2)`` its sweep angles at the sensors (NaN: not hit); ``flash_seen``
-    ``(period, station, sensor)`` which sensors see each flash (a lost flash: none)."""
+    second; or those of ``axes``), from ``first_tick``: ``role`` 0 for the master, 1 for the
+    slave; ``angles`` ``(sensor, 2)`` its sweep angles at the sensors (NaN: not hit);
+    ``flash_seen`` ``(period, station, sensor)`` which sensors see each flash (a lost flash:
+    none)."""
     pulses = []
-    for axis in (0, 1):
+    for axis in axes:
         period = first_tick + axis * FRAME_LENGTH
         for station in range(n_stations):
             width = sync_width(axis, skip=station != role)

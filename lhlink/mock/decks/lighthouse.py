@@ -118,6 +118,10 @@ class LighthouseDeck:
         else:
             self._period = {s: 1 / LH2_FRAME_HZ[k % 4] for k, s in enumerate(stations)}
             self._next = {s: 0.0037 * k for k, s in enumerate(stations)}
+        # the frame level: per station, when its rotor (LH2) or turn (LH1) started, and which
+        # sweep fires next
+        self._zero = dict(self._next)
+        self._sweep = {s: 0 for s in stations}
 
     def onboard(self) -> LighthouseSystem:
         """What the Crazyflie knows: the Lighthouse memory, reloaded when it changes."""
@@ -142,11 +146,19 @@ class LighthouseDeck:
         station = min(self._next, key=self._next.get)
         frames = self.pulse_processor is not None and self.system_type == LH2
         lh1_frames = self.pulse_processor is not None and self.truth.system_type == LH1
-        # the FPGA frames need the rotors' true periods per channel (pulse_processor_v2.c)
-        self._next[station] += CYCLE_PERIODS[station] / 24e6 if frames else self._period[station]
+        zero_s, part = self._zero[station], self._sweep[station]  # the frame level's sweep
+        if frames or lh1_frames:
+            self._next_sweep(station, frames)
+        else:
+            self._next[station] += self._period[station]
         raw = np.full((N_SENSORS, 2), np.nan, np.float32)
-        position, attitude = body.position(t_s), body.attitude(t_s)
-        for sweep, angle in enumerate(self._true_angles(station, position, attitude)):
+        # at the frame level, the pose when the sweep is due to reach the deck (fired earlier)
+        due_s = self._due_s(station, zero_s, part) if frames or lh1_frames else t_s
+        position, attitude = body.position(due_s), body.attitude(due_s)
+        true = self._true_angles(station, position, attitude)
+        if frames or lh1_frames:
+            true = {part: self._at_hits(true[part], station, zero_s, part, body)}
+        for sweep, angle in (true.items() if isinstance(true, dict) else enumerate(true)):
             angle = angle + self.rng.normal(0, self.noise.angle_std_rad, N_SENSORS) \
                 if self.noise.angle_std_rad else angle
             raw[:, sweep] = angle
@@ -166,22 +178,68 @@ class LighthouseDeck:
         if frames or lh1_frames:
             self._cf_us = cf_us
             if lh1_frames:
-                self._lh1_turn(t_s, station, raw, cf_us, sensors, others)
+                self._lh1_period(zero_s, part, station, raw, cf_us, sensors, others)
             else:
-                for frame in fpga.revolution_frames(raw, station, int(round(t_s * 24e6)),
-                                                    cf_us(t_s), self.rng):
+                for frame in fpga.revolution_frames(raw, station, int(round(zero_s * 24e6)),
+                                                    cf_us(zero_s), self.rng, (part,)):
                     self._push_frame(frame, True)
             self._process_frames(cf_us(t_s))
             return
         self.feed(cf_us(t_s), station, raw)
 
+    def _next_sweep(self, station: int, lh2: bool) -> None:
+        """At the frame level a station fires once per sweep, before its earliest hit (frames
+        reach the pulse processor in time order), with the pose when the sweep is due
+        (``_due_s``). LH2: the rotor's true period per channel (pulse_processor_v2.c), its
+        sweeps hitting from 1/8 and from 11/24 of it on (a sensor 75 degrees off the station's
+        axis, the edge of its view); LH1: the two periods of a station's turn, at their
+        flashes."""
+        period = CYCLE_PERIODS[station] / 24e6 if lh2 else self._period[station]
+        if self._sweep[station] == 0:
+            self._sweep[station] = 1
+            self._next[station] = self._zero[station] + (period * 11 / 24 if lh2 else period / 4)
+        else:
+            self._sweep[station] = 0
+            self._zero[station] += period
+            self._next[station] = self._zero[station] + (period / 8 if lh2 else 0.0)
+
+    def _at_hits(self, angles: np.ndarray, station: int, zero_s: float, sweep: int, body) -> np.ndarray:
+        """A sweep's angles with each sensor where it was when the sweep reached it (a moving
+        deck: the sweep takes up to a few ms across it, and its hits come a few ms apart)."""
+        if self.truth.system_type == LH1:
+            flash = zero_s + sweep / 120.0 + sorted(self.truth.stations).index(station) * \
+                fpga_lh1.SYNC_SEPARATION / 24e6
+            hit_s = flash + (fpga_lh1.AXIS_TICKS / 4 + angles * fpga_lh1.AXIS_TICKS / (2 * np.pi)) / 24e6
+        else:
+            hit_s = zero_s + fpga.sweep_offsets(np.stack([angles, angles], 1), station)[:, sweep] / 24e6
+        hit_s = np.where(np.isfinite(hit_s), hit_s, self._due_s(station, zero_s, sweep))
+        first, last = body.position(hit_s.min()), body.position(hit_s.max())
+        if np.array_equal(first, last) and np.array_equal(body.attitude(hit_s.min()),
+                                                         body.attitude(hit_s.max())):
+            return angles  # held still
+        sensors = np.array([body.position(t) + body.attitude(t) @ SENSOR_POSITIONS_M[k].astype(float)
+                            for k, t in enumerate(hit_s)])
+        return measurement.predict(sensors, np.zeros(3), self.truth, station, sweep,
+                                   dtype=np.float64)[0]
+
+    def _due_s(self, station: int, zero_s: float, sweep: int) -> float:
+        """When a sweep mostly reaches the deck: LH2 a third or two thirds into its rotor's
+        revolution, LH1 a quarter period after its flash (its angle 0)."""
+        if self.truth.system_type == LH1:
+            flash = zero_s + sweep / 120.0 + sorted(self.truth.stations).index(station) * \
+                fpga_lh1.SYNC_SEPARATION / 24e6
+            return flash + fpga_lh1.AXIS_TICKS / 4 / 24e6
+        return zero_s + (1 + sweep) / 3 * CYCLE_PERIODS[station] / 24e6
+
     def _push_frame(self, frame: Frame, logged: bool) -> None:
         self._frame_seq += 1
         heapq.heappush(self._frames, (frame.t_us, self._frame_seq, frame, logged))
 
-    def _lh1_turn(self, t_s: float, station: int, raw: np.ndarray, cf_us, sensors, others) -> None:
-        """The FPGA's frames of the two LH1 periods in which ``station`` sweeps, each frame due
-        at the pulse processor when the UART has carried it."""
+    def _lh1_period(self, turn_s: float, axis: int, station: int, raw: np.ndarray, cf_us, sensors,
+                    others) -> None:
+        """The FPGA's frames of the LH1 period in which ``station`` sweeps ``axis`` (its turn
+        started at ``turn_s``), each frame due at the pulse processor when the UART has carried
+        it."""
         roles = sorted(self.truth.stations)[:2]  # the master (the firmware's station 0), the slave
         seen = np.ones((2, len(roles), N_SENSORS), bool)
         if self.noise.sync_loss_prob:  # a lost flash costs its station one sweep (pulse_v1), and
@@ -189,8 +247,8 @@ class LighthouseDeck:
             seen[self.rng.random((2, len(roles))) < self.noise.sync_loss_prob / 2] = False
         for k, s in enumerate(roles if others else ()):
             seen[:, k] &= ~shadowed(self.truth.origins[s].astype(float), sensors, others)
-        for p in fpga_lh1.station_turn(int(round(t_s * 24e6)), roles.index(station), len(roles),
-                                       raw, seen, self.rng):
+        for p in fpga_lh1.station_turn(int(round(turn_s * 24e6)), roles.index(station), len(roles),
+                                       raw, seen, self.rng, (axis,)):
             done = max(cf_us(p.tick / 24e6) + p.width / TICKS_PER_US, self._uart_free_us) \
                 + fpga_lh1.UART_FRAME_US
             self._uart_free_us = done

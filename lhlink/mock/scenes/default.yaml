@@ -1,13 +1,23 @@
 # The packaged mock scene: two LH2 stations (made up, not the dataset's room),
 # a Crazyflie on the floor that flies what the high-level commander tells it,
 # and a motion-capture room whose frame, clock and latency differ from the
-# Crazyflie's, as in the paper's setup. Its deck gives ideal sweeps (every
-# sweep a sensor sees becomes an angle: 50 estimates/s where the real deck gives
-# about 20); demo.yaml is this scene with the deck as the dataset's was.
+# Crazyflie's, as in the paper's setup. Its Lighthouse and uSD decks work as
+# the dataset's did, each setting left at the scene default:
+# - pulse_processor: firmware. The deck's FPGA frames through the 2021
+#   firmware's pulse processor (lhlink.estimate.frames; for LH1 pulse_v1),
+#   so about 20 estimates/s (bench/mock_fidelity.py: re-staged LH2 stationary
+#   20.1/s against the real 18.8/s). 'ideal' gives every sweep a sensor sees
+#   (50/s), 'relaxed' lhlink's less conservative processor.
+# - noise: measured. The sweep noise that reproduces the dataset's stationary
+#   jitter (Table III), fitted on its crossing-beam jitter recordings
+#   (Noise.measured: LH2 2.3e-5 rad, LH1 1.2e-4 rad and 0.0023 of a station's
+#   sweeps lost to every sensor).
+# - card_stalls: measured. The uSD card pauses as the dataset's did
+#   (lhlink.mock.decks.usd.CardStalls), so a 2048-byte ring drops events as
+#   the real deck's; the packaged config.txt's 4096 bytes ride them out.
 system_config: default-system-config.yaml
 preload_geometry: true
 motion: {kind: flight, start: [0.1, -0.2, 0.0]}
-noise: {angle_std_rad: 2.0e-5, occlusion_prob: 0.002}  # made up, near the measured LH2 2.3e-5
 clock_drift_ppm: 150
 mocap:
   rate_hz: 300
