@@ -53,7 +53,7 @@ def add_parser(sub) -> None:
     p.add_argument("--pulse-processor", choices=DECK_MODELS, metavar="|".join(DECK_MODELS),
                    help="simulate the deck's FPGA frames (logged as lhUartFrame when the card "
                         "asks) and run this pulse processor on them (firmware: the dataset "
-                        "firmware's, with its crossing-beam trigger; the demo scene's; the only "
+                        "firmware's, with its crossing-beam trigger; a scene's default; the only "
                         "one for LH1), or 'ideal': every sweep a sensor sees becomes an angle")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--swarm", type=int, default=1, metavar="N",
