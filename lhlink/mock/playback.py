@@ -38,7 +38,7 @@ class ReplayLighthouseDeck(LighthouseDeck):
         self.last_frame_s = t_s
         corrected = {}
         for station, raw in stations:
-            c = self.feed(cf_us(t_s), station, raw, live=False)
+            c = self.feed(cf_us(t_s), station, raw, live=False, returns=True)
             if c is not None:
                 corrected[station] = c
         full = [s for s in sorted(corrected) if not np.isnan(corrected[s]).any()]

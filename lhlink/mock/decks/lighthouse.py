@@ -30,6 +30,7 @@ from ...estimate.live import LiveCrossingBeam
 from ...estimate.pulse_v1 import PulseProcessorV1, Sweep
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
+from ..motion import Stationary
 from . import fpga, fpga_lh1
 
 LH1_FRAME_HZ = 30.0
@@ -213,9 +214,7 @@ class LighthouseDeck:
         else:
             hit_s = zero_s + fpga.sweep_offsets(np.stack([angles, angles], 1), station)[:, sweep] / 24e6
         hit_s = np.where(np.isfinite(hit_s), hit_s, self._due_s(station, zero_s, sweep))
-        first, last = body.position(hit_s.min()), body.position(hit_s.max())
-        if np.array_equal(first, last) and np.array_equal(body.attitude(hit_s.min()),
-                                                         body.attitude(hit_s.max())):
+        if getattr(body, "at_rest", False) or isinstance(getattr(body, "motion", None), Stationary):
             return angles  # held still
         sensors = np.array([body.position(t) + body.attitude(t) @ SENSOR_POSITIONS_M[k].astype(float)
                             for k, t in enumerate(hit_s)])
@@ -322,13 +321,16 @@ class LighthouseDeck:
             self._angles_cache[station] = (key, angles)
         return self._angles_cache[station][1]
 
-    def feed(self, t_us: int, station: int, raw: np.ndarray, live: bool = True) -> np.ndarray | None:
-        """Onboard processing of one station frame; returns its corrected angles (NaN where missed).
+    def feed(self, t_us: int, station: int, raw: np.ndarray, live: bool = True,
+             returns: bool = False) -> np.ndarray | None:
+        """Onboard processing of one station frame; with ``returns``, its corrected angles (NaN
+        where missed).
 
         With ``live`` the crossing beam follows the firmware's arrival rule and corrects the
-        angles itself, so they are corrected here only for the log's lhAngle events (returning
-        None otherwise: the hot path of an idle mock); replay sources estimate per recorded
-        cycle instead (``feed_cycle``) from the angles returned.
+        angles itself; the frame level's processor triggers its own estimates. So the angles
+        are corrected here only for the log's lhAngle events (the hot path of an idle mock
+        skips it) and for replay sources, which estimate per recorded cycle (``feed_cycle``)
+        from the angles returned.
         """
         onboard = self.onboard()
         if not onboard.valid[station]:
@@ -339,7 +341,7 @@ class LighthouseDeck:
         seen = ~np.isnan(raw)
         both = seen.all(axis=1)
         logged = self.logs("lhAngle")
-        if not live or logged or self.system_type == LH1:  # LH1: the slots a lone sweep logs
+        if returns or logged or self.system_type == LH1:  # LH1: the slots a lone sweep logs
             corrected = np.full_like(raw, np.nan)
             if both.any():
                 calib = np.broadcast_to(onboard.calibrations[station], (int(both.sum()), 2, 7))
