@@ -311,6 +311,34 @@ def test_a_motion_commander_square_is_recorded_and_accurate(tmp_path, capsys, mo
     assert not result.stationary and result.files[0].accuracy.mean_m < 0.01  # as the HL flights
 
 
+FAILING_FLIGHT = '''
+import time
+
+
+def fly(cf):
+    cf.high_level_commander.takeoff(0.5, 1.0)
+    time.sleep(1.5)
+    raise RuntimeError("boom")
+'''
+
+
+def test_a_flight_script_that_fails_mid_air_is_landed_before_the_link_closes(tmp_path, capsys):
+    """The session lands the Crazyflie and waits until the supervisor no longer counts a flight
+    (cflib's zero set point at close would stop the motors in the air, or lock it), then says
+    in one line what failed."""
+    script = tmp_path / "failing.py"
+    script.write_text(FAILING_FLIGHT)
+    with MockServer(port=0, card=tmp_path / "card") as mock:
+        code, _, err = run(capsys, "session", mock.uri, "--out", tmp_path / "s", "--fly", script)
+        with mock.lock:
+            cf = mock.cf
+            assert code == 2
+            assert err.strip().splitlines()[-1] == (f"lhlink session: {mock.uri}: the flight script "
+                                                     "failed: RuntimeError: boom")
+            assert cf.pose(cf.t)[2] < 0.05 and not cf.stabilizer.supervisor.is_flying
+            assert not cf.usd.logging and cf.led_mode == 0
+
+
 def test_a_flight_script_without_fly_is_refused_before_connecting(tmp_path, capsys):
     script = tmp_path / "nothing.py"
     script.write_text("x = 1\n")

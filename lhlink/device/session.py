@@ -259,7 +259,13 @@ def _fly(device: Device, tele: Stream, options: SessionOptions, stop, say, sync=
     for the other members to reach theirs, so the swarm moves in step whatever each link's
     delays: a member late by a fraction of a second would otherwise fly that far behind."""
     if callable(options.fly):
-        options.fly(device.cf)  # the user's flight: it lands before it returns
+        try:
+            options.fly(device.cf)  # the user's flight: it lands before it returns
+        except DeviceError:
+            raise
+        except Exception as e:  # the session lands it (_leave_safe) and says so in one line
+            raise DeviceError(f"{device.uri}: the flight script failed: {type(e).__name__}: {e}") \
+                from None
         return
     hl = device.cf.high_level_commander
     rng = np.random.default_rng(options.seed)
@@ -336,7 +342,7 @@ def _leave_safe(device: Device, flying: bool, leds_on: bool, logging_started: bo
     step failed (a lost link: none is tried, the session's error says what is left to do)."""
     steps = []
     if flying:
-        steps.append(("landing", lambda: device.cf.high_level_commander.land(0.0, LAND_S)))
+        steps.append(("landing", lambda: _land(device)))
     if leds_on:
         steps.append(("switching the LEDs off",
                       lambda: device.set("activeMarker.mode", ACTIVE_MARKER_OFF)))
@@ -353,6 +359,17 @@ def _leave_safe(device: Device, flying: bool, leds_on: bool, logging_started: bo
             if not device.lost.is_set():
                 say(f"could not finish {what}: {e}")
     return done
+
+
+def _land(device: Device) -> None:
+    """Land after a failure mid-flight, and wait until down for the supervisor too: the link
+    closes next, and cflib's zero set point at close would stop the motors in the air (or,
+    once down, lock the Crazyflie while the supervisor still counts a flight)."""
+    device.cf.high_level_commander.land(0.0, LAND_S)
+    names = ["supervisor.info"] if device.has_log("supervisor.info") else ["pm.vbat"]
+    with Stream(device, names, period_ms=50, name="lhlink-landing") as tele:
+        tele.wait_until(tele.t_ms + 1000 * LAND_S)
+        _wait_until_landed(tele)
 
 
 def _crc_of(path: Path) -> str:
