@@ -123,6 +123,7 @@ class LighthouseDeck:
         # sweep fires next
         self._zero = dict(self._next)
         self._sweep = {s: 0 for s in stations}
+        self._roles = sorted(stations)[:2]  # LH1: the master (the firmware's station 0), the slave
 
     def onboard(self) -> LighthouseSystem:
         """What the Crazyflie knows: the Lighthouse memory, reloaded when it changes."""
@@ -157,12 +158,11 @@ class LighthouseDeck:
         due_s = self._due_s(station, zero_s, part) if frames or lh1_frames else t_s
         position, attitude = body.position(due_s), body.attitude(due_s)
         true = self._true_angles(station, position, attitude)
-        if frames or lh1_frames:
-            true = {part: self._at_hits(true[part], station, zero_s, part, body)}
-        for sweep, angle in (true.items() if isinstance(true, dict) else enumerate(true)):
-            angle = angle + self.rng.normal(0, self.noise.angle_std_rad, N_SENSORS) \
+        for sweep in (part,) if frames or lh1_frames else (0, 1):
+            angle = self._at_hits(true[sweep], station, zero_s, sweep, body) \
+                if frames or lh1_frames else true[sweep]
+            raw[:, sweep] = angle + self.rng.normal(0, self.noise.angle_std_rad, N_SENSORS) \
                 if self.noise.angle_std_rad else angle
-            raw[:, sweep] = angle
         if self.noise.occlusion_prob:
             raw[self.rng.random((N_SENSORS, 2)) < self.noise.occlusion_prob] = np.nan
         if self.noise.sync_loss_prob and self.truth.system_type == LH1 and not lh1_frames:
@@ -207,15 +207,14 @@ class LighthouseDeck:
     def _at_hits(self, angles: np.ndarray, station: int, zero_s: float, sweep: int, body) -> np.ndarray:
         """A sweep's angles with each sensor where it was when the sweep reached it (a moving
         deck: the sweep takes up to a few ms across it, and its hits come a few ms apart)."""
+        if getattr(body, "at_rest", False) or isinstance(getattr(body, "motion", None), Stationary):
+            return angles  # held still
         if self.truth.system_type == LH1:
-            flash = zero_s + sweep / 120.0 + sorted(self.truth.stations).index(station) * \
-                fpga_lh1.SYNC_SEPARATION / 24e6
-            hit_s = flash + (fpga_lh1.AXIS_TICKS / 4 + angles * fpga_lh1.AXIS_TICKS / (2 * np.pi)) / 24e6
+            hit_s = self._flash_s(station, zero_s, sweep) + \
+                (fpga_lh1.AXIS_TICKS / 4 + angles * fpga_lh1.AXIS_TICKS / (2 * np.pi)) / 24e6
         else:
             hit_s = zero_s + fpga.sweep_offsets(np.stack([angles, angles], 1), station)[:, sweep] / 24e6
         hit_s = np.where(np.isfinite(hit_s), hit_s, self._due_s(station, zero_s, sweep))
-        if getattr(body, "at_rest", False) or isinstance(getattr(body, "motion", None), Stationary):
-            return angles  # held still
         sensors = np.array([body.position(t) + body.attitude(t) @ SENSOR_POSITIONS_M[k].astype(float)
                             for k, t in enumerate(hit_s)])
         return measurement.predict(sensors, np.zeros(3), self.truth, station, sweep,
@@ -225,10 +224,13 @@ class LighthouseDeck:
         """When a sweep mostly reaches the deck: LH2 a third or two thirds into its rotor's
         revolution, LH1 a quarter period after its flash (its angle 0)."""
         if self.truth.system_type == LH1:
-            flash = zero_s + sweep / 120.0 + sorted(self.truth.stations).index(station) * \
-                fpga_lh1.SYNC_SEPARATION / 24e6
-            return flash + fpga_lh1.AXIS_TICKS / 4 / 24e6
+            return self._flash_s(station, zero_s, sweep) + fpga_lh1.AXIS_TICKS / 4 / 24e6
         return zero_s + (1 + sweep) / 3 * CYCLE_PERIODS[station] / 24e6
+
+    def _flash_s(self, station: int, turn_s: float, axis: int) -> float:
+        """LH1: when the flash that starts ``station``'s sweep of ``axis`` comes."""
+        return turn_s + axis * fpga_lh1.FRAME_LENGTH / 24e6 + \
+            self._roles.index(station) * fpga_lh1.SYNC_SEPARATION / 24e6
 
     def _push_frame(self, frame: Frame, logged: bool) -> None:
         self._frame_seq += 1
@@ -239,7 +241,7 @@ class LighthouseDeck:
         """The FPGA's frames of the LH1 period in which ``station`` sweeps ``axis`` (its turn
         started at ``turn_s``), each frame due at the pulse processor when the UART has carried
         it."""
-        roles = sorted(self.truth.stations)[:2]  # the master (the firmware's station 0), the slave
+        roles = self._roles
         seen = np.ones((2, len(roles), N_SENSORS), bool)
         if self.noise.sync_loss_prob:  # a lost flash costs its station one sweep (pulse_v1), and
             # every period has two flashes for one sweep
@@ -286,7 +288,7 @@ class LighthouseDeck:
     def _lh1_sweep(self, sweep: Sweep, t_us: int) -> None:
         """A sweep from the LH1 pulse processor: a station's angles go on when its second axis
         comes (``usePulseResult``); a first axis whose second never came goes on alone."""
-        station = sorted(self.truth.stations)[sweep.station]
+        station = self._roles[sweep.station]
         waiting = self._lh1_waiting.pop(station, None)
         if sweep.axis == 0 and waiting is not None:
             self.feed(*waiting)
