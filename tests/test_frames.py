@@ -287,3 +287,29 @@ def test_the_mocks_card_stalls_leave_the_gaps_of_the_real_logs(tmp_path):
     assert abs(len(mock) - len(real)) <= 0.5 * len(real), (mock, real)
     longest = max(gaps(usdlog.load(path)).max(initial=0) for path in dataset_logs())
     assert mock.max() <= longest + 25, (mock, longest)
+
+
+def _sweep_frame_gaps_ms(log):
+    """The logged times between consecutive frames of one sweep (FPGA stamps under 2000 ticks
+    apart): how fast the deck's UART brought them to the pulse processor."""
+    e = log["lhUartFrame"]
+    ticks = np.diff(e["timestampFPGA"].astype(np.int64)) & frames.MASK
+    return np.diff(e.timestamp_ms)[ticks < 2000]
+
+
+@needs_dataset
+def test_the_mocks_frames_cross_the_uart_as_the_real_ones(tmp_path):
+    """An LH2 Crazyflie standing in the dataset's LH2 room with the dataset's config.txt: the
+    frames of one sweep, which the FPGA saw within 20 us, are logged about 0.52 ms apart (the
+    UART's 12 bytes at 230400 baud): the median gap within 15 % of the real logs'."""
+    from conftest import dataset_file
+    from lhlink.mock.restage import record
+    from lhlink.mock.scene import standing
+    paths = dataset_logs("lh2_crossingBeam_jitter")
+    if not paths:
+        pytest.skip("no lh2_crossingBeam_jitter in the dataset here")
+    real = np.median(np.concatenate([_sweep_frame_gaps_ms(usdlog.load(p)) for p in paths]))
+    config = system_config.load(paths[0].parent / "system-config.yaml")
+    mock = record(standing(config, [0.0, 0.0, 0.0]), 3.0, tmp_path / "card",
+                  dataset_file("config.txt").read_text())
+    assert abs(np.median(_sweep_frame_gaps_ms(mock)) - real) <= 0.15 * real, real

@@ -7,10 +7,9 @@ sweep frames name is the first one each sweep reaches). The flash's width
 says which axis sweeps and which station skips (``pulse_v1.sync_width``); a
 sweep hit is short (10 us here) and comes ``period/4 + angle * period / 2pi``
 ticks after its station's flash, the period being the 400000 ticks between
-two of a station's flashes of one axis. Each frame crosses the UART to the
-Crazyflie in 12 bytes at 230400 baud (521 us), one after another, so a flash
-seen by four sensors reaches the pulse processor over 2 ms (as the dataset's
-logged times show).
+two of a station's flashes of one axis. Each frame then crosses the UART
+(``lighthouse.UART_FRAME_US``), so a flash seen by four sensors reaches the
+pulse processor over 2 ms, as the dataset's logged times show.
 
 What the dataset's firmware logged of these frames (``lhUartFrame``, measured
 on lh1_kalman_jitter and lh1_crossingBeam_flight: 1040 of the 1440 frames a
@@ -29,7 +28,6 @@ from ...estimate.pulse_v1 import FRAME_LENGTH, SYNC_SEPARATION, sync_width
 
 AXIS_TICKS = 2 * FRAME_LENGTH  # between two flashes of one station and axis
 SWEEP_WIDTH = 240
-UART_FRAME_US = 12 * 10 / 230400 * 1e6
 LOGGED_FLASH_HIT = 0.88
 
 

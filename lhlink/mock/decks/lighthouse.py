@@ -14,6 +14,7 @@ offline.
 from __future__ import annotations
 
 import heapq
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,10 @@ LH1_FRAME_HZ = 30.0
 LH2_FRAME_HZ = (50.03, 49.97, 50.09, 49.91)  # ideal sweeps: channel-dependent rotor rates
 RECEIVING_TIMEOUT_S = 0.5
 STATUS_INTERVAL_S = 0.2  # lighthouse_core.c: the system status (bsReceive ...) every fifth second
+UART_FRAME_US = 12 * 10 / 230400 * 1e6
+"""A frame's time on the deck's UART: 12 bytes at 230400 baud (lighthouse_core.c), one after
+another, so the frames of one sweep reach the pulse processor about 0.52 ms apart, as the
+dataset's logged times show (LH2 and LH1 alike), though the FPGA saw them within 20 us."""
 BODY_RADIUS_M = 0.06  # a Crazyflie 2.1 with its decks, seen from a station: a sphere around it
 
 
@@ -104,7 +109,8 @@ class LighthouseDeck:
         self.pulse_processor: str | None = None
         self._processor = None
         self._frames: list = []  # (t_us, n, frame, logged) due to reach the pulse processor
-        self._uart_free_us = 0.0  # LH1: when the deck's UART is done with the frames before
+        self._uart: deque = deque()  # (frame, logged) on the UART, frame.t_us when it is through
+        self._uart_free_us = 0.0  # when the UART is done with the frames before
         self._v1: PulseProcessorV1 | None = None
         self._lh1_waiting: dict = {}  # LH1: station -> (t_us, station, raw) awaiting axis 2
         self._frame_seq = 0
@@ -233,6 +239,8 @@ class LighthouseDeck:
             self._roles.index(station) * fpga_lh1.SYNC_SEPARATION / 24e6
 
     def _push_frame(self, frame: Frame, logged: bool) -> None:
+        """A frame as the FPGA has it (``t_us``: when its pulse ended); ``_process_frames`` takes
+        it over the UART to the pulse processor."""
         self._frame_seq += 1
         heapq.heappush(self._frames, (frame.t_us, self._frame_seq, frame, logged))
 
@@ -250,10 +258,8 @@ class LighthouseDeck:
             seen[:, k] &= ~shadowed(self.truth.origins[s].astype(float), sensors, others)
         for p in fpga_lh1.station_turn(int(round(turn_s * 24e6)), roles.index(station), len(roles),
                                        raw, seen, self.rng, (axis,)):
-            done = max(cf_us(p.tick / 24e6) + p.width / TICKS_PER_US, self._uart_free_us) \
-                + fpga_lh1.UART_FRAME_US
-            self._uart_free_us = done
-            self._push_frame(Frame(p.sensor, None, 0, p.tick & MASK, int(done), p.width), p.logged)
+            ends_us = int(round(cf_us(p.tick / 24e6) + p.width / TICKS_PER_US))
+            self._push_frame(Frame(p.sensor, None, 0, p.tick & MASK, ends_us, p.width), p.logged)
 
     def _process_frames(self, now_us: int) -> None:
         """The frames due by now, through the pulse processor (``pulse_processor``), logged as
@@ -269,8 +275,13 @@ class LighthouseDeck:
             if previous is not None:
                 self._processor.latest_ts = previous.latest_ts
         p = self._processor
-        while self._frames and self._frames[0][0] <= now_us:
+        while self._frames and self._frames[0][0] <= now_us:  # hit by now: onto the UART
             _, _, frame, logged = heapq.heappop(self._frames)
+            self._uart_free_us = max(frame.t_us, self._uart_free_us) + UART_FRAME_US
+            frame.t_us = int(round(self._uart_free_us))
+            self._uart.append((frame, logged))
+        while self._uart and self._uart[0][0].t_us <= now_us:
+            frame, logged = self._uart.popleft()
             if logged:
                 self.emit("lhUartFrame", frame.t_us, fpga.uart_payload(frame))
             if self.truth.system_type == LH1:
@@ -378,7 +389,7 @@ class LighthouseDeck:
         self.on_estimate(np.asarray(position, float), delta)
 
     def update_status(self, t_s: float) -> None:
-        if self._frames and self._cf_us is not None:
+        if (self._frames or self._uart) and self._cf_us is not None:
             self._process_frames(self._cf_us(t_s))
         if t_s >= self._next_status_s:
             self.received, self._received_ws = self._received_ws, 0
