@@ -107,7 +107,7 @@ def test_the_mocks_lh1_frames_are_logged_as_the_real_lh1_logs_hold_them(tmp_path
     from conftest import dataset_file
     from lhlink.mock.restage import record
     from lhlink.mock.scene import standing
-    paths = [p for p in dataset_logs("lh1_kalman_jitter") + dataset_logs("lh1_crossingBeam_flight")]
+    paths = dataset_logs("lh1_kalman_jitter") + dataset_logs("lh1_crossingBeam_flight")
     logs = [log for log in map(usdlog.load, paths) if "lhUartFrame" in log]
     if not logs:
         pytest.skip("no LH1 recording with raw frames (lhUartFrame) in the dataset here")

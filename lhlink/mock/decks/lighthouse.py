@@ -152,26 +152,26 @@ class LighthouseDeck:
     def fire(self, t_s: float, cf_us, body) -> None:
         """The next due station frame: raw angles at the body's true pose, then the onboard pipeline."""
         station = min(self._next, key=self._next.get)
-        frames = self.pulse_processor is not None and self.system_type == LH2
-        lh1_frames = self.pulse_processor is not None and self.truth.system_type == LH1
+        frame_level = self.pulse_processor is not None
+        lh1 = self.truth.system_type == LH1
         zero_s, part = self._zero[station], self._sweep[station]  # the frame level's sweep
-        if frames or lh1_frames:
-            self._next_sweep(station, frames)
+        if frame_level:
+            self._next_sweep(station, lh2=not lh1)
         else:
             self._next[station] += self._period[station]
         raw = np.full((N_SENSORS, 2), np.nan, np.float32)
         # at the frame level, the pose when the sweep is due to reach the deck (fired earlier)
-        due_s = self._due_s(station, zero_s, part) if frames or lh1_frames else t_s
+        due_s = self._due_s(station, zero_s, part) if frame_level else t_s
         position, attitude = body.position(due_s), body.attitude(due_s)
         true = self._true_angles(station, position, attitude)
-        for sweep in (part,) if frames or lh1_frames else (0, 1):
+        for sweep in (part,) if frame_level else (0, 1):
             angle = self._at_hits(true[sweep], station, zero_s, sweep, body) \
-                if frames or lh1_frames else true[sweep]
+                if frame_level else true[sweep]
             raw[:, sweep] = angle + self.rng.normal(0, self.noise.angle_std_rad, N_SENSORS) \
                 if self.noise.angle_std_rad else angle
         if self.noise.occlusion_prob:
             raw[self.rng.random((N_SENSORS, 2)) < self.noise.occlusion_prob] = np.nan
-        if self.noise.sync_loss_prob and self.truth.system_type == LH1 and not lh1_frames:
+        if self.noise.sync_loss_prob and lh1 and not frame_level:  # (frames: a lost flash)
             raw[:, self.rng.random(2) < self.noise.sync_loss_prob] = np.nan
         others = self.others()
         sensors = position + SENSOR_POSITIONS_M.astype(float) @ attitude.T if others else None
@@ -182,17 +182,17 @@ class LighthouseDeck:
         if np.isfinite(raw).any():
             self._received_ws |= 1 << station
         self.last_frame_s = t_s
-        if frames or lh1_frames:
-            self._cf_us = cf_us
-            if lh1_frames:
-                self._lh1_period(zero_s, part, station, raw, cf_us, sensors, others)
-            else:
-                for frame in fpga.revolution_frames(raw, station, int(round(zero_s * 24e6)),
-                                                    cf_us(zero_s), self.rng, (part,)):
-                    self._push_frame(frame, True)
-            self._process_frames(cf_us(t_s))
+        if not frame_level:
+            self.feed(cf_us(t_s), station, raw)
             return
-        self.feed(cf_us(t_s), station, raw)
+        self._cf_us = cf_us
+        if lh1:
+            self._lh1_period(zero_s, part, station, raw, cf_us, sensors, others)
+        else:
+            for frame in fpga.revolution_frames(raw, station, int(round(zero_s * 24e6)),
+                                                cf_us(zero_s), self.rng, (part,)):
+                self._push_frame(frame, True)
+        self._process_frames(cf_us(t_s))
 
     def _next_sweep(self, station: int, lh2: bool) -> None:
         """At the frame level a station fires once per sweep, before its earliest hit (frames
