@@ -11,7 +11,10 @@ B. The quality score against delta: per crossing-beam file with errors over
    5 cm, the ROC AUC of each feature and of the score, and the share of such
    errors left after rejecting the worst 10 % by delta and by the score. The
    score has no fitted parameter; its choice (the layout residual alone) was
-   made on the subset's lh2_crossingBeam_move/log00 and log01.
+   made on the subset's lh2_crossingBeam_move/log00 and log01. Then what is
+   left of those errors when the geometry is refined on the system's flights
+   (not the hand-held files): how many of them are the geometry's, which no
+   per-estimate score can see.
 C. Geometry refined from motion capture: fitted on each system's hand-held
    crossing-beam folder (``*_crossingBeam_move``; LH1 has none in the shared
    subset, so its flight is fitted and judged on itself, said as such), the
@@ -70,6 +73,21 @@ def quality_report(folder) -> None:
               f"AUC score {q['auc_score']:.2f} delta {q['auc_delta']:.2f}; worst 10 % rejected: "
               f"score cuts {cut['score']:.0%}, delta {cut['delta']:.0%}")
         print("    features: " + ", ".join(f"{k} {v:.2f}" for k, v in aucs.items()))
+
+
+def geometry_share_report(data) -> None:
+    for system_name in ("lh1", "lh2"):
+        flight, hand_held = (data / f"{system_name}_crossingBeam_{k}" for k in ("flight", "move"))
+        if not (flight.is_dir() and hand_held.is_dir()):
+            continue
+        recorded = system_config.load(hand_held / recording.SYSTEM_CONFIG)
+        refined = refine_folders([flight], recorded).config
+        for path in recording.logs(hand_held):
+            errors = [analyze_file(path, "replay-cb", LighthouseSystem.from_config(c)).alignment.error_m
+                      for c in (recorded, refined)]
+            over = [float((e > quality_core.LARGE_ERROR_M).mean()) for e in errors]
+            print(f"  {hand_held.name}/{path.name}: errors over 5 cm {over[0]:.1%} with the recorded "
+                  f"geometry, {over[1]:.1%} with the geometry refined on {flight.name}")
 
 
 def calibration_report(data) -> None:
@@ -138,6 +156,7 @@ def main() -> None:
     for folder in folders:
         if "crossingBeam" in folder.name and "jitter" not in folder.name:
             quality_report(folder)
+    geometry_share_report(data)
     print("\nC. Geometry refined from motion capture (crossing-beam replay of the flights)")
     calibration_report(data)
 

@@ -32,15 +32,18 @@ def offsets_of(channel: int, sweep: int) -> np.ndarray:
     return np.round((ANGLES[channel][:, sweep] + shift) * period / (2 * np.pi)).astype(int)
 
 
-def sweep_frames(channel, sweep, ts0, t_us, offsets_at=(3,), drop=(), order=(0, 1, 2, 3)):
+def sweep_frames(channel, sweep, ts0, t_us, offsets_at=(3,), drop=(), order=(0, 1, 2, 3),
+                 decoded=True):
     """One sweep's frames: the first frame's channel undecoded (as the FPGA reports it), the
-    beam-word offset on the sensors in ``offsets_at``, the sensors in ``drop`` not hit."""
+    beam-word offset on the sensors in ``offsets_at``, the sensors in ``drop`` not hit; not
+    ``decoded``: the beam word decoded at no sensor (no channel, no offset anywhere)."""
     rows = []
     offsets = offsets_of(channel, sweep)
     for k, sensor in enumerate(s for s in order if s not in drop):
         ts = (ts0 + offsets[sensor]) & frames.MASK
-        offset = int(offsets[sensor]) if sensor in offsets_at else 0
-        rows.append((t_us + 5 * k, sensor, frames.NO_CHANNEL if k == 0 else channel, offset, ts))
+        offset = int(offsets[sensor]) if sensor in offsets_at and decoded else 0
+        seen = channel if k and decoded else frames.NO_CHANNEL
+        rows.append((t_us + 5 * k, sensor, seen, offset, ts))
     return rows
 
 
@@ -86,6 +89,30 @@ def test_two_offsets_in_a_block_reject_its_group_in_the_firmware_but_not_relaxed
     relaxed = frames.replay_frames(log_of(rows), SYSTEM, "relaxed")
     assert firmware.sweep_pairs == {0: 6, 1: 4} and len(firmware.estimates.t_ms) == 4
     assert relaxed.sweep_pairs == {0: 6, 1: 5} and len(relaxed.estimates.t_ms) == 5
+
+
+@pytest.mark.parametrize("sweep", [0, 1])
+def test_a_sweep_whose_beam_word_decoded_nowhere_is_placed_by_its_rotor_in_relaxed(sweep):
+    """Station 1's sweep of the fourth revolution carries no channel and no offset: the
+    firmware loses that revolution's estimate; relaxed projects station 1's rotor from the
+    revolution before and reads the same angles back."""
+    rows = revolutions(change={(3, sweep, 1): {"decoded": False}})
+    firmware = frames.replay_frames(log_of(rows), SYSTEM, "firmware")
+    p = frames.PulseProcessor.named("relaxed", SYSTEM)
+    for f in frames.frames_of(log_of(rows)):
+        p.feed(f)
+    assert len(firmware.estimates.t_ms) == 4 and len(p.out) == 5
+    for _, _, raw in p.out:
+        for k in (0, 1):
+            assert np.allclose(raw[:, k], ANGLES[k], atol=2 * np.pi / frames.CYCLE_PERIODS[k])
+
+
+def test_an_undecoded_sweep_with_no_rotor_to_place_it_is_dropped():
+    """The first revolution's station-1 sweep undecoded: no earlier revolution of that station
+    to project from, so relaxed drops it rather than guess a channel."""
+    rows = revolutions(change={(0, 1, 1): {"decoded": False}})
+    relaxed = frames.replay_frames(log_of(rows), SYSTEM, "relaxed")
+    assert relaxed.sweep_pairs == {0: 6, 1: 4}
 
 
 def test_a_dropped_hit_costs_the_estimate_except_with_three_sensor_blocks():
@@ -157,10 +184,12 @@ def test_estimates_from_frames_are_as_accurate_as_the_onboard_ones_on_moving_fil
     if not folders:
         pytest.skip("no moving LH2 crossing-beam folder in the dataset here")
     for folder in sorted(set(folders)):
-        onboard = {f.name: f.accuracy for f in analyze_folder(folder, "onboard").files}
-        relaxed = {f.name: f.accuracy for f in analyze_folder(folder, "replay-frames-relaxed").files}
-        for name, acc in onboard.items():
-            assert relaxed[name].mean_m <= acc.mean_m + 0.001, name
+        onboard, relaxed = (analyze_folder(folder, e) for e in ("onboard", "replay-frames-relaxed"))
+        # the issue's targets, pooled: flight 20/s against the onboard 12.2, hand-held 10.5 vs 7.8
+        assert relaxed.precision.per_s >= 1.25 * onboard.precision.per_s, folder.name
+        accuracy = {f.name: f.accuracy for f in relaxed.files}
+        for f in onboard.files:
+            assert accuracy[f.name].mean_m <= f.accuracy.mean_m + 0.001, (folder.name, f.name)
 
 
 @pytest.mark.parametrize("processor", ["firmware", "three-sensor"])

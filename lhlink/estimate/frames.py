@@ -24,13 +24,18 @@ main loss), a bad block is dropped alone, a group's frames are sorted into
 blocks by channel (two stations' overlapping sweeps interleave), a frame
 whose channel did not decode joins the channel whose frames are nearest, the
 sweep is told from the offsets (the first sweep sits near a third of the
-period, the second near two thirds) rather than from arrival order, and a
+period, the second near two thirds) rather than from arrival order, a
 block whose sensors moved relative to each other by more than motion can (a
-frame of the other station taken in) is dropped. Tried and left out, since
-they raised the jitter on the shared LH2 stationary files: carrying a
-channel's rotor phase into blocks that have no offset (0.25 -> 0.60 mm, no
-more estimates), and estimating whenever either station completes (twice the
-estimates, twice the jitter).
+frame of the other station taken in) is dropped, and a sweep whose beam word
+decoded at no sensor (no channel, no offset: 4-7 % of the sweeps of a moving
+deck) is placed by its station's rotor: the channel whose last decoded
+revolution, projected at its measured period, puts the sensors where that
+sweep last had them, counted from the rotor zero of the same revolution's
+other sweep when that one decoded. Tried and left out, since they raised the
+jitter on the shared LH2 stationary files: counting every offset-less block
+from the projected rotor, unchecked (0.25 -> 0.60 mm, no more estimates), and
+estimating whenever either station completes (twice the estimates, twice the
+jitter).
 
 ``three-sensor``: ``relaxed`` with blocks of three sensors too (the FPGA loses
 one of two hits that come close together): a position from one of the deck's
@@ -69,6 +74,10 @@ RELAXED_AGREE_TICKS = 40  # offsets of one block agreeing on the rotor start thi
 JOIN_TICKS = 1200  # a frame without a channel joins a channel's frames this close in time
 SHAPE_TICKS = 150  # a block's sensors keep their relative offsets this closely between revolutions
 SHAPE_MEMORY_US = 100_000  # ... compared with the same sweep of the same station this recent
+TRACK_MEMORY_US = 100_000  # a channel's rotor phase is projected over at most this long
+TRACK_TICKS = 1500  # ... and must put a sweep this close to where that sweep last was
+PERIOD_DRIFT_TICKS = 20  # a rotor period measured this far from nominal is a misdecode
+PERIOD_GAIN = 0.05  # the period estimate's smoothing, one revolution's measurement at a time
 DIAGONAL_MEMORY_MS = 500.0  # a diagonal's difference from the four-sensor mean, kept this long
 
 
@@ -96,6 +105,7 @@ class _Block:
     offsets: list  # per sensor, ticks since the rotor's zero
     ts0: int  # when the rotor was at zero
     second: bool | None = None  # relaxed: which sweep, from the offsets
+    tracked: bool = False  # relaxed: ts0 predicted from the channel's rotor, no offset decoded
 
 
 @dataclass
@@ -138,14 +148,17 @@ def _firmware_block(slots: list[Frame]) -> _Block | None:
     return _Block(channels.pop(), offsets, _diff(base.ts, base.offset))
 
 
-def _by_channel(slots: list[Frame], min_sensors: int) -> list[list[Frame]]:
+def _by_channel(slots: list[Frame], min_sensors: int) -> tuple[list[list[Frame]], list[Frame]]:
     """A group's blocks, one per channel: two stations' sweeps may overlap in one group, their
     frames interleaved. A frame whose channel did not decode joins the channel, lacking its
     sensor, whose decoded frames it is nearest in time (within JOIN_TICKS: one sweep crosses
     the deck in about 700 ticks); otherwise it is dropped. Blocks of ``min_sensors`` or more
     are kept (three: the FPGA drops a hit due within microseconds of another's, and a
-    position needs only one of the deck's two diagonals, see :func:`_three_sensor_position`)."""
+    position needs only one of the deck's two diagonals, see :func:`_three_sensor_position`).
+    Also returned: the frames without a channel that joined none (a sweep whose beam word
+    decoded at no sensor), for :meth:`PulseProcessor._tracked_block`."""
     by_channel: dict[int, list[Frame]] = {}
+    unplaced = []
     for f in slots:
         if f.channel is not None:
             by_channel.setdefault(f.channel, []).append(f)
@@ -158,9 +171,17 @@ def _by_channel(slots: list[Frame], min_sensors: int) -> list[list[Frame]]:
             if near:
                 ch = min(near)[1]
                 by_channel[ch].append(Frame(f.sensor, ch, f.offset, f.ts, f.t_us))
+            else:
+                unplaced.append(f)
     blocks = [fs for fs in by_channel.values()
               if len(fs) >= min_sensors and len({g.sensor for g in fs}) == len(fs)]
-    return sorted(blocks, key=lambda fs: min(g.t_us for g in fs))
+    return sorted(blocks, key=lambda fs: min(g.t_us for g in fs)), unplaced
+
+
+def _rezero(block: _Block, ts0: int) -> _Block:
+    """The block's offsets counted from another rotor zero a few ticks away."""
+    shift = ((block.ts0 - ts0 + MASK // 2) & MASK) - MASK // 2
+    return _Block(block.channel, [o + shift for o in block.offsets], ts0, block.second)
 
 
 def _augment(slots: list[Frame]) -> list[Frame]:
@@ -195,6 +216,7 @@ class PulseProcessor:
         self.groups = self.groups_used = 0
         self.pairs: dict[int, int] = {}
         self.shapes: dict = {}  # relaxed: per (channel, sweep), the last block's sensor offsets
+        self.rotor: dict = {}  # relaxed: per channel, (t_us, ts0, period) of the last decoded sweep
         self.out: list[tuple[int, tuple[int, int], np.ndarray]] = []  # (t_us, stations, raw)
 
     @classmethod
@@ -229,7 +251,12 @@ class PulseProcessor:
             return []
         self.groups += 1
         if self.relaxed:
-            blocks = [b for b in map(self._relaxed_block, _by_channel(slots, self.min_sensors)) if b]
+            by_channel, unplaced = _by_channel(slots, self.min_sensors)
+            blocks = [b for b in map(self._relaxed_block, by_channel) if b]
+            if len({f.sensor for f in unplaced}) == len(unplaced) >= self.min_sensors:
+                tracked = self._tracked_block(unplaced)
+                if tracked is not None:
+                    blocks.append(tracked)
         else:
             slots = _augment(slots)
             if len(slots) < N_SENSORS or len(slots) % N_SENSORS:
@@ -255,7 +282,48 @@ class PulseProcessor:
         second = bool(np.nanmean(offsets) > period / 2)
         if not self._keeps_shape((channel, second), offsets, slots[0].t_us):
             return None
+        self._track_rotor(channel, ts0, slots[0].t_us)
         return _Block(channel, list(offsets), ts0, second)
+
+    # rotor tracking: a sweep whose beam word decoded nowhere, placed by its channel's rotor phase
+    def _track_rotor(self, channel: int, ts0: int, t_us: int) -> None:
+        """Keep each channel's last rotor zero and its period in FPGA ticks (the station's
+        clock and the deck's differ by a few ppm: 2-3 ticks a revolution)."""
+        nominal = CYCLE_PERIODS[channel]
+        last = self.rotor.get(channel)
+        period = nominal if last is None else last[2]
+        if last is not None and t_us - last[0] <= TRACK_MEMORY_US:
+            revolutions = round(_diff(ts0, last[1]) / period)
+            if revolutions >= 1:
+                measured = _diff(ts0, last[1]) / revolutions
+                if abs(measured - nominal) <= PERIOD_DRIFT_TICKS:
+                    period += PERIOD_GAIN * (measured - period)
+        self.rotor[channel] = (t_us, ts0, period)
+
+    def _tracked_block(self, frames: list[Frame]) -> _Block | None:
+        """A block of frames no beam word decoded in: its channel is the one whose rotor,
+        projected from the last decoded revolution, puts these sensors where the same sweep of
+        that channel last had them (the deck moves the sweep's offsets by tens of ticks a
+        revolution, the two stations' sweeps are thousands apart); one such channel or none."""
+        t_us = frames[0].t_us
+        found = []
+        for channel, (seen_us, last_ts0, period) in self.rotor.items():
+            if t_us - seen_us > TRACK_MEMORY_US:
+                continue
+            ts0 = (last_ts0 + round(_diff(frames[0].ts, last_ts0) // period * period)) & MASK
+            offsets = np.full(N_SENSORS, np.nan)
+            for f in frames:
+                offsets[f.sensor] = _diff(f.ts, ts0) % period
+            second = bool(np.nanmean(offsets) > period / 2)
+            shape = self.shapes.get((channel, second))
+            if shape is None or t_us - shape[0] > SHAPE_MEMORY_US:
+                continue
+            a, b = offsets, shape[1]
+            if abs(np.nanmean(a) - np.nanmean(b)) > TRACK_TICKS or \
+                    np.nanmax(np.abs((a - np.nanmean(a)) - (b - np.nanmean(b)))) > SHAPE_TICKS:
+                continue
+            found.append(_Block(channel, list(offsets), ts0, second, tracked=True))
+        return found[0] if len(found) == 1 else None
 
     def _keeps_shape(self, key, offsets: np.ndarray, t_us: int) -> bool:
         """Whether a block's sensors sit where the same sweep of the same station last put them,
@@ -283,6 +351,9 @@ class PulseProcessor:
             first = self.previous.pop(ch, None)
             if first is None or _abs_diff_larger(block.ts0, first.ts0, RELAXED_AGREE_TICKS):
                 return
+            if first.tracked != block.tracked:  # one sweep decoded: its rotor zero holds for both
+                first, block = (_rezero(b, first.ts0 if block.tracked else block.ts0)
+                                for b in (first, block))
         else:
             first = self.previous.get(ch)
             if first is None or first.channel != ch or \
