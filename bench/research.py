@@ -21,7 +21,9 @@ C. Geometry refined from motion capture: fitted on each system's hand-held
    crossing-beam replay's mean aligned error on the flights with the recorded
    and the refined geometry, and beside them what a smooth position correction
    (a quadratic error field, fitted on the same files) reaches: the bound of
-   what a better calibration can give.
+   what a better calibration can give. The EKF flights of the same room,
+   replayed through the offline EKF with either geometry, are a second test
+   held out from the fit.
 
 Run: ``python3 bench/research.py`` (``LHLINK_DATASET`` as for the tests).
 """
@@ -114,6 +116,19 @@ def calibration_report(data) -> None:
             print(f"    {path.parent.name}/{path.name}: mean error {errors[0] * 1000:.1f} mm recorded, "
                   f"{errors[1] * 1000:.1f} mm refined ({errors[1] / errors[0]:.2f}x); a smooth "
                   f"position correction fitted on the same files: {bound * 1000:.1f} mm (the bound)")
+        ekf_flights = data / f"{system_name}_kalman_flight"
+        for path in _same_room_logs(ekf_flights, recorded) if fit_on == hand_held else []:
+            errors = [analyze_file(path, "replay-ekf", s).accuracy.mean_m
+                      for s in (system, LighthouseSystem.from_config(refinement.config))]
+            print(f"    {path.parent.name}/{path.name} (offline EKF, held out): mean error "
+                  f"{errors[0] * 1000:.1f} mm recorded, {errors[1] * 1000:.1f} mm refined "
+                  f"({errors[1] / errors[0]:.2f}x)")
+
+
+def _same_room_logs(folder, config) -> list:
+    if not folder.is_dir() or system_config.load(folder / recording.SYSTEM_CONFIG) != config:
+        return []
+    return recording.logs(folder)
 
 
 def _aligned(result) -> tuple[np.ndarray, np.ndarray]:

@@ -66,18 +66,27 @@ def test_calibrate_refuses_to_overwrite_and_needs_moving_recordings(tmp_path, ca
 
 
 @needs_dataset
-def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_on():
-    """The issue's target: the crossing-beam replay of LH2 flights with the geometry refined on
-    the hand-held recordings is at least 40 % more accurate than with the recorded one."""
+@pytest.mark.parametrize("flights, estimator", [("lh2_crossingBeam_flight", "replay-cb"),
+                                                ("lh2_kalman_flight", "replay-ekf"),
+                                                ("lh1_crossingBeam_flight", "replay-cb")])
+def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_on(flights, estimator):
+    """The issue's target: the crossing-beam replay of flights with the geometry refined on
+    the hand-held recordings is at least 40 % more accurate than with the recorded one. The
+    same holds for the EKF flights replayed through the offline EKF (same room, same config):
+    a refined geometry uploaded to the Crazyflie serves its onboard EKF too."""
     from lhlink.analysis.calibrate import refine_folders
     from lhlink.analysis.folders import analyze_file
-    hand_held = sorted({p.parent for p in dataset_logs("lh2_crossingBeam_move")})
-    flights = dataset_logs("lh2_crossingBeam_flight")
-    if not hand_held or not flights:
-        pytest.skip("needs the LH2 hand-held and flight crossing-beam folders")
+    system_name = flights[:3]
+    hand_held = sorted({p.parent for p in dataset_logs(f"{system_name}_crossingBeam_move")})
+    paths = dataset_logs(flights)
+    if not hand_held or not paths:
+        pytest.skip(f"needs {system_name}_crossingBeam_move (hand-held) and {flights}")
     recorded = system_config.load(hand_held[0] / "system-config.yaml")
     refined = refine_folders(hand_held, recorded).config
-    for path in flights:
-        before = analyze_file(path, "replay-cb", LighthouseSystem.from_config(recorded))
-        after = analyze_file(path, "replay-cb", LighthouseSystem.from_config(refined))
+    same_room = [p for p in paths if system_config.load(p.parent / "system-config.yaml") == recorded]
+    if not same_room:
+        pytest.skip(f"{flights} was recorded with another geometry than the hand-held files")
+    for path in same_room:
+        before = analyze_file(path, estimator, LighthouseSystem.from_config(recorded))
+        after = analyze_file(path, estimator, LighthouseSystem.from_config(refined))
         assert after.accuracy.mean_m <= 0.6 * before.accuracy.mean_m, path
