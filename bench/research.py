@@ -104,7 +104,8 @@ def calibration_report(data) -> None:
         held_out = "held out" if fit_on == hand_held else "IN SAMPLE: fitted on these flights"
         print(f"  {system_name.upper()}: fitted on {fit_on.name} ({refinement.samples} estimates; "
               f"station {refinement.station} moved {refinement.moved_mm:.1f} mm, turned "
-              f"{refinement.turned_deg:.2f} deg); flights {held_out}")
+              f"{refinement.turned_deg:.2f} deg; marker offset "
+              f"{_offset(refinement.marker_offset_mm)}); flights {held_out}")
         system = LighthouseSystem.from_config(recorded)
         correction = smooth_correction([_aligned(analyze_file(p, "replay-cb", system))
                                         for p in recording.logs(fit_on)])
@@ -123,6 +124,10 @@ def calibration_report(data) -> None:
             print(f"    {path.parent.name}/{path.name} (offline EKF, held out): mean error "
                   f"{errors[0] * 1000:.1f} mm recorded, {errors[1] * 1000:.1f} mm refined "
                   f"({errors[1] / errors[0]:.2f}x)")
+
+
+def _offset(mm) -> str:
+    return "not told apart (a level deck)" if mm is None else "(" + ", ".join(f"{v:.1f}" for v in mm) + ") mm"
 
 
 def _same_room_logs(folder, config) -> list:

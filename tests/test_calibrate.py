@@ -23,19 +23,23 @@ def _track(n: int = 400) -> np.ndarray:
     return np.stack([0.6 * np.sin(t), 0.5 * np.sin(2 * t), 1.0 + 0.3 * np.cos(3 * t)], axis=1)
 
 
-def _samples(truth_config, track) -> Samples:
+def _samples(truth_config, track, attitude=None, marker_offset=np.zeros(3)) -> Samples:
     """What a recording of ``track`` in the true room gives: ideal sweep angles (no calibration
-    distortion, so they are the corrected angles) and the track in a motion-capture frame."""
+    distortion, so they are the corrected angles) of the deck held at ``attitude`` (level if
+    None), and the track of markers ``marker_offset`` from the deck's centre (body frame) in a
+    motion-capture frame."""
     system = LighthouseSystem.from_config(truth_config)
     system = replace(system, calibrations=np.zeros_like(system.calibrations))
+    attitude = np.broadcast_to(np.eye(3), (len(track), 3, 3)) if attitude is None else attitude
     corrected = np.zeros((len(track), N_SENSORS, 2, 2))
     for k, station in enumerate(system.stations[:2]):
         for sweep in (0, 1):
             corrected[:, :, k, sweep] = predict(track[:, None, :], SENSOR_POSITIONS_M[None], system,
-                                                station, sweep, dtype=np.float64)[0]
+                                                station, sweep, attitude[:, None], np.float64)[0]
+    markers = track + attitude @ marker_offset
     mocap_r = Rotation.from_euler("z", 30, degrees=True).as_matrix()
     mocap_t = np.array([1.0, -2.0, 0.1])
-    return Samples(corrected, track @ mocap_r.T + mocap_t,
+    return Samples(corrected, markers @ mocap_r.T + mocap_t,
                    Rotation.from_euler("z", 29, degrees=True).as_matrix(), mocap_t + 0.01)
 
 
@@ -52,6 +56,26 @@ def test_a_known_pose_error_of_the_second_station_is_refined_away():
     turn = Rotation.from_matrix(found.rotation.astype(np.float64) @ geo.rotation.T.astype(np.float64))
     assert np.degrees(turn.magnitude()) < 0.05
     assert result.rms_after_mm < 0.1 < 5 < result.rms_before_mm
+    assert result.marker_offset_mm is None  # a level deck: the offset is the alignment's
+
+
+def test_the_markers_offset_from_a_tilted_deck_is_found_with_the_pose():
+    """Held by hand, the deck rolls and pitches up to 40 degrees and yaws around; the markers sit
+    3 cm above its centre and 1 cm aside. The fit finds the offset within 1 mm and the
+    station's pose as well as on a level deck."""
+    truth = system_config.load(SCENE_CONFIG)
+    station = truth.stations[1]
+    geo = truth.geometries[station]
+    wrong = replace(truth, geometries={**truth.geometries, station: Geometry(
+        geo.origin + np.array([-0.01, 0.02, 0.0]), geo.rotation, True)})
+    t = np.linspace(0, 2 * np.pi, 400)
+    attitude = Rotation.from_euler("xyz", np.stack([40 * np.sin(3 * t), 30 * np.cos(2 * t),
+                                                    90 * np.sin(t)], axis=1), degrees=True).as_matrix()
+    offset = np.array([0.01, 0.0, 0.03])
+    result = refine(_samples(truth, _track(), attitude, offset), wrong)
+    assert np.linalg.norm(np.array(result.marker_offset_mm) - offset * 1000) < 1.0
+    assert np.linalg.norm(result.config.geometries[station].origin - geo.origin) < 0.001
+    assert result.rms_after_mm < 0.1
 
 
 def test_calibrate_refuses_to_overwrite_and_needs_moving_recordings(tmp_path, capsys):

@@ -8,14 +8,19 @@ relative pose shapes the estimates (moving both stations together moves every
 estimate rigidly, which the alignment absorbs), so the first station is kept
 and the second station's pose is refined, together with the rigid transform
 into the motion-capture frame, by robust least squares on every aligned
-crossing-beam estimate of every recording given. (The marker centroid's offset
-from the sensors is a translation of the whole track while the deck stays
-level, which the transform takes; the active-marker recordings have no
-orientation that would tell it apart.) The estimates are recomputed from the
+crossing-beam estimate of every recording given. The motion-capture marker
+centroid sits at a fixed offset from the deck's sensors, in the body frame:
+the four sensors' crossing points give the deck's attitude, so where the
+recordings tilt the deck (by hand) the offset is fitted too; on a deck that
+stays level (a flight) it is a translation of the whole track, which the
+transform takes, and it is left at zero. The estimates are recomputed from the
 corrected sweep angles the Crazyflie held (lhAngle events), so any recording
 with crossing-beam estimates and motion capture serves; the rays must meet as
 well as land on the track (a pose that only moved the midpoints fits better
-and is wrong). Only the pose is refined, not the calibration parameters.
+and is wrong). Only the pose is refined, not the calibration parameters: on
+the shared LH2 recordings, refining each sweep's phase, tilt, curve and gib
+as well changed the held-out flight's error by under 0.1 mm
+and the fitted files' by as little; the data do not support them.
 """
 from __future__ import annotations
 
@@ -31,11 +36,16 @@ from lhlink.protocol.lighthouse_mem import Geometry
 from lhlink.protocol.system_config import SystemConfig
 
 from ..errors import AnalysisInputError
-from ..estimate import crossing_beam, crossing_beam_replay
+from ..estimate import crossing_beam_replay
+from ..estimate.calibration import lh2_to_lh1
+from ..estimate.constants import LH2, SENSOR_POSITIONS_M
+from ..estimate.rays import intersect, ray_directions
 from ..estimate.system import LighthouseSystem
 from .folders import analyze_file
 
 ROBUST_SCALE_M = 0.01  # residuals beyond this count linearly (soft L1): outliers do not steer
+TILTED_DEG = 15.0  # a tenth of the estimates tilted this far: the marker offset can be told apart
+_DECK = SENSOR_POSITIONS_M.astype(np.float64) - SENSOR_POSITIONS_M.astype(np.float64).mean(axis=0)
 
 
 @dataclass
@@ -57,6 +67,7 @@ class Refinement:
     rms_before_mm: float  # aligned residual of the estimates with the recorded config
     rms_after_mm: float
     samples: int
+    marker_offset_mm: tuple | None = None  # body frame, deck centre -> markers; None: level deck
 
 
 def samples_from(paths: list[Path], system: LighthouseSystem) -> Samples:
@@ -91,24 +102,59 @@ def _with_pose(system: LighthouseSystem, station: int, rotvec, shift) -> Lightho
     return replace(system, origins=origins, rotations=rotations)
 
 
+def _crossing_points(corrected: np.ndarray, system: LighthouseSystem, pair):
+    """Each sensor's crossing point ``(n, sensor, 3)`` and its rays' distance, in float64."""
+    angles = lh2_to_lh1(corrected, np.float64) if system.system_type == LH2 else corrected
+    rays = [ray_directions(angles[:, :, k], system.rotations[s].astype(np.float64), np.float64)
+            for k, s in enumerate(pair)]
+    mid, dist, _ = intersect(system.origins[pair[0]].astype(np.float64), rays[0],
+                             system.origins[pair[1]].astype(np.float64), rays[1], np.float64)
+    return mid, dist
+
+
+def deck_attitudes(mid: np.ndarray) -> np.ndarray:
+    """Body -> Lighthouse rotations ``(n, 3, 3)`` that put the deck's sensor layout best onto
+    the four crossing points (Kabsch)."""
+    centred = mid - mid.mean(axis=1, keepdims=True)
+    u, _, vt = np.linalg.svd(np.einsum("sa,nsb->nab", _DECK, centred))
+    v, ut = vt.transpose(0, 2, 1), u.transpose(0, 2, 1)
+    flip = np.ones((len(mid), 3))
+    flip[:, 2] = np.sign(np.linalg.det(v @ ut))
+    return (v * flip[:, None, :]) @ ut
+
+
+def tilted(samples: Samples, system: LighthouseSystem, pair) -> bool:
+    """Whether the recordings tilt the deck enough to tell a marker offset from a translation."""
+    mid, _ = _crossing_points(samples.corrected, system, pair)
+    up = deck_attitudes(mid)[:, 2, 2]  # the body z axis's vertical component
+    tilt = np.degrees(np.arccos(np.clip(np.abs(up[np.isfinite(up)]), 0, 1)))
+    return bool(len(tilt)) and float(np.quantile(tilt, 0.9)) >= TILTED_DEG
+
+
 def _residuals(params, samples: Samples, system: LighthouseSystem, pair):
     rotvec, shift = params[0:3], params[3:6]
     align_r = Rotation.from_rotvec(params[6:9]).as_matrix()
     moved = _with_pose(system, pair[1], rotvec, shift)
-    position, delta, _ = crossing_beam.estimate(samples.corrected, moved, pair, np.float64)
+    mid, dist = _crossing_points(samples.corrected, moved, pair)
+    position = mid.mean(axis=1)
+    if len(params) > 12:  # the marker centroid's offset from the deck's centre, body frame
+        position = position + deck_attitudes(mid) @ params[12:15]
     aligned = position @ align_r.T + params[9:12]
     # the rays must still meet: a pose that only moves their midpoints onto the track is wrong
-    return np.concatenate([(aligned - samples.truth).ravel(), delta])
+    return np.nan_to_num(np.concatenate([(aligned - samples.truth).ravel(), dist.mean(axis=1)]),
+                         nan=1.0)
 
 
 def refine(samples: Samples, config: SystemConfig) -> Refinement:
-    """The second station's pose (and the alignment) that best fits the track, the rays meeting."""
+    """The second station's pose (and the alignment, and the marker offset where the deck
+    tilts) that best fits the track, the rays meeting."""
     system = LighthouseSystem.from_config(config)
     pair = tuple(system.stations[:2])
     if len(pair) < 2:
         raise AnalysisInputError("calibrate needs a config with two stations")
+    with_offset = tilted(samples, system, pair)
     start = np.concatenate([np.zeros(6), Rotation.from_matrix(samples.rotation).as_rotvec(),
-                            samples.translation])
+                            samples.translation, np.zeros(3 if with_offset else 0)])
     before = _residuals(start, samples, system, pair)
     fit = least_squares(_residuals, start, args=(samples, system, pair), loss="soft_l1",
                         f_scale=ROBUST_SCALE_M, x_scale="jac")
@@ -118,10 +164,11 @@ def refine(samples: Samples, config: SystemConfig) -> Refinement:
     geometries[pair[1]] = Geometry(moved.origins[pair[1]], moved.rotations[pair[1]], True)
     n = len(samples.truth)
     rms = lambda r: float(np.sqrt(np.mean((r[:3 * n].reshape(-1, 3) ** 2).sum(axis=1))) * 1000)  # noqa: E731
+    offset = tuple(float(v) * 1000 for v in fit.x[12:15]) if with_offset else None
     return Refinement(replace(config, geometries=geometries), pair[1],
                       float(np.linalg.norm(shift) * 1000),
                       float(np.degrees(np.linalg.norm(rotvec))), rms(before), rms(fit.fun),
-                      len(samples.truth))
+                      len(samples.truth), offset)
 
 
 def refine_folders(folders: list[Path], config: SystemConfig) -> Refinement:

@@ -33,11 +33,15 @@ def run(args) -> int:
     summary = {"output": str(args.output), "station": result.station,
                "moved_mm": result.moved_mm, "turned_deg": result.turned_deg,
                "samples": result.samples,
-               "rms_before_mm": result.rms_before_mm, "rms_after_mm": result.rms_after_mm}
+               "rms_before_mm": result.rms_before_mm, "rms_after_mm": result.rms_after_mm,
+               "marker_offset_mm": result.marker_offset_mm}
     if args.json:
         print_json(summary)
     else:
+        offset = ("the deck stayed level: marker offset not told apart" if result.marker_offset_mm is None
+                  else "markers at (" + ", ".join(f"{v:.1f}" for v in result.marker_offset_mm)
+                  + ") mm from the deck's centre, body frame")
         print(f"{args.output}: station {result.station} moved {result.moved_mm:.1f} mm and turned "
               f"{result.turned_deg:.3f} deg; {result.samples} aligned estimates, residual "
-              f"{result.rms_before_mm:.1f} -> {result.rms_after_mm:.1f} mm RMS")
+              f"{result.rms_before_mm:.1f} -> {result.rms_after_mm:.1f} mm RMS; {offset}")
     return 0
