@@ -10,8 +10,9 @@ A. LH2 crossing beam from the deck's raw frames: per LH2 crossing-beam folder,
 B. The quality score against delta: per crossing-beam file with errors over
    5 cm, the ROC AUC of each feature and of the score, and the share of such
    errors left after rejecting the worst 10 % by delta and by the score. The
-   score has no fitted parameter; its choice (the layout residual alone) was
-   made on the subset's lh2_crossingBeam_move/log00 and log01. Then what is
+   score has no fitted parameter; its choice (the layout residual plus the
+   motion's displacement, both mm) was made on the subset's
+   lh2_crossingBeam_move/log00 and log01. Then what is
    left of those errors when the geometry is refined on the system's flights
    (not the hand-held files): how many of them are the geometry's, which no
    per-estimate score can see.
@@ -67,7 +68,7 @@ def quality_report(folder) -> None:
         large = f.alignment.error_m > quality_core.LARGE_ERROR_M
         if feats is None or not large.any():
             continue
-        aucs = {k: quality_core.auc(v[used], large) for k, v in feats.as_dict().items()}
+        aucs = {k: quality_core.auc(np.nan_to_num(v[used]), large) for k, v in feats.as_dict().items()}
         q = f.quality
         share = q["share_over_5cm"]
         cut = {k: 1 - share[f"reject10_{k}"] / share["all"] for k in ("delta", "score")}

@@ -77,10 +77,14 @@ def test_the_firmware_processor_reads_back_the_sweep_angles_of_every_revolution(
     for f in frames.frames_of(log_of(revolutions())):
         p.feed(f)
     assert len(p.out) == 5  # the last revolution's second sweeps wait for a next group
-    for _, stations, raw in p.out:
+    for r, (_, stations, raw, sweep_s) in enumerate(p.out):
         assert stations == (0, 1)
         for k in (0, 1):
             assert np.allclose(raw[:, k], ANGLES[k], atol=2 * np.pi / frames.CYCLE_PERIODS[k])
+        # when each sweep crossed the deck, from the trigger (station 1's second sweep): ticks
+        ticks = np.array([[r * frames.CYCLE_PERIODS[c] + c * 40_000 + offsets_of(c, w).mean()
+                           for w in (0, 1)] for c in (0, 1)])
+        assert np.allclose(sweep_s, (ticks - ticks[1, 1]) / 24e6, atol=1 / 24e6)
 
 
 def test_two_offsets_in_a_block_reject_its_group_in_the_firmware_but_not_relaxed():
@@ -102,7 +106,7 @@ def test_a_sweep_whose_beam_word_decoded_nowhere_is_placed_by_its_rotor_in_relax
     for f in frames.frames_of(log_of(rows)):
         p.feed(f)
     assert len(firmware.estimates.t_ms) == 4 and len(p.out) == 5
-    for _, _, raw in p.out:
+    for _, _, raw, _ in p.out:
         for k in (0, 1):
             assert np.allclose(raw[:, k], ANGLES[k], atol=2 * np.pi / frames.CYCLE_PERIODS[k])
 

@@ -11,7 +11,7 @@ import pytest
 from conftest import dataset_logs, needs_dataset
 from lhlink.analysis.core import quality as quality_core
 from lhlink.cli.main import main
-from lhlink.estimate import quality
+from lhlink.estimate import crossing_beam, quality
 from lhlink.estimate.constants import N_SENSORS, SENSOR_POSITIONS_M
 from lhlink.estimate.measurement import predict
 from lhlink.estimate.system import LighthouseSystem
@@ -42,6 +42,33 @@ def test_one_displaced_ray_raises_the_score_and_barely_moves_delta():
     assert quality.score(a)[0] < 0.01 < 1.0 < quality.score(b)[0]
 
 
+def test_the_motion_term_is_how_far_a_moving_decks_sweeps_moved_its_estimate():
+    """A deck moving at 2 m/s, its four sweeps taken 15, 8, 7 and 0 ms before each estimate
+    (two stations' LH2 pattern): the crossing beam lands off the deck's position at the
+    sweeps' mean time, by the motion term (within 10 %); a deck at rest has none."""
+    system = LighthouseSystem.from_config(system_config.load(SCENE_CONFIG))
+    system = replace(system, calibrations=np.zeros_like(system.calibrations))
+    pair = tuple(system.stations[:2])
+    sweep_s = np.array([[-0.015, -0.008], [-0.007, 0.0]])
+    t_s = np.arange(20) * 0.02
+    velocity = np.array([1.6, -1.2, 0.0])
+    at = lambda t: np.array([0.2, 0.1, 1.0]) + velocity * t  # noqa: E731
+    angles = np.zeros((len(t_s), N_SENSORS, 2, 2))
+    for n, t in enumerate(t_s):
+        for k, station in enumerate(pair):
+            for sweep in (0, 1):
+                angles[n, :, k, sweep] = predict(at(t + sweep_s[k, sweep]), SENSOR_POSITIONS_M,
+                                                 system, station, sweep, dtype=np.float64)[0]
+    times = np.broadcast_to(sweep_s, (len(t_s), 2, 2))
+    f = quality.features(angles, system, pair, t_s * 1000, times)
+    position, _, _ = crossing_beam.estimate(angles, system, pair, np.float64)
+    off = np.linalg.norm(position - np.array([at(t + sweep_s.mean()) for t in t_s]), axis=1) * 1000
+    assert off.min() > 3  # the motion matters: millimetres
+    assert np.allclose(f.motion_mm, off, rtol=0.1)
+    still = quality.features(np.broadcast_to(angles[:1], angles.shape), system, pair, t_s * 1000, times)
+    assert np.all(still.motion_mm < 1e-6)
+
+
 def test_auc_and_rejection_on_known_labels():
     large = np.array([False, False, False, True, False, True])
     assert quality_core.auc(np.array([1, 2, 3, 10, 4, 9.0]), large) == 1.0
@@ -69,5 +96,8 @@ def test_on_hand_held_lh2_files_the_score_predicts_large_errors_better_than_delt
     for f in files:
         q = f["quality"]
         assert q["auc_score"] > q["auc_delta"]
-        assert q["share_over_5cm"]["reject10_score"] < q["share_over_5cm"]["all"]
+        share = q["share_over_5cm"]
+        assert share["reject10_score"] < share["all"]
+        if share["all"] * f["n"] >= 5:  # the issue's target: the worst tenth cut 25 %
+            assert share["reject10_score"] <= 0.75 * share["all"]
     assert np.mean([f["quality"]["auc_score"] for f in files]) >= 0.75

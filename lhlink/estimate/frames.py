@@ -60,6 +60,7 @@ from .system import LighthouseSystem
 PROCESSORS = ("firmware", "relaxed", "three-sensor")
 MASK = (1 << 24) - 1  # the FPGA timestamps' width
 TICKS_PER_US = 24
+TICKS_PER_S = TICKS_PER_US * 1_000_000
 CYCLE_PERIODS = tuple(p // 2 for p in (  # pulse_processor_v2.c: per channel, 24 MHz ticks
     959000, 957000, 953000, 949000, 947000, 943000, 941000, 939000,
     937000, 929000, 919000, 911000, 907000, 901000, 893000, 887000))
@@ -178,6 +179,11 @@ def _by_channel(slots: list[Frame], min_sensors: int) -> tuple[list[list[Frame]]
     return sorted(blocks, key=lambda fs: min(g.t_us for g in fs)), unplaced
 
 
+def _sweep_tick(block: _Block) -> int:
+    """When the sweep crossed the deck: its rotor zero plus its sensors' mean offset."""
+    return (block.ts0 + int(round(np.nanmean(block.offsets)))) & MASK
+
+
 def _rezero(block: _Block, ts0: int) -> _Block:
     """The block's offsets counted from another rotor zero a few ticks away."""
     shift = ((block.ts0 - ts0 + MASK // 2) & MASK) - MASK // 2
@@ -197,7 +203,7 @@ def _augment(slots: list[Frame]) -> list[Frame]:
 
 class PulseProcessor:
     """The pulse processor and the crossing-beam trigger, frame by frame: ``feed`` a frame,
-    read the triggered estimates' raw angles from ``out`` (``(t_us, stations, raw)``); the
+    read the triggered estimates' raw angles from ``out`` (``(t_us, stations, raw, sweep_s)``); the
     mock's Lighthouse deck runs one on the frames it simulates."""
 
     def __init__(self, system: LighthouseSystem, relaxed: bool, min_sensors: int = N_SENSORS,
@@ -217,7 +223,10 @@ class PulseProcessor:
         self.pairs: dict[int, int] = {}
         self.shapes: dict = {}  # relaxed: per (channel, sweep), the last block's sensor offsets
         self.rotor: dict = {}  # relaxed: per channel, (t_us, ts0, period) of the last decoded sweep
-        self.out: list[tuple[int, tuple[int, int], np.ndarray]] = []  # (t_us, stations, raw)
+        self.sweep_ticks: dict[int, tuple[int, int]] = {}  # per channel, when its two sweeps were
+        # (t_us, stations, raw (sensor, station, sweep), each sweep's time (station, sweep) in s
+        # from the trigger's second sweep): the trigger is the estimate's time, the sweeps older
+        self.out: list[tuple[int, tuple[int, int], np.ndarray, np.ndarray]] = []
 
     @classmethod
     def named(cls, processor: str, system: LighthouseSystem, on_angles=None) -> "PulseProcessor":
@@ -369,6 +378,7 @@ class PulseProcessor:
                 - np.float32(np.pi) - np.float32(np.pi / 3)
         self.angles[ch] = raw
         self.angles_us[ch] = t_us
+        self.sweep_ticks[ch] = (_sweep_tick(first), _sweep_tick(block))
         self.pairs[ch] = self.pairs.get(ch, 0) + 1
         if self.on_angles is not None:
             self.on_angles(ch, t_us, raw)
@@ -387,7 +397,11 @@ class PulseProcessor:
         self.received.add(ch)
         if ch == 1:
             if 0 in self.angles and 1 in self.angles:
-                self.out.append((t_us, (0, 1), np.stack([self.angles[0], self.angles[1]], axis=1)))
+                trigger = self.sweep_ticks[1][1]
+                sweep_s = np.array([[-_diff(trigger, tick) / TICKS_PER_S for tick in self.sweep_ticks[c]]
+                                    for c in (0, 1)])
+                self.out.append((t_us, (0, 1), np.stack([self.angles[0], self.angles[1]], axis=1),
+                                 sweep_s))
             self.angles.pop(0, None)  # pulseProcessorProcessed: both consumed
             self.angles.pop(1, None)
 

@@ -15,13 +15,26 @@ crossing points must too. These features are all onboard-computable:
 - ``ray_angle_deg``: the angle between the two stations' rays (a shallow
   crossing magnifies angle noise along the rays);
 - ``range_m``: the mean distance to the two stations;
-- ``speed_m_s``: the speed from the previous estimate.
+- ``speed_m_s``: the speed from the previous estimate;
+- ``motion_mm``: how far the deck's motion moved the estimate. A crossing
+  beam combines four sweeps taken at different times (a station's two sweeps
+  a third of a rotor period apart, the two stations' at a phase that drifts
+  through a whole period every few seconds); a deck moving at v is crossed by
+  each sweep where it was then, not where it is at the estimate's time. With
+  each sweep's time (the deck's frames have them, as the firmware does; NaN
+  where the log lacks ``lhUartFrame``), the velocity from the neighbouring
+  estimates, and each sweep angle's gradient in position, the displacement is
+  the least-squares position change of those angle changes, the file's mean
+  sweep age taken as the estimate's time (the alignment absorbs a constant
+  delay).
 
-The score is ``layout_mm`` alone: on the shared hand-held LH2 files (the only
-recordings here with errors over 5 cm) it separates them best of these
-features and of their simple sums (ROC AUC 0.77 and 0.82, delta 0.56 and
-0.46), needs no fitted parameter, and so cannot be tuned to the files it is
-judged on. ``bench/quality.py`` reports every feature.
+The score is ``layout_mm + motion_mm`` (``motion_mm`` counted 0 where not
+known), both millimetres of position error, with no fitted parameter. On the
+shared hand-held LH2 files (the only recordings here with errors over 5 cm)
+the errors over 5 cm are mostly the hand's motion: ROC AUC 0.95 and 0.87
+(layout alone 0.77 and 0.82, delta 0.56 and 0.46), and rejecting the worst
+10 % cuts them by 68 % and 31 % (layout alone 14 % and 31 %). The velocity
+needs the next estimate: onboard the score is one estimate late.
 """
 from __future__ import annotations
 
@@ -33,6 +46,7 @@ from lhlink.protocol.usdlog import UsdLog
 
 from .calibration import lh2_to_lh1
 from .constants import LH2, N_SENSORS, SENSOR_POSITIONS_M
+from .measurement import predict
 from .rays import intersect, ray_directions
 from .system import LighthouseSystem
 
@@ -49,14 +63,16 @@ class Features:
     ray_angle_deg: np.ndarray
     range_m: np.ndarray
     speed_m_s: np.ndarray
+    motion_mm: np.ndarray
 
     def as_dict(self) -> dict[str, np.ndarray]:
         return dict(vars(self))
 
 
 def features(corrected: np.ndarray, system: LighthouseSystem, pair: tuple[int, int],
-             t_ms: np.ndarray) -> Features:
-    """Per estimate, from its corrected angles ``(n, sensor, 2 stations, 2 sweeps)``."""
+             t_ms: np.ndarray, sweep_s: np.ndarray | None = None) -> Features:
+    """Per estimate, from its corrected angles ``(n, sensor, 2 stations, 2 sweeps)`` and, if
+    known, each sweep's time ``(n, 2 stations, 2 sweeps)`` in s from the estimate's."""
     angles = np.asarray(corrected, np.float64)
     if system.system_type == LH2:
         angles = lh2_to_lh1(angles, np.float64)
@@ -74,13 +90,42 @@ def features(corrected: np.ndarray, system: LighthouseSystem, pair: tuple[int, i
     step = np.linalg.norm(np.diff(centre, axis=0), axis=-1)
     dt = np.diff(np.asarray(t_ms, np.float64)) / 1000
     speed = np.concatenate([[0.0], np.where(dt > 0, step / np.maximum(dt, 1e-6), 0.0)])
+    motion = np.full(len(centre), np.nan) if sweep_s is None else \
+        motion_displacement(centre, np.asarray(t_ms, np.float64) / 1000, sweep_s, system, pair)
     return Features(layout * 1000, np.abs(spread - _LAYOUT_SPREAD) * 1000, dist.mean(axis=1) * 1000,
-                    np.degrees(np.arccos(np.abs(cos))), rng, speed)
+                    np.degrees(np.arccos(np.abs(cos))), rng, speed, motion * 1000)
+
+
+def motion_displacement(position: np.ndarray, t_s: np.ndarray, sweep_s: np.ndarray,
+                        system: LighthouseSystem, pair) -> np.ndarray:
+    """Per estimate, how far (m) the deck's motion between its sweeps moved it (see module)."""
+    n = len(position)
+    if n < 2:
+        return np.zeros(n)
+    velocity = np.gradient(position, t_s, axis=0)
+    jac = np.zeros((n, N_SENSORS, 2, 2, 3))
+    for k, station in enumerate(pair):
+        for sweep in (0, 1):
+            jac[:, :, k, sweep] = predict(position[:, None, :], SENSOR_POSITIONS_M[None], system,
+                                          station, sweep, dtype=np.float64)[1]
+    jac = jac.reshape(n, -1, 3)
+    times = sweep_s.reshape(n, -1)
+    known = np.isfinite(times).all(axis=1)
+    mean_age = -float(times[known].mean()) if known.any() else 0.0
+    since_reference = np.broadcast_to(sweep_s[:, None], (n, N_SENSORS, 2, 2)).reshape(n, -1) + mean_age
+    angle_change = since_reference * np.einsum("nrc,nc->nr", jac, velocity)
+    normal = np.einsum("nrc,nrd->ncd", jac, jac)
+    ok = np.isfinite(angle_change).all(axis=1) & (np.linalg.det(normal) > 0)
+    out = np.full(n, np.nan)
+    rhs = np.einsum("nrc,nr->nc", jac[ok], angle_change[ok])
+    out[ok] = np.linalg.norm(np.linalg.solve(normal[ok], rhs[..., None])[..., 0], axis=1)
+    return out
 
 
 def score(f: Features) -> np.ndarray:
-    """Higher is worse: how far the four crossing points are from a rigid deck, mm."""
-    return f.layout_mm
+    """Higher is worse, mm: how far the four crossing points are from a rigid deck, plus how far
+    the deck's motion between the sweeps moved the estimate (where the sweeps' times are known)."""
+    return f.layout_mm + np.nan_to_num(f.motion_mm)
 
 
 def onboard_features(log: UsdLog, system: LighthouseSystem) -> Features | None:
@@ -94,4 +139,32 @@ def onboard_features(log: UsdLog, system: LighthouseSystem) -> Features | None:
     if found is None:
         return None
     state, pair = found
-    return features(state, system, pair, log["lhCrossingBeam"].timestamp_ms)
+    t_ms = log["lhCrossingBeam"].timestamp_ms
+    return features(state, system, pair, t_ms, onboard_sweep_times(log, system, t_ms))
+
+
+MATCH_MS = 2.0  # an onboard estimate and the frame replay's trigger this close are the same one
+
+
+def onboard_sweep_times(log: UsdLog, system: LighthouseSystem, t_ms: np.ndarray) -> np.ndarray | None:
+    """Each logged estimate's sweep times ``(n, 2 stations, 2 sweeps)``, s from the estimate:
+    the log's frames through the firmware's own pulse processor (:mod:`.frames`) trigger the
+    same estimates, each matched to the logged one nearest in time (NaN where none within
+    MATCH_MS: the card's queue dropped frames). None without frames or for LH1."""
+    from . import frames
+    if system.system_type != LH2 or "lhUartFrame" not in log or not len(t_ms):
+        return None
+    p = frames.PulseProcessor.named("firmware", system)
+    for f in frames.frames_of(log):
+        p.feed(f)
+    if not p.out:
+        return None
+    replay_ms = np.array([o[0] for o in p.out], np.float64) / 1000
+    sweep_s = np.stack([o[3] for o in p.out])
+    t = np.asarray(t_ms, np.float64)
+    right = np.searchsorted(replay_ms, t).clip(0, len(replay_ms) - 1)
+    left = (right - 1).clip(0)
+    j = np.where(np.abs(replay_ms[left] - t) < np.abs(replay_ms[right] - t), left, right)
+    out = sweep_s[j]
+    out[np.abs(replay_ms[j] - t) > MATCH_MS] = np.nan
+    return out

@@ -291,7 +291,7 @@ class LighthouseDeck:
                 continue
             done = len(p.out)
             p.feed(frame)
-            for t_us, pair, raw in p.out[done:]:
+            for t_us, pair, raw, _ in p.out[done:]:
                 if self.method == 0:
                     self._estimate_from(t_us, pair, raw)
             p.out.clear()
