@@ -4,7 +4,8 @@ A. LH2 crossing beam from the deck's raw frames: per LH2 crossing-beam folder,
    estimates per second (count over span) and the paper's frequency figure
    (mean ± std of 1/dt), jitter, and the mean aligned error of each moving
    file, for the onboard estimates (the baseline, what the Crazyflie logged)
-   and the three pulse processors. The processors' rules were developed on the
+   and the three pulse processors (and relaxed with the motion between the
+   sweeps compensated). The processors' rules were developed on the
    shared subset's lh2_crossingBeam_jitter, _flight and _move files; on a full
    clone the other files are the held-out test.
 B. The quality score against delta: per crossing-beam file with errors over

@@ -136,6 +136,14 @@ def test_an_lh1_config_is_refused_in_one_line(tmp_path, capsys):
     assert code == 2 and len(err.splitlines()) == 1 and "LH2" in err
 
 
+def test_motion_compensation_needs_the_frames(tmp_path, capsys):
+    (tmp_path / "log00").write_bytes(log_bytes(revolutions()))
+    code = main(["replay", str(tmp_path / "log00"), "--config", str(SCENE_CONFIG),
+                 "--compensate-motion"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1 and "--from-frames" in err
+
+
 def _lh2_folder(name):
     logs = [p for p in dataset_logs(name) if "lhUartFrame" in usdlog.load(p)]
     if not logs:
@@ -192,8 +200,12 @@ def test_estimates_from_frames_are_as_accurate_as_the_onboard_ones_on_moving_fil
         # the targets, pooled: flight 20/s against the onboard 12.2, hand-held 10.5 vs 7.8
         assert relaxed.precision.per_s >= 1.25 * onboard.precision.per_s, folder.name
         accuracy = {f.name: f.accuracy for f in relaxed.files}
+        compensated = {f.name: f.accuracy for f in
+                       analyze_folder(folder, "replay-frames-compensated").files}
         for f in onboard.files:
             assert accuracy[f.name].mean_m <= f.accuracy.mean_m + 0.001, (folder.name, f.name)
+            # the motion between the sweeps taken back: hand-held 26.4 -> 14.5 mm measured
+            assert compensated[f.name].mean_m < accuracy[f.name].mean_m, (folder.name, f.name)
 
 
 @pytest.mark.parametrize("processor", ["firmware", "three-sensor"])

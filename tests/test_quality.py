@@ -14,6 +14,7 @@ from lhlink.cli.main import main
 from lhlink.estimate import crossing_beam, quality
 from lhlink.estimate.constants import N_SENSORS, SENSOR_POSITIONS_M
 from lhlink.estimate.measurement import predict
+from lhlink.estimate.motion import motion_shift
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config
 from test_device import SCENE_CONFIG
@@ -62,9 +63,12 @@ def test_the_motion_term_is_how_far_a_moving_decks_sweeps_moved_its_estimate():
     times = np.broadcast_to(sweep_s, (len(t_s), 2, 2))
     f = quality.features(angles, system, pair, t_s * 1000, times)
     position, _, _ = crossing_beam.estimate(angles, system, pair, np.float64)
-    off = np.linalg.norm(position - np.array([at(t + sweep_s.mean()) for t in t_s]), axis=1) * 1000
+    truth = np.array([at(t + sweep_s.mean()) for t in t_s])  # where the deck was, mean sweep time
+    off = np.linalg.norm(position - truth, axis=1) * 1000
     assert off.min() > 3  # the motion matters: millimetres
     assert np.allclose(f.motion_mm, off, rtol=0.1)
+    shift = motion_shift(position, t_s, times, system, pair)  # what the compensation takes back
+    assert np.all(np.linalg.norm(position - shift - truth, axis=1) * 1000 < 0.1 * off)
     still = quality.features(np.broadcast_to(angles[:1], angles.shape), system, pair, t_s * 1000, times)
     assert np.all(still.motion_mm < 1e-6)
 

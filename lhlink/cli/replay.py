@@ -31,6 +31,9 @@ def add_parser(sub) -> None:
                    help="LH2 crossing beam from the deck's raw lhUartFrame events instead, with "
                         "the dataset firmware's pulse processor, a less conservative one, or that "
                         "one with three-sensor estimates (one diagonal of the deck)")
+    p.add_argument("--compensate-motion", action="store_true",
+                   help="with --from-frames: move each estimate back by the shift the deck's "
+                        "motion between its four sweeps gave it (offline: uses the next estimate)")
     p.add_argument("--float64", action="store_true",
                    help="compute in float64 instead of the firmware's float32")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON")
@@ -57,6 +60,8 @@ def run(args) -> int:
     dtype = np.float64 if args.float64 else np.float32
     if args.from_frames:
         return _run_frames(args, log, system, dtype)
+    if args.compensate_motion:
+        raise CliError("--compensate-motion needs --from-frames (the frames give the sweeps' times)")
     if args.estimator == "ekf":
         return _run_ekf(args, log, system, dtype)
     result = replay(log, system, dtype)
@@ -81,14 +86,15 @@ def _run_frames(args, log, system, dtype) -> int:
     if args.estimator != "crossing-beam":
         raise CliError("--from-frames replays the crossing beam (not with --estimator ekf)")
     check_system_type(log, system)
-    result = replay_frames(log, system, args.from_frames, dtype)
+    result = replay_frames(log, system, args.from_frames, dtype, args.compensate_motion)
     report = frames_versus_onboard(result, log)
+    report["motion_compensated"] = args.compensate_motion
     if args.json:
         print_json(report)
     else:
         print(f"{args.log}: crossing beam from {report['frames']} raw frames, pulse processor "
-              f"{report['processor']}: {report['groups_used']} of {report['groups']} frame groups "
-              "used")
+              f"{report['processor']}{', motion compensated' if args.compensate_motion else ''}: "
+              f"{report['groups_used']} of {report['groups']} frame groups used")
         for name in ("from_frames", "onboard"):
             if name in report:
                 r = report[name]

@@ -54,6 +54,7 @@ from . import crossing_beam
 from .calibration import correct, lh2_to_lh1
 from .constants import LH2, N_SENSORS
 from .crossing_beam_replay import Estimates
+from .motion import motion_shift
 from .rays import intersect, ray_directions
 from .system import LighthouseSystem
 
@@ -407,8 +408,10 @@ class PulseProcessor:
 
 
 def replay_frames(log: UsdLog, system: LighthouseSystem, processor: str = "firmware",
-                  dtype=np.float32) -> FrameReplay:
-    """Crossing-beam estimates from the log's raw frames with the named pulse processor."""
+                  dtype=np.float32, compensate_motion: bool = False) -> FrameReplay:
+    """Crossing-beam estimates from the log's raw frames with the named pulse processor;
+    ``compensate_motion``: each moved back by the shift the deck's motion between its sweeps
+    gave it (:mod:`.motion`: offline, it needs the next estimate)."""
     p = PulseProcessor.named(processor, system)
     if system.system_type != LH2:
         raise EstimatorInputError("estimates from frames are for LH2 (beam-word offsets); "
@@ -416,15 +419,15 @@ def replay_frames(log: UsdLog, system: LighthouseSystem, processor: str = "firmw
     frames = frames_of(log)
     for f in frames:
         p.feed(f)  # the last workspace is never processed: no frame came after it onboard either
-    estimates = estimate_triggered(p.out, system, processor, dtype)
+    estimates = estimate_triggered(p.out, system, processor, dtype, compensate_motion)
     return FrameReplay(estimates, processor, len(frames), p.groups, p.groups_used, dict(p.pairs))
 
 
 def estimate_triggered(out, system: LighthouseSystem, processor: str = "firmware",
-                       dtype=np.float32) -> Estimates:
+                       dtype=np.float32, compensate_motion: bool = False) -> Estimates:
     """Calibrate and cross the rays of triggered estimates (a processor's ``out``), all at once;
     ``three-sensor`` ones may use a diagonal, corrected by the last four-sensor estimate among
-    them."""
+    them; ``compensate_motion``: see :func:`replay_frames`."""
     three_sensor = processor == "three-sensor"
     if not out:
         return Estimates(np.zeros(0), np.zeros((0, 3), dtype), np.zeros(0, dtype))
@@ -439,7 +442,12 @@ def estimate_triggered(out, system: LighthouseSystem, processor: str = "firmware
         position, delta, ok = _three_sensor_position(corrected, system, dtype, t)
     else:
         position, delta, ok = crossing_beam.estimate(corrected, system, (0, 1), dtype)
-    return Estimates(t[ok], position[ok], delta[ok])
+    position = position[ok]
+    if compensate_motion:
+        sweep_s = np.stack([o[3] for o in out])[ok]
+        shift = motion_shift(position, t[ok] / 1000, sweep_s, system, (0, 1))
+        position = (position - np.nan_to_num(shift)).astype(dtype)
+    return Estimates(t[ok], position, delta[ok])
 
 
 DIAGONALS = ((0, 3), (1, 2))

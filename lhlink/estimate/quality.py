@@ -16,17 +16,9 @@ crossing points must too. These features are all onboard-computable:
   crossing magnifies angle noise along the rays);
 - ``range_m``: the mean distance to the two stations;
 - ``speed_m_s``: the speed from the previous estimate;
-- ``motion_mm``: how far the deck's motion moved the estimate. A crossing
-  beam combines four sweeps taken at different times (a station's two sweeps
-  a third of a rotor period apart, the two stations' at a phase that drifts
-  through a whole period every few seconds); a deck moving at v is crossed by
-  each sweep where it was then, not where it is at the estimate's time. With
-  each sweep's time (the deck's frames have them, as the firmware does; NaN
-  where the log lacks ``lhUartFrame``), the velocity from the neighbouring
-  estimates, and each sweep angle's gradient in position, the displacement is
-  the least-squares position change of those angle changes, the file's mean
-  sweep age taken as the estimate's time (the alignment absorbs a constant
-  delay).
+- ``motion_mm``: how far the deck's motion between the four sweeps moved the
+  estimate (:mod:`.motion`), from each sweep's time: the deck's frames have
+  them, as the firmware does; NaN where the log lacks ``lhUartFrame``.
 
 The score is ``layout_mm + motion_mm`` (``motion_mm`` counted 0 where not
 known), both millimetres of position error, with no fitted parameter. On the
@@ -46,7 +38,7 @@ from lhlink.protocol.usdlog import UsdLog
 
 from .calibration import lh2_to_lh1
 from .constants import LH2, N_SENSORS, SENSOR_POSITIONS_M
-from .measurement import predict
+from .motion import motion_shift
 from .rays import intersect, ray_directions
 from .system import LighthouseSystem
 
@@ -90,36 +82,10 @@ def features(corrected: np.ndarray, system: LighthouseSystem, pair: tuple[int, i
     step = np.linalg.norm(np.diff(centre, axis=0), axis=-1)
     dt = np.diff(np.asarray(t_ms, np.float64)) / 1000
     speed = np.concatenate([[0.0], np.where(dt > 0, step / np.maximum(dt, 1e-6), 0.0)])
-    motion = np.full(len(centre), np.nan) if sweep_s is None else \
-        motion_displacement(centre, np.asarray(t_ms, np.float64) / 1000, sweep_s, system, pair)
+    motion = np.full(len(centre), np.nan) if sweep_s is None else np.linalg.norm(
+        motion_shift(centre, np.asarray(t_ms, np.float64) / 1000, sweep_s, system, pair), axis=1)
     return Features(layout * 1000, np.abs(spread - _LAYOUT_SPREAD) * 1000, dist.mean(axis=1) * 1000,
                     np.degrees(np.arccos(np.abs(cos))), rng, speed, motion * 1000)
-
-
-def motion_displacement(position: np.ndarray, t_s: np.ndarray, sweep_s: np.ndarray,
-                        system: LighthouseSystem, pair) -> np.ndarray:
-    """Per estimate, how far (m) the deck's motion between its sweeps moved it (see module)."""
-    n = len(position)
-    if n < 2:
-        return np.zeros(n)
-    velocity = np.gradient(position, t_s, axis=0)
-    jac = np.zeros((n, N_SENSORS, 2, 2, 3))
-    for k, station in enumerate(pair):
-        for sweep in (0, 1):
-            jac[:, :, k, sweep] = predict(position[:, None, :], SENSOR_POSITIONS_M[None], system,
-                                          station, sweep, dtype=np.float64)[1]
-    jac = jac.reshape(n, -1, 3)
-    times = sweep_s.reshape(n, -1)
-    known = np.isfinite(times).all(axis=1)
-    mean_age = -float(times[known].mean()) if known.any() else 0.0
-    since_reference = np.broadcast_to(sweep_s[:, None], (n, N_SENSORS, 2, 2)).reshape(n, -1) + mean_age
-    angle_change = since_reference * np.einsum("nrc,nc->nr", jac, velocity)
-    normal = np.einsum("nrc,nrd->ncd", jac, jac)
-    ok = np.isfinite(angle_change).all(axis=1) & (np.linalg.det(normal) > 0)
-    out = np.full(n, np.nan)
-    rhs = np.einsum("nrc,nr->nc", jac[ok], angle_change[ok])
-    out[ok] = np.linalg.norm(np.linalg.solve(normal[ok], rhs[..., None])[..., 0], axis=1)
-    return out
 
 
 def score(f: Features) -> np.ndarray:

@@ -18,12 +18,15 @@ from ..errors import EstimatorInputError
 from .system import LighthouseSystem
 
 CROSSING_BEAM, EKF = "crossing-beam", "ekf"
-FRAME_ESTIMATORS = {"replay-frames": "firmware", "replay-frames-relaxed": "relaxed",
-                    "replay-frames-three-sensor": "three-sensor"}
+FRAME_ESTIMATORS = {"replay-frames": ("firmware", False), "replay-frames-relaxed": ("relaxed", False),
+                    "replay-frames-three-sensor": ("three-sensor", False),
+                    "replay-frames-compensated": ("relaxed", True)}
 ESTIMATORS = ("onboard", "replay-cb", "replay-ekf", *FRAME_ESTIMATORS)
 """The logged onboard estimates, or an offline replay of the crossing beam or the EKF from the
 logged sweep angles, or of the crossing beam from the deck's raw frames (LH2) with the
-firmware's pulse processor or a less conservative one (:mod:`.frames`)."""
+firmware's pulse processor or a less conservative one (:mod:`.frames`), the last also with
+each estimate moved back by the shift the deck's motion between its sweeps gave it
+(:mod:`.motion`)."""
 
 
 @dataclass
@@ -90,7 +93,8 @@ def estimates(log: UsdLog, estimator: str = "onboard", system: LighthouseSystem 
         raise EstimatorInputError(f"{estimator} needs the folder's system-config.yaml")
     if estimator in FRAME_ESTIMATORS:
         crossing_beam_replay.check_system_type(log, system)
-        e = frames.replay_frames(log, system, FRAME_ESTIMATORS[estimator], dtype).estimates
+        processor, compensate = FRAME_ESTIMATORS[estimator]
+        e = frames.replay_frames(log, system, processor, dtype, compensate).estimates
         return EstimateSeries(CROSSING_BEAM, np.asarray(e.t_ms, np.float64),
                               np.asarray(e.position, np.float64), np.asarray(e.delta, np.float64),
                               _angle_times(log))
