@@ -119,6 +119,11 @@ def calibration_report(data) -> None:
             print(f"    {path.parent.name}/{path.name}: mean error {errors[0] * 1000:.1f} mm recorded, "
                   f"{errors[1] * 1000:.1f} mm refined ({errors[1] / errors[0]:.2f}x); a smooth "
                   f"position correction fitted on the same files: {bound * 1000:.1f} mm (the bound)")
+            if system_name == "lh2" and "lhUartFrame" in usdlog.load(path):
+                errors = [analyze_file(path, "replay-frames-compensated", s).accuracy.mean_m
+                          for s in (system, LighthouseSystem.from_config(refinement.config))]
+                print(f"      with the motion between the sweeps compensated (replay-frames-compensated): "
+                      f"{errors[0] * 1000:.1f} mm recorded, {errors[1] * 1000:.1f} mm refined")
         ekf_flights = data / f"{system_name}_kalman_flight"
         for path in _same_room_logs(ekf_flights, recorded) if fit_on == hand_held else []:
             errors = [analyze_file(path, "replay-ekf", s).accuracy.mean_m

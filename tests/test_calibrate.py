@@ -13,7 +13,7 @@ from lhlink.cli.main import main
 from lhlink.estimate.constants import N_SENSORS, SENSOR_POSITIONS_M
 from lhlink.estimate.measurement import predict
 from lhlink.estimate.system import LighthouseSystem
-from lhlink.protocol import system_config
+from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.lighthouse_mem import Geometry
 from test_device import SCENE_CONFIG
 
@@ -92,6 +92,7 @@ def test_calibrate_refuses_to_overwrite_and_needs_moving_recordings(tmp_path, ca
 @needs_dataset
 @pytest.mark.parametrize("flights, estimator", [("lh2_crossingBeam_flight", "replay-cb"),
                                                 ("lh2_kalman_flight", "replay-ekf"),
+                                                ("lh2_crossingBeam_flight", "replay-frames-compensated"),
                                                 ("lh1_crossingBeam_flight", "replay-cb")])
 def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_on(flights, estimator):
     """The issue's target: the crossing-beam replay of flights with the geometry refined on
@@ -107,9 +108,10 @@ def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_o
         pytest.skip(f"needs {system_name}_crossingBeam_move (hand-held) and {flights}")
     recorded = system_config.load(hand_held[0] / "system-config.yaml")
     refined = refine_folders(hand_held, recorded).config
-    same_room = [p for p in paths if system_config.load(p.parent / "system-config.yaml") == recorded]
+    same_room = [p for p in paths if system_config.load(p.parent / "system-config.yaml") == recorded
+                 and (not estimator.startswith("replay-frames") or "lhUartFrame" in usdlog.load(p))]
     if not same_room:
-        pytest.skip(f"{flights} was recorded with another geometry than the hand-held files")
+        pytest.skip(f"{flights} holds no recording of the hand-held files' geometry (with frames, for a frame replay)")
     for path in same_room:
         before = analyze_file(path, estimator, LighthouseSystem.from_config(recorded))
         after = analyze_file(path, estimator, LighthouseSystem.from_config(refined))
