@@ -111,7 +111,8 @@ def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_o
     same_room = [p for p in paths if system_config.load(p.parent / "system-config.yaml") == recorded
                  and (not estimator.startswith("replay-frames") or "lhUartFrame" in usdlog.load(p))]
     if not same_room:
-        pytest.skip(f"{flights} holds no recording of the hand-held files' geometry (with frames, for a frame replay)")
+        pytest.skip(f"{flights} holds no recording of the hand-held files' geometry "
+                    "(with frames, for a frame replay)")
     for path in same_room:
         before = analyze_file(path, estimator, LighthouseSystem.from_config(recorded))
         after = analyze_file(path, estimator, LighthouseSystem.from_config(refined))

@@ -16,6 +16,8 @@ crossing points must too. These features are all onboard-computable:
   crossing magnifies angle noise along the rays);
 - ``range_m``: the mean distance to the two stations;
 - ``speed_m_s``: the speed from the previous estimate;
+- ``sweep_gap_ms``: how long the four sweeps took, first to last (NaN where
+  their times are not known);
 - ``motion_mm``: how far the deck's motion between the four sweeps moved the
   estimate (:mod:`.motion`), from each sweep's time: the deck's frames have
   them, as the firmware does; NaN where the log lacks ``lhUartFrame``.
@@ -55,6 +57,7 @@ class Features:
     ray_angle_deg: np.ndarray
     range_m: np.ndarray
     speed_m_s: np.ndarray
+    sweep_gap_ms: np.ndarray
     motion_mm: np.ndarray
 
     def as_dict(self) -> dict[str, np.ndarray]:
@@ -82,10 +85,16 @@ def features(corrected: np.ndarray, system: LighthouseSystem, pair: tuple[int, i
     step = np.linalg.norm(np.diff(centre, axis=0), axis=-1)
     dt = np.diff(np.asarray(t_ms, np.float64)) / 1000
     speed = np.concatenate([[0.0], np.where(dt > 0, step / np.maximum(dt, 1e-6), 0.0)])
-    motion = np.full(len(centre), np.nan) if sweep_s is None else np.linalg.norm(
-        motion_shift(centre, np.asarray(t_ms, np.float64) / 1000, sweep_s, system, pair), axis=1)
+    unknown = np.full(len(centre), np.nan)
+    if sweep_s is None:
+        gap = motion = unknown
+    else:
+        times = np.asarray(sweep_s, np.float64).reshape(len(centre), -1)
+        gap = times.max(axis=1) - times.min(axis=1)
+        motion = np.linalg.norm(
+            motion_shift(centre, np.asarray(t_ms, np.float64) / 1000, sweep_s, system, pair), axis=1)
     return Features(layout * 1000, np.abs(spread - _LAYOUT_SPREAD) * 1000, dist.mean(axis=1) * 1000,
-                    np.degrees(np.arccos(np.abs(cos))), rng, speed, motion * 1000)
+                    np.degrees(np.arccos(np.abs(cos))), rng, speed, gap * 1000, motion * 1000)
 
 
 def score(f: Features) -> np.ndarray:
