@@ -27,8 +27,8 @@ sweep is told from the offsets (the first sweep sits near a third of the
 period, the second near two thirds) rather than from arrival order, a
 block whose sensors moved relative to each other by more than motion can (a
 frame of the other station taken in) is dropped, and a sweep whose beam word
-decoded at no sensor (no channel, no offset: 4-7 % of the sweeps of a moving
-deck) is placed by its station's rotor: the channel whose last decoded
+decoded at no sensor (no channel, no offset: 3-4 % of a moving deck's sweeps
+in the shared logs) is placed by its station's rotor: the channel whose last decoded
 revolution, projected at its measured period, puts the sensors where that
 sweep last had them, counted from the rotor zero of the same revolution's
 other sweep when that one decoded. Tried and left out, since they raised the
@@ -204,8 +204,8 @@ def _augment(slots: list[Frame]) -> list[Frame]:
 
 class PulseProcessor:
     """The pulse processor and the crossing-beam trigger, frame by frame: ``feed`` a frame,
-    read the triggered estimates' raw angles from ``out`` (``(t_us, stations, raw, sweep_s)``); the
-    mock's Lighthouse deck runs one on the frames it simulates."""
+    read the triggered estimates' raw angles and sweep times from ``out``; the mock's
+    Lighthouse deck runs one on the frames it simulates."""
 
     def __init__(self, system: LighthouseSystem, relaxed: bool, min_sensors: int = N_SENSORS,
                  on_angles=None):
@@ -224,9 +224,9 @@ class PulseProcessor:
         self.pairs: dict[int, int] = {}
         self.shapes: dict = {}  # relaxed: per (channel, sweep), the last block's sensor offsets
         self.rotor: dict = {}  # relaxed: per channel, (t_us, ts0, period) of the last decoded sweep
-        self.sweep_ticks: dict[int, tuple[int, int]] = {}  # per channel, when its two sweeps were
-        # (t_us, stations, raw (sensor, station, sweep), each sweep's time (station, sweep) in s
-        # from the trigger's second sweep): the trigger is the estimate's time, the sweeps older
+        self.sweep_ticks: dict[int, tuple[int, int]] = {}  # per channel, FPGA ticks when its
+        # latest two sweeps crossed the deck; out: (t_us, stations, raw (sensor, station, sweep),
+        # sweep_s (station, sweep): each sweep's time in s from the trigger's, negative)
         self.out: list[tuple[int, tuple[int, int], np.ndarray, np.ndarray]] = []
 
     @classmethod

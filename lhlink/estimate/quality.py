@@ -38,6 +38,7 @@ import numpy as np
 
 from lhlink.protocol.usdlog import UsdLog
 
+from . import crossing_beam_replay, frames
 from .calibration import lh2_to_lh1
 from .constants import LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .motion import motion_shift
@@ -85,9 +86,8 @@ def features(corrected: np.ndarray, system: LighthouseSystem, pair: tuple[int, i
     step = np.linalg.norm(np.diff(centre, axis=0), axis=-1)
     dt = np.diff(np.asarray(t_ms, np.float64)) / 1000
     speed = np.concatenate([[0.0], np.where(dt > 0, step / np.maximum(dt, 1e-6), 0.0)])
-    unknown = np.full(len(centre), np.nan)
     if sweep_s is None:
-        gap = motion = unknown
+        gap = motion = np.full(len(centre), np.nan)
     else:
         times = np.asarray(sweep_s, np.float64).reshape(len(centre), -1)
         gap = times.max(axis=1) - times.min(axis=1)
@@ -106,7 +106,6 @@ def score(f: Features) -> np.ndarray:
 def onboard_features(log: UsdLog, system: LighthouseSystem) -> Features | None:
     """The features of every logged ``lhCrossingBeam`` estimate, from the corrected angles the
     firmware held when it computed it (None: the log lacks the angles)."""
-    from . import crossing_beam_replay
     if "lhAngle" not in log or "lhCrossingBeam" not in log:
         return None
     corrected = crossing_beam_replay.correct_angles(log, system)
@@ -126,7 +125,6 @@ def onboard_sweep_times(log: UsdLog, system: LighthouseSystem, t_ms: np.ndarray)
     the log's frames through the firmware's own pulse processor (:mod:`.frames`) trigger the
     same estimates, each matched to the logged one nearest in time (NaN where none within
     MATCH_MS: the card's queue dropped frames). None without frames or for LH1."""
-    from . import frames
     if system.system_type != LH2 or "lhUartFrame" not in log or not len(t_ms):
         return None
     p = frames.PulseProcessor.named("firmware", system)
