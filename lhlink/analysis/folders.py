@@ -81,17 +81,6 @@ def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSyste
     path = Path(path)
     log = usdlog.load(path)
     series = estimates(log, estimator, system)
-    scores = gated = None
-    if estimator == "onboard" and series.kind == CROSSING_BEAM and system is not None:
-        found = estimate_quality.onboard_features(log, system)
-        if found is not None and len(found.layout_mm) == len(series):
-            scores = estimate_quality.score(found)
-    if quality_gate is not None and scores is not None:
-        keep = ~(scores > quality_gate)
-        gated = int((~keep).sum())
-        series = EstimateSeries(series.kind, series.t_ms[keep], series.position[keep],
-                                series.delta[keep], series.angle_t_ms)
-        scores = scores[keep]
     problems = []
     mocap_path = recording.mocap_for(path)
     mocap = alignment = None
@@ -109,10 +98,23 @@ def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSyste
             problems.append(str(e))
     else:
         problems.append(f"{mocap_path}: missing; {path.name} is not aligned")
+    # a stationary track pins no rotation down: its "accuracy" would measure only noise
+    aligns = start is not None and mocap is not None and not is_stationary(mocap.position)
+    scores = gated = None
+    if estimator == "onboard" and series.kind == CROSSING_BEAM and system is not None and \
+            (aligns or quality_gate is not None):  # the score is for the report or the gate
+        found = estimate_quality.onboard_features(log, system)
+        if found is not None and len(found.layout_mm) == len(series):
+            scores = estimate_quality.score(found)
+    if quality_gate is not None and scores is not None:
+        keep = ~(scores > quality_gate)
+        gated = int((~keep).sum())
+        series = EstimateSeries(series.kind, series.t_ms[keep], series.position[keep],
+                                series.delta[keep], series.angle_t_ms)
+        scores = scores[keep]
     if mocap is not None:
         duration_s = (mocap.t_ms[-1] - mocap.t_ms[0]) / 1000
-        # a stationary track pins no rotation down: its "accuracy" would measure only noise
-        if start is not None and not is_stationary(mocap.position):
+        if aligns:
             pair = AlignmentInput(series, mocap, start, end)
             alignment = align(pair, search_offsets(pair)[0])
     quality = None
