@@ -37,15 +37,14 @@ from lhlink.protocol.system_config import SystemConfig
 
 from ..errors import AnalysisInputError
 from ..estimate import crossing_beam_replay
-from ..estimate.calibration import lh2_to_lh1
-from ..estimate.constants import LH2, SENSOR_POSITIONS_M
-from ..estimate.rays import intersect, ray_directions
+from ..estimate.constants import SENSOR_POSITIONS_M
+from ..estimate.crossing_beam import crossing_points
 from ..estimate.system import LighthouseSystem
+from .core.alignment import rigid_transform
 from .folders import analyze_file
 
 ROBUST_SCALE_M = 0.01  # residuals beyond this count linearly (soft L1): outliers do not steer
 TILTED_DEG = 15.0  # a tenth of the estimates tilted this far: the marker offset can be told apart
-_DECK = SENSOR_POSITIONS_M.astype(np.float64) - SENSOR_POSITIONS_M.astype(np.float64).mean(axis=0)
 
 
 @dataclass
@@ -102,30 +101,16 @@ def _with_pose(system: LighthouseSystem, station: int, rotvec, shift) -> Lightho
     return replace(system, origins=origins, rotations=rotations)
 
 
-def _crossing_points(corrected: np.ndarray, system: LighthouseSystem, pair):
-    """Each sensor's crossing point ``(n, sensor, 3)`` and its rays' distance, in float64."""
-    angles = lh2_to_lh1(corrected, np.float64) if system.system_type == LH2 else corrected
-    rays = [ray_directions(angles[:, :, k], system.rotations[s].astype(np.float64), np.float64)
-            for k, s in enumerate(pair)]
-    mid, dist, _ = intersect(system.origins[pair[0]].astype(np.float64), rays[0],
-                             system.origins[pair[1]].astype(np.float64), rays[1], np.float64)
-    return mid, dist
-
-
 def deck_attitudes(mid: np.ndarray) -> np.ndarray:
     """Body -> Lighthouse rotations ``(n, 3, 3)`` that put the deck's sensor layout best onto
-    the four crossing points (Kabsch)."""
-    centred = mid - mid.mean(axis=1, keepdims=True)
-    u, _, vt = np.linalg.svd(np.einsum("sa,nsb->nab", _DECK, centred))
-    v, ut = vt.transpose(0, 2, 1), u.transpose(0, 2, 1)
-    flip = np.ones((len(mid), 3))
-    flip[:, 2] = np.sign(np.linalg.det(v @ ut))
-    return (v * flip[:, None, :]) @ ut
+    the four crossing points ``(n, sensor, 3)``."""
+    rotation, _ = rigid_transform(SENSOR_POSITIONS_M.astype(np.float64), np.moveaxis(mid, 2, 0), np.ones(mid.shape[:2]))
+    return rotation
 
 
 def tilted(samples: Samples, system: LighthouseSystem, pair) -> bool:
     """Whether the recordings tilt the deck enough to tell a marker offset from a translation."""
-    mid, _ = _crossing_points(samples.corrected, system, pair)
+    mid = crossing_points(samples.corrected, system, pair, np.float64)[0]
     up = deck_attitudes(mid)[:, 2, 2]  # the body z axis's vertical component
     tilt = np.degrees(np.arccos(np.clip(np.abs(up[np.isfinite(up)]), 0, 1)))
     return bool(len(tilt)) and float(np.quantile(tilt, 0.9)) >= TILTED_DEG
@@ -135,7 +120,7 @@ def _residuals(params, samples: Samples, system: LighthouseSystem, pair):
     rotvec, shift = params[0:3], params[3:6]
     align_r = Rotation.from_rotvec(params[6:9]).as_matrix()
     moved = _with_pose(system, pair[1], rotvec, shift)
-    mid, dist = _crossing_points(samples.corrected, moved, pair)
+    mid, dist, _, _, _ = crossing_points(samples.corrected, moved, pair, np.float64)
     position = mid.mean(axis=1)
     if len(params) > 12:  # the marker centroid's offset from the deck's centre, body frame
         position = position + deck_attitudes(mid) @ params[12:15]

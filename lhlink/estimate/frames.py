@@ -51,11 +51,10 @@ from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
 from . import crossing_beam
-from .calibration import correct, lh2_to_lh1
+from .calibration import correct
 from .constants import LH2, N_SENSORS
 from .crossing_beam_replay import Estimates
 from .motion import motion_shift
-from .rays import intersect, ray_directions
 from .system import LighthouseSystem
 
 PROCESSORS = ("firmware", "relaxed", "three-sensor")
@@ -461,10 +460,7 @@ def _three_sensor_position(corrected: np.ndarray, system: LighthouseSystem, dtyp
     A diagonal's midpoint differs from the four sensors' mean by each sensor's own
     calibration error, a few tenths of a millimetre that change with the pose: the last
     four-sensor estimate's difference (within DIAGONAL_MEMORY_MS) is added back."""
-    pairs = lh2_to_lh1(corrected, dtype)
-    ray0 = ray_directions(pairs[:, :, 0], system.rotations[0], dtype)
-    ray1 = ray_directions(pairs[:, :, 1], system.rotations[1], dtype)
-    mid, dist, ok = intersect(system.origins[0], ray0, system.origins[1], ray1, dtype)
+    mid, dist, ok, _, _ = crossing_beam.crossing_points(corrected, system, (0, 1), dtype)
     ok &= np.isfinite(dist)
     position, delta, _ = crossing_beam.estimate(corrected, system, (0, 1), dtype)
     full = ok.all(axis=1) & np.isfinite(position[:, 0])

@@ -38,11 +38,9 @@ import numpy as np
 
 from lhlink.protocol.usdlog import UsdLog
 
-from . import crossing_beam_replay, frames
-from .calibration import lh2_to_lh1
+from . import crossing_beam, crossing_beam_replay, frames
 from .constants import LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .motion import motion_shift
-from .rays import intersect, ray_directions
 from .system import LighthouseSystem
 
 _PAIRS = [(a, b) for a in range(N_SENSORS) for b in range(a + 1, N_SENSORS)]
@@ -69,14 +67,8 @@ def features(corrected: np.ndarray, system: LighthouseSystem, pair: tuple[int, i
              t_ms: np.ndarray, sweep_s: np.ndarray | None = None) -> Features:
     """Per estimate, from its corrected angles ``(n, sensor, 2 stations, 2 sweeps)`` and, if
     known, each sweep's time ``(n, 2 stations, 2 sweeps)`` in s from the estimate's."""
-    angles = np.asarray(corrected, np.float64)
-    if system.system_type == LH2:
-        angles = lh2_to_lh1(angles, np.float64)
-    s1, s2 = pair
-    ray1 = ray_directions(angles[:, :, 0], system.rotations[s1].astype(np.float64), np.float64)
-    ray2 = ray_directions(angles[:, :, 1], system.rotations[s2].astype(np.float64), np.float64)
-    o1, o2 = system.origins[s1].astype(np.float64), system.origins[s2].astype(np.float64)
-    mid, dist, _ = intersect(o1, ray1, o2, ray2, np.float64)
+    mid, dist, _, ray1, ray2 = crossing_beam.crossing_points(corrected, system, pair, np.float64)
+    o1, o2 = (system.origins[s].astype(np.float64) for s in pair)
     pairwise = np.stack([np.linalg.norm(mid[:, a] - mid[:, b], axis=-1) for a, b in _PAIRS], axis=-1)
     layout = np.sqrt(np.mean((pairwise - _LAYOUT) ** 2, axis=-1))
     centre = mid.mean(axis=1)
