@@ -83,6 +83,11 @@ class ScriptedBody:
 
     at_rest = False  # its motion runs on whatever the motors do
 
+    @property
+    def still(self) -> bool:
+        """Whether its pose never changes (a standing Crazyflie): the deck need not ask it per hit."""
+        return isinstance(self.motion, Stationary)
+
     def step(self, dt: float, pwm) -> None:
         self.t += dt
         self.state = self._state(self.t)
@@ -160,6 +165,11 @@ class FlownBody(Body):
 
     def attitude(self, t: float) -> np.ndarray:
         return np.asarray(rotation(self._at(t)[1]), float)
+
+    @property
+    def still(self) -> bool:
+        """Whether its pose does not change now: down, the rotors stopped."""
+        return self.at_rest
 
     @property
     def flying(self) -> bool:

@@ -31,7 +31,6 @@ from ...estimate.live import LiveCrossingBeam
 from ...estimate.pulse_v1 import PulseProcessorV1, Sweep
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
-from ..motion import Stationary
 from . import fpga, fpga_lh1
 
 LH1_FRAME_HZ = 30.0
@@ -213,8 +212,8 @@ class LighthouseDeck:
     def _at_hits(self, angles: np.ndarray, station: int, zero_s: float, sweep: int, body) -> np.ndarray:
         """A sweep's angles with each sensor where it was when the sweep reached it (a moving
         deck: the sweep takes up to a few ms across it, and its hits come a few ms apart)."""
-        if getattr(body, "at_rest", False) or isinstance(getattr(body, "motion", None), Stationary):
-            return angles  # held still
+        if body.still:
+            return angles
         if self.truth.system_type == LH1:
             hit_s = self._flash_s(station, zero_s, sweep) + \
                 (fpga_lh1.AXIS_TICKS / 4 + angles * fpga_lh1.AXIS_TICKS / (2 * np.pi)) / 24e6
