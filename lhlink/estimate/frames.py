@@ -411,15 +411,21 @@ def replay_frames(log: UsdLog, system: LighthouseSystem, processor: str = "firmw
     """Crossing-beam estimates from the log's raw frames with the named pulse processor;
     ``compensate_motion``: each moved back by the shift the deck's motion between its sweeps
     gave it (:mod:`.motion`: offline, it needs the next estimate)."""
-    p = PulseProcessor.named(processor, system)
     if system.system_type != LH2:
         raise EstimatorInputError("estimates from frames are for LH2 (beam-word offsets); "
                                   "the config is LH1")
     frames = frames_of(log)
-    for f in frames:
-        p.feed(f)  # the last workspace is never processed: no frame came after it onboard either
+    p = fed(frames, system, processor)
     estimates = estimate_triggered(p.out, system, processor, dtype, compensate_motion)
     return FrameReplay(estimates, processor, len(frames), p.groups, p.groups_used, dict(p.pairs))
+
+
+def fed(frames: list[Frame], system: LighthouseSystem, processor: str) -> PulseProcessor:
+    """The named pulse processor after every frame; its ``out`` holds what it triggered."""
+    p = PulseProcessor.named(processor, system)
+    for f in frames:
+        p.feed(f)  # the last workspace is never processed: no frame came after it onboard either
+    return p
 
 
 def estimate_triggered(out, system: LighthouseSystem, processor: str = "firmware",

@@ -119,9 +119,7 @@ def onboard_sweep_times(log: UsdLog, system: LighthouseSystem, t_ms: np.ndarray)
     MATCH_MS: the card's queue dropped frames). None without frames or for LH1."""
     if system.system_type != LH2 or "lhUartFrame" not in log or not len(t_ms):
         return None
-    p = frames.PulseProcessor.named("firmware", system)
-    for f in frames.frames_of(log):
-        p.feed(f)
+    p = frames.fed(frames.frames_of(log), system, "firmware")
     if not p.out:
         return None
     replay_ms = np.array([o[0] for o in p.out], np.float64) / 1000
