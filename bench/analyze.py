@@ -78,14 +78,18 @@ def main() -> None:
     folders = sorted(p for p in dataset_root().iterdir() if p.is_dir())
     base = published_run(folders)
     t_base = best_time(lambda: published_run(folders), repeat=2)
-    results = [analyze_folder(folder) for folder in folders]
-    t_ours = best_time(lambda: [analyze_folder(folder) for folder in folders], repeat=3)
+    # what the published method computes (lhlink analyze without --json): no quality report
+    results = [analyze_folder(folder, report_quality=False) for folder in folders]
+    t_ours = best_time(lambda: [analyze_folder(folder, report_quality=False) for folder in folders],
+                       repeat=3)
+    t_json = best_time(lambda: [analyze_folder(folder) for folder in folders], repeat=3)
     ours = {f"{r.name}/{f.name}": f.alignment for r in results for f in r.files if f.alignment}
     worse = [n for n in base if ours[n].mean_error_m > base[n][0] + 1e-12]
     print(f"{len(folders)} folders, {sum(len(r.files) for r in results)} logs, "
           f"{len(ours)} moving logs aligned")
     print(f"published method (5 ms brute force)   {t_base:7.2f} s")
     print(f"lhlink analyze                        {t_ours:7.2f} s   ({t_base / t_ours:.1f}x, target 10x)")
+    print(f"lhlink analyze --json (quality report) {t_json:6.2f} s   ({t_base / t_json:.1f}x)")
     print(f"files where lhlink's optimum is worse than the grid's: {len(worse)} {worse}")
 
 

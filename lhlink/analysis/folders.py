@@ -72,12 +72,13 @@ def scenario_folders(path: Path) -> list[Path]:
 
 
 def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSystem | None = None,
-                 quality_gate: float | None = None) -> FileResult:
+                 quality_gate: float | None = None, report_quality: bool = True) -> FileResult:
     """One log and its mocap file. A log that yields no estimates raises (FormatError or
     LhlinkError); a missing mocap file or sync event only leaves it unaligned, with the reason
     in ``problems``. Onboard crossing-beam estimates get a quality score
     (:mod:`lhlink.estimate.quality`) when ``system`` is known; ``quality_gate`` drops those
-    scoring above it before the alignment."""
+    scoring above it before the alignment. Without ``report_quality`` (and a gate) the score is
+    not computed: its motion term replays the log's frames, the bulk of an analysis's time."""
     path = Path(path)
     log = usdlog.load(path)
     series = estimates(log, estimator, system)
@@ -102,7 +103,7 @@ def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSyste
     aligns = start is not None and mocap is not None and not is_stationary(mocap.position)
     scores = gated = None
     if estimator == "onboard" and series.kind == CROSSING_BEAM and system is not None and \
-            (aligns or quality_gate is not None):  # the score is for the report or the gate
+            (report_quality and aligns or quality_gate is not None):  # for the report or the gate
         found = estimate_quality.onboard_features(log, system)
         if found is not None and len(found.layout_mm) == len(series):
             scores = estimate_quality.score(found)
@@ -127,9 +128,9 @@ def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSyste
 
 
 def analyze_folder(folder: Path, estimator: str = "onboard",
-                   quality_gate: float | None = None) -> FolderResult:
-    """Table II, Table III and accuracy of one folder's recordings (``quality_gate``: see
-    :func:`analyze_file`)."""
+                   quality_gate: float | None = None, report_quality: bool = True) -> FolderResult:
+    """Table II, Table III and accuracy of one folder's recordings (``quality_gate`` and
+    ``report_quality``: see :func:`analyze_file`)."""
     folder = Path(folder)
     result = FolderResult(folder.name, folder)
     if not folder.is_dir():
@@ -149,7 +150,7 @@ def analyze_folder(folder: Path, estimator: str = "onboard",
         return result
     for path in logs:
         try:
-            file_result = analyze_file(path, estimator, system, quality_gate)
+            file_result = analyze_file(path, estimator, system, quality_gate, report_quality)
         except (FormatError, LhlinkError) as e:
             result.problems.append(f"{path}: {e}")
             continue

@@ -45,7 +45,8 @@ def run(args) -> int:
     if args.quality_gate is not None and not args.quality_gate > 0:
         raise CliError(f"--quality-gate {args.quality_gate}: millimetres above 0")
     folders = [f for given in args.folders for f in scenario_folders(given)]
-    results = [analyze_folder(folder, args.estimator, args.quality_gate)
+    results = [analyze_folder(folder, args.estimator, args.quality_gate,
+                              report_quality=args.json is not None)  # only --json shows it
                for folder in progress(folders, "analysing", unit="folder")]
     if not any(r.files for r in results):
         problems = [problem for r in results for problem in r.problems]
