@@ -13,6 +13,8 @@ import threading
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from cflib.crazyflie.commander import Commander
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 from cflib.crazyflie.mem import MemoryElement
@@ -25,9 +27,11 @@ from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.flight.supervisor import STATE_NAMES
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.server import MockServer
+from lhlink.mock.services.log import LogService
+from lhlink.mock.variables import Registry
 from lhlink.mock.services.link import PROTOCOL_VERSION
 from lhlink.protocol import firmware
-from lhlink.protocol.crtp import Packet
+from lhlink.protocol.crtp import Log, Packet, Port
 from mock_helpers import connected, set_param
 
 SHARED_TOC = Path(__file__).resolve().parents[2] / "shared" / "docs" / "firmware-toc.csv"
@@ -286,3 +290,19 @@ def test_the_console_greets_the_first_client_of_each_boot(sim):
     again = sim.handle(Packet.from_bytes(bytes([0x2C, 0x00, 0x00])))
     assert not [p for p in again if p.port == 0]
     assert math.isfinite(sim.t)
+
+
+@settings(max_examples=60, deadline=None)
+@given(offset_ms=st.floats(0, 10_000), drift_ppm=st.floats(-500, 500), period=st.integers(1, 20))
+def test_log_blocks_are_stamped_whole_periods_apart_whatever_the_ticks_phase(offset_ms, drift_ppm, period):
+    """log.c runs a block on a timer of the Crazyflie's millisecond ticks: its samples are whole
+    periods apart on that clock, however the simulation's 5 ms ticks fall against it."""
+    service = LogService(Registry("log"))
+    service.handle(Packet(Port.LOGGING, Log.SETTINGS, bytes([Log.CREATE_BLOCK, 7])))
+    service.handle(Packet(Port.LOGGING, Log.SETTINGS, bytes([Log.START, 7, period])))
+    stamps = []
+    for k in range(1000):
+        for pk in service.tick(offset_ms + k * 5.0 * (1 + drift_ppm * 1e-6)):
+            stamps.append(int.from_bytes(pk.data[1:4], "little"))
+    gaps = {b - a for a, b in zip(stamps, stamps[1:])}
+    assert len(stamps) >= 25 and gaps == {max(period * 10, 10)}

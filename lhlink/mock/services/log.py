@@ -82,20 +82,27 @@ class LogService:
         return 0
 
     def tick(self, now_ms: float) -> list[Packet]:
-        """Data packets of every started block whose period has come (Crazyflie clock)."""
+        """Data packets of every started block whose period has come (Crazyflie clock).
+
+        A block runs on a timer of the Crazyflie's millisecond tick count, as ``log.c``'s
+        FreeRTOS timers do: it is due at whole milliseconds, a period apart, and stamped with
+        the tick it was due at, so its samples are whole periods apart whatever the phase of
+        the simulation's own ticks (a period that passed while the block was not looked at is
+        skipped, as a late timer's is)."""
         out = []
         for block in self.blocks.values():
             if block.period_ms == 0:
                 continue
             if block.next_ms < 0:
-                block.next_ms = now_ms
-            if now_ms + 1e-9 < block.next_ms:
+                block.next_ms = float(int(now_ms))
+            if now_ms < block.next_ms:
                 continue
-            stamp = int(now_ms) & 0xFFFFFF
+            due = block.next_ms + block.period_ms * int((now_ms - block.next_ms) // block.period_ms)
+            stamp = int(due) & 0xFFFFFF
             data = bytes([block.id]) + stamp.to_bytes(3, "little")
             data += b"".join(c_pack(var.get(), fetch) for var, fetch in block.items)
             out.append(Packet(Port.LOGGING, Log.DATA, data))
-            block.next_ms += block.period_ms * (1 + int((now_ms - block.next_ms) // block.period_ms))
+            block.next_ms = due + block.period_ms
         return out
 
     @staticmethod
