@@ -9,9 +9,12 @@ repository root.
 from __future__ import annotations
 
 import os
+import subprocess
 from pathlib import Path
 
 import pytest
+
+from lhlink.mock.server import MockGroup, MockServer
 
 pytest_plugins = ["lhlink.mock.fixtures"]  # virtual_crazyradio, radio_mock
 
@@ -85,3 +88,34 @@ def folder_of_files(tmp_path: Path, keys: list[str]) -> Path:
     if (source / "system-config.yaml").exists():
         (target / "system-config.yaml").symlink_to(source / "system-config.yaml")
     return target
+
+
+@pytest.fixture(autouse=True)
+def stop_what_the_test_started(monkeypatch):
+    """Every mock and child process a test starts is stopped when it ends, passed or failed: a
+    mock left serving in the interpreter (its threads, its short thread switch) would slow and
+    confuse every test after it, and a child left running would outlive the run."""
+    started: list = []
+
+    def recording(cls, method):
+        original = getattr(cls, method)
+
+        def wrapper(self, *args, **kwargs):
+            started.append(self)
+            return original(self, *args, **kwargs)
+        monkeypatch.setattr(cls, method, wrapper)
+
+    recording(MockServer, "start")
+    recording(MockGroup, "__enter__")
+    recording(subprocess.Popen, "__init__")
+    yield
+    for thing in reversed(started):
+        if isinstance(thing, subprocess.Popen):
+            if thing.poll() is None:
+                thing.kill()
+                thing.wait(timeout=30)
+        elif isinstance(thing, MockGroup):
+            if not thing._stop.is_set():
+                thing.__exit__(None, None, None)
+        elif not thing._stop.is_set():
+            thing.stop()

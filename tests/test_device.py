@@ -103,6 +103,34 @@ def test_no_answer_is_one_line(capsys):
     assert code == 2 and len(err.strip().splitlines()) == 1 and "udp://127.0.0.1:9" in err
 
 
+def test_a_connection_waits_while_the_crazyflie_answers_and_gives_up_on_silence(monkeypatch):
+    """The connect limit is on silence: a table download a busy machine stretches to 100 s,
+    with a packet every 0.9 s, succeeds under a 1 s limit; a Crazyflie that stops answering at
+    50 s is given up 1 s later. A fake clock: the wait's own sleeps move it."""
+    from lhlink.device import link
+    clock = [0.0]
+    monkeypatch.setattr(link.time, "monotonic", lambda: clock[0])
+
+    class Download(threading.Event):
+        def __init__(self, heard, silent_from):
+            super().__init__()
+            self.heard, self.silent_from = heard, silent_from
+
+        def wait(self, timeout=None):
+            clock[0] += timeout
+            if clock[0] < self.silent_from:
+                self.heard[0] = clock[0] - clock[0] % 0.9
+            if clock[0] >= 100:
+                self.set()
+            return self.is_set()
+
+    heard = [0.0]
+    assert link._wait_while_heard(Download(heard, silent_from=1e9), heard, 1.0) and clock[0] >= 100
+    clock[0], heard[0] = 0.0, 0.0
+    assert not link._wait_while_heard(Download(heard, silent_from=50), heard, 1.0)
+    assert 50 <= clock[0] <= 51
+
+
 def big_log(size: int) -> bytes:
     """A synthetic log of about ``size`` bytes, as the mock's last closed file."""
     et = EventType(FIXED_FREQUENCY_ID, "fixedFrequency", (Field("stateEstimate.x", "f"),))

@@ -66,8 +66,8 @@ def progress(items, description: str, unit: str = "item"):
 
 def add_link_options(p) -> None:
     p.add_argument("--timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
-                   help="seconds to wait for the Crazyflie to answer the connection and send its "
-                        f"tables (default {CONNECT_TIMEOUT_S:g})")
+                   help="seconds a connection may go without an answer while the Crazyflie sends "
+                        f"its tables (default {CONNECT_TIMEOUT_S:g})")
     p.add_argument("--op-timeout", type=float, default=OPERATION_TIMEOUT_S, metavar="S",
                    help="seconds to wait for each operation's answer "
                         f"(default {OPERATION_TIMEOUT_S:g})")

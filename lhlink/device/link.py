@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -140,18 +141,25 @@ def connect(uri: str, timeout_s: float = CONNECT_TIMEOUT_S, op_timeout_s: float 
         if LINK_TAKEN in console_tail[0]:
             on_failed(uri, "another client is connected to it; it serves one link at a time")
 
+    heard = [time.monotonic()]
+
+    def on_packet(pk):
+        heard[0] = time.monotonic()
+
     cf.fully_connected.add_callback(lambda link_uri: ready.set())
     cf.connection_failed.add_callback(on_failed)
     cf.console.receivedChar.add_callback(on_console)
+    cf.packet_received.add_callback(on_packet)
     try:
         cf.open_link(uri)
     except Exception as e:  # cflib raises bare Exceptions for driver problems
         raise DeviceError(_explain(uri, str(e))) from None
-    if not ready.wait(timeout_s):
+    if not _wait_while_heard(ready, heard, timeout_s):
         cf.close_link()
         raise DeviceError(f"{uri}: no answer within {timeout_s:g} s; is the Crazyflie on, in "
                           "range and on this address/channel?")
     cf.console.receivedChar.remove_callback(on_console)
+    cf.packet_received.remove_callback(on_packet)
     if "message" in failed:
         cf.close_link()
         raise DeviceError(_explain(uri, failed["message"]))
@@ -160,6 +168,18 @@ def connect(uri: str, timeout_s: float = CONNECT_TIMEOUT_S, op_timeout_s: float 
         yield device
     finally:
         cf.close_link()
+
+
+def _wait_while_heard(ready: threading.Event, heard: list[float], timeout_s: float) -> bool:
+    """Wait for ``ready`` until ``timeout_s`` pass with nothing heard (``heard[0]``: when the
+    last packet came): a first connection's table download is a thousand round trips, which a
+    busy machine can stretch far past any fixed limit while the Crazyflie is answering."""
+    while not ready.is_set():
+        left = timeout_s - (time.monotonic() - heard[0])
+        if left <= 0:
+            return False
+        ready.wait(min(left, 1.0))
+    return True
 
 
 def _explain(uri: str, message: str) -> str:
