@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -26,6 +27,9 @@ DEMO_SCENE = SCENES / "default.yaml"
 """The packaged scene, its deck as the dataset's: frames, the 2021 pulse processor, the
 measured noise, the card's stalls (so the demo's figures are the real deck's kind)."""
 DEMO_SPEED = 3.0  # simulated seconds per wall second: the sessions wait on the Crazyflie's clock
+UNFINISHED = ".lhlink-demo-unfinished"
+"""Marks a folder a demo is writing or failed in: the next demo may reuse it unasked."""
+OUTPUTS = ("stationary", "flight", "plots", "results.json")
 
 
 def add_parser(sub) -> None:
@@ -44,8 +48,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     out = args.out
-    if out.exists() and any(out.iterdir()) and not args.force:
-        raise CliError(f"{out} is not empty; pass --force to add to it, or choose --out")
+    _prepare(out, args.force)
     mock = _radio_mock(air.RadioAddress.parse("80/2M/E7E7E7E7E7")) if args.radio else _udp_mock()
     print(f"== the mock: {load_scene(DEMO_SCENE).deck_model()}", flush=True)
     with mock as uri:
@@ -65,8 +68,32 @@ def run(args) -> int:
             if code:
                 return code
     print("== analysing", flush=True)
-    return _sub(["analyze", str(out / "stationary"), str(out / "flight"), "--plots",
+    code = _sub(["analyze", str(out / "stationary"), str(out / "flight"), "--plots",
                  str(out / "plots"), "--json", str(out / "results.json"), "--force"])
+    if not code:
+        (out / UNFINISHED).unlink()
+    return code
+
+
+def _prepare(out: Path, force: bool) -> None:
+    """An empty or new ``out``, marked unfinished until the demo ends well. A folder an earlier
+    demo left unfinished is reused unasked (its outputs removed); any other non-empty folder
+    only with ``--force``, added to."""
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise CliError(f"{out} is not a folder; choose --out")
+    if out.exists() and any(out.iterdir()):
+        if (out / UNFINISHED).is_file():
+            print(f"== reusing {out}, which an earlier demo left unfinished", flush=True)
+            for name in OUTPUTS:
+                path = out / name
+                if path.is_symlink() or path.is_file():
+                    path.unlink()
+                elif path.is_dir():
+                    shutil.rmtree(path)
+        elif not force:
+            raise CliError(f"{out} is not empty; pass --force to add to it, or choose --out")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / UNFINISHED).touch()
 
 
 @contextmanager
