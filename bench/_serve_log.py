@@ -10,7 +10,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from lhlink.mock.radio.air import AirConditions, RadioAddress  # noqa: E402
+from lhlink.radio.air import AirConditions, RadioAddress  # noqa: E402
 from lhlink.mock.server import LinkSettings, MockServer  # noqa: E402
 from test_device import big_log  # noqa: E402
 

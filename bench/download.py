@@ -83,8 +83,8 @@ def measure(loss: float, with_cflib: bool, folder: Path, radio_rtt_ms: float | N
 
 
 def radio_case(folder: Path) -> None:
-    from lhlink.mock.radio import air
-    from lhlink.mock.radio.install import install
+    from lhlink.radio import air
+    from lhlink.radio.install import install
     os.environ[air.AIR_ENV] = str(folder / "air")
     install(1, seed=1)
     rtt = air.DEFAULT_RTT_MS

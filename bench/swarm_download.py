@@ -25,8 +25,8 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 
 from lhlink.device.download import download_log  # noqa: E402
 from lhlink.device.link import connect  # noqa: E402
-from lhlink.mock.radio import air  # noqa: E402
-from lhlink.mock.radio.install import install  # noqa: E402
+from lhlink.radio import air  # noqa: E402
+from lhlink.radio.install import install  # noqa: E402
 from lhlink.protocol.crtp import Mem  # noqa: E402
 from test_device import big_log  # noqa: E402
 

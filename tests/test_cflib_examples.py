@@ -19,8 +19,8 @@ import pytest
 
 from cflib_clone import CFLIB_REPO, needs_cflib_clone
 from lhlink.mock.scene import DEFAULT_SCENE, load
-from lhlink.mock.radio.air import AIR_ENV, RadioAddress
-from lhlink.mock.radio.install import environment
+from lhlink.radio.air import AIR_ENV, RadioAddress
+from lhlink.radio.install import environment
 from lhlink.mock.server import MockServer
 from lhlink.mock.swarm import Swarm
 

@@ -20,8 +20,8 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 
 from lhlink.cli.main import main
-from lhlink.mock.radio.air import AIR_ENV, AirConditions, RadioAddress
-from lhlink.mock.radio.install import environment
+from lhlink.radio.air import AIR_ENV, AirConditions, RadioAddress
+from lhlink.radio.install import environment
 from lhlink.mock.server import MockServer
 from lhlink.protocol import system_config, usdlog
 from test_device import SCENE_CONFIG, big_log

@@ -24,8 +24,8 @@ from lhlink.analysis.core.separation import MAX_GAP_S, separation
 from lhlink.cli.main import main
 from lhlink.device.swarm import SWARM_GROUP
 from lhlink.mock.decks.lighthouse import shadowed
-from lhlink.mock.radio.air import AIR_ENV, AirConditions, RadioAddress
-from lhlink.mock.radio.install import environment
+from lhlink.radio.air import AIR_ENV, AirConditions, RadioAddress
+from lhlink.radio.install import environment
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.swarm import Swarm
 from lhlink.protocol import swarm as swarm_file

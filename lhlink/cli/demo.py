@@ -15,8 +15,8 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..mock.radio import air
-from ..mock.radio.install import install, uninstall
+from ..radio import air
+from ..radio.install import install, uninstall
 from ..mock.scene import SCENES
 from ..mock.scene import load as load_scene
 from ..mock.server import MockServer

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..estimate.frames import PROCESSORS
 from ..mock.decks import CATALOG
-from ..mock.radio import air, install
+from ..radio import air, install
 from ..mock.scene import DEFAULT_SCENE, checked_decks, load
 from ..mock.server import BASE_PORT, LinkSettings, MockServer
 from ..mock.swarm import SPACING_M, Swarm

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import pytest
 
-from .radio import air
-from .radio.install import _forget_cflib_radios, install, uninstall
+from ..radio import air
+from ..radio.install import _forget_cflib_radios, install, uninstall
 from .server import MockServer
 
 DEFAULT_RADIO = air.RadioAddress.parse("80/2M/E7E7E7E7E7")

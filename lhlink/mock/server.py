@@ -1,6 +1,6 @@
 """The mock's endpoints: UDP (one CRTP packet per datagram, as cflib's UDP driver speaks) and
 optionally a radio channel and address that virtual Crazyradios reach through the air
-(:mod:`.radio`) and a virtual serial port for ``serial://`` (:mod:`.uart`).
+(:mod:`lhlink.radio`) and a virtual serial port for ``serial://`` (:mod:`lhlink.radio.uart`).
 
 A thread receives requests, lets the simulated Crazyflie answer them, moves
 simulated time on with the wall clock (times ``speed``), and sends replies and
@@ -9,7 +9,7 @@ way, a loss probability for memory-read replies (cflib's UDP driver resends
 nothing, so losing other packets would stall cflib itself) and a scheduled
 disconnect. Bound to loopback by default.
 
-With a radio, the Crazyflie's radio chip (:mod:`.radio.nrf`) answers each
+With a radio, the Crazyflie's radio chip (:mod:`lhlink.radio.nrf`) answers each
 packet heard in the air, and what the simulated Crazyflie sends waits in
 the STM32's transmit queue (200 packets, as ``crtp.c``; log data that does
 not fit is dropped) until the chip takes it, one for every packet heard.
@@ -38,11 +38,11 @@ import numpy as np
 from lhlink.protocol.crtp import LINK_TAKEN, Mem, Packet, Port
 
 from .crazyflie import OFF, SimCrazyflie
-from .radio import air
-from .radio.nrf import RadioChip
+from ..radio import air
+from ..radio.nrf import RadioChip
 from .scene import DEFAULT_SCENE, SCENES, Scene, load
 from .services import link as link_service
-from .uart import VirtualUart
+from ..radio.uart import VirtualUart
 
 BASE_PORT = 19850
 DEFAULT_CARD_CONFIG = SCENES / "config.txt"

@@ -21,7 +21,7 @@ import numpy as np
 
 from lhlink.protocol.swarm import row
 
-from .radio import air
+from ..radio import air
 from .scene import DEFAULT_SCENE, Scene, load
 from .server import BASE_PORT, MockGroup, MockServer
 

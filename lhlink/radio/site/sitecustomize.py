@@ -1,5 +1,5 @@
 """lhlink's virtual Crazyradio hook: with ``LHLINK_VIRTUAL_RADIO=N`` in the environment, cflib finds
-N virtual dongles and the mocks' virtual serial ports (``lhlink.mock.radio.install``). Nothing of
+N virtual dongles and the mocks' virtual serial ports (``lhlink.radio.install``). Nothing of
 lhlink is imported until cflib asks for its USB backend or the serial ports, so Python starts
 about as fast as without it. Any ``sitecustomize`` this one shadows on
 ``sys.path`` runs afterwards, unchanged.
@@ -29,7 +29,7 @@ def _lhlink_virtual_radio():
             libusb_package.get_libusb1_backend = real_backend  # install() wraps the real ones
             if list_ports:
                 list_ports.comports = real_comports
-            from lhlink.mock.radio.install import install_from_environment
+            from lhlink.radio.install import install_from_environment
             install_from_environment()
 
     def get_libusb1_backend(*args, **kwargs):

@@ -15,7 +15,7 @@ open (the pty hangs up when the last holder closes it); the mock syncs again
 with every client that opens the port, where a Crazyflie would need a reboot.
 
 The port is listed for cflib's ``serial.tools.list_ports.comports()`` by the
-same hook that installs virtual Crazyradios (:mod:`.radio.install`), from a
+same hook that installs virtual Crazyradios (:mod:`.install`), from a
 file in the air folder naming it and its device.
 """
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pathlib import Path
 
 from lhlink.protocol.crtp import Packet
 
-from .radio import air
+from . import air
 
 STM32, HOST = 1, 3  # CPX targets
 CPX_SYSTEM, CPX_CRTP = 1, 3  # CPX functions

@@ -4,7 +4,7 @@ A mock that listens on a radio channel announces itself in the air folder
 (``$LHLINK_AIR``, by default ``lhlink-air-UID`` in the temporary folder): one
 small JSON file naming its channel, data rate, address, the loopback UDP
 port of its radio chip and the conditions of the air around it (virtual
-serial ports are listed there too, :mod:`lhlink.mock.uart`). A dongle in
+serial ports are listed there too, :mod:`lhlink.radio.uart`). A dongle in
 any process of the same user reads the folder to know who hears a packet on
 its channel and address; nobody else gets it, as on a real radio.
 

@@ -5,7 +5,7 @@ to ``usb.core.find``; :func:`install` replaces that function with one that
 returns a :class:`~.crazyradio.VirtualBackend` (virtual dongles first, then
 the real USB devices, so a real Crazyradio still works beside them), and
 pyserial's ``comports()`` with one that adds the mocks' virtual serial ports
-(:mod:`lhlink.mock.uart`). A
+(:mod:`lhlink.radio.uart`). A
 process gets it at start from the environment: ``LHLINK_VIRTUAL_RADIO=N``
 (N dongles) and the folder of :data:`SITE` on ``PYTHONPATH``, whose
 ``sitecustomize`` installs it lazily (lhlink is imported only when cflib
@@ -55,7 +55,7 @@ def _list_virtual_serial_ports() -> None:
         from serial.tools.list_ports_common import ListPortInfo
     except ImportError:
         return
-    from ..uart import listed_ports
+    from .uart import listed_ports
 
     real = list_ports.comports
 
