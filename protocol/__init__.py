@@ -16,9 +16,9 @@ text, ``load(path)`` / ``dump(obj, path)`` for files.
 
 Byte layouts are collected in ``SPEC.md`` beside this file.
 """
-from .errors import (ConfigFormatError, FormatError, LighthouseMemError,
+from .errors import (ConfigFormatError, FormatError, LighthouseMemError, LogFieldError,
                      LogFormatError, SystemConfigError)
 
-__all__ = ["FormatError", "LogFormatError", "ConfigFormatError", "SystemConfigError",
-           "LighthouseMemError", "usdlog", "usdconfig", "lighthouse_mem", "system_config",
-           "mocap", "tum", "crtp", "events", "firmware", "recording"]
+__all__ = ["FormatError", "LogFormatError", "LogFieldError", "ConfigFormatError",
+           "SystemConfigError", "LighthouseMemError", "usdlog", "usdconfig", "lighthouse_mem",
+           "system_config", "mocap", "tum", "crtp", "events", "firmware", "recording"]

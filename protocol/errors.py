@@ -18,6 +18,15 @@ class LogFormatError(FormatError):
         self.offset = offset
 
 
+class LogFieldError(FormatError):
+    """A log's event lacks a field a reader needs: its header declared the event without it."""
+
+    def __init__(self, event: str, field: str):
+        super().__init__(f"its {event} events have no {field!r} field")
+        self.event = event
+        self.field = field
+
+
 class ConfigFormatError(FormatError):
     """A uSD-deck ``config.txt`` is malformed; ``line`` is 1-based, ``source`` the file if known."""
 

@@ -85,3 +85,17 @@ def folder_of_files(tmp_path: Path, keys: list[str]) -> Path:
     if (source / "system-config.yaml").exists():
         (target / "system-config.yaml").symlink_to(source / "system-config.yaml")
     return target
+
+
+def without_field(data: bytes, event: str, name: str) -> bytes:
+    """A log's bytes re-encoded with one field of one event left out of its header and records
+    (a log from a firmware that did not log it)."""
+    from dataclasses import replace
+    from lhlink.protocol import usdlog
+    log = usdlog.loads(data)
+    types = tuple(replace(et, fields=tuple(f for f in et.fields if f.name != name))
+                  if et.name == event else et for et in log.event_types)
+    events = {et.name: replace(log.events[et.name], type=et,
+                               fields={k: v for k, v in log.events[et.name].fields.items()
+                                       if (et.name, k) != (event, name)}) for et in types}
+    return usdlog.dumps(replace(log, event_types=types, events=events))

@@ -3,13 +3,15 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import shutil
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import DATASET, folder_of_files, needs_dataset, present, smallest_log
+from conftest import (DATASET, FIXTURES, folder_of_files, needs_dataset, present, smallest_log,
+                      without_field)
 from lhlink.analysis.core import alignment
 from lhlink.analysis.folders import analyze_folder
 from lhlink.analysis.core.metrics import precision
@@ -19,6 +21,7 @@ from lhlink.cli.main import main
 from lhlink.protocol import mocap, tum, usdlog
 from lhlink.protocol.mocap import Mocap
 from references import ACCURACY, POOLED, PRECISION, folder_of, pool
+from test_device import SCENE_CONFIG
 
 LOG_PRECISION = [k for k in PRECISION if not k.endswith(".npy")]
 
@@ -274,3 +277,31 @@ def test_json_output_writes_nan_as_null_and_keeps_names():
     from lhlink.cli.common import json_text
     data = json.loads(json_text({"folder_NaN_1": {"mean_m": float("nan"), "n": [1, float("nan")]}}))
     assert data == {"folder_NaN_1": {"mean_m": None, "n": [1, None]}}
+
+
+def _recording(folder, logs: dict) -> None:
+    """A recording folder: the given ``logNN`` bytes, each with a motion-capture file of a
+    Crazyflie standing still (so nothing is to be aligned) and the mock's stations."""
+    folder.mkdir(parents=True, exist_ok=True)
+    still = mocap.dumps(Mocap(np.arange(900) * 3.333, np.tile([0.1, -0.2, 0.5], (900, 1))))
+    for name, data in logs.items():
+        (folder / name).write_bytes(data)
+        (folder / f"mocap{name[3:]}.npy").write_bytes(still)
+    shutil.copy(SCENE_CONFIG, folder / "system-config.yaml")
+
+
+@pytest.mark.parametrize("event, name, estimator", [("lhCrossingBeam", "x", "onboard"),
+                                                    ("lhAngle", "sensor", "replay-cb")])
+def test_a_log_missing_a_field_is_named_and_the_others_analysed(tmp_path, capsys, event, name,
+                                                                 estimator):
+    sample = (FIXTURES / "sample_log").read_bytes()
+    a, b = tmp_path / "a", tmp_path / "b"
+    _recording(a, {"log00": sample, "log01": without_field(sample, event, name)})
+    _recording(b, {"log00": sample})
+    assert main(["analyze", str(a), str(b), "--estimator", estimator]) == 1
+    out, err = capsys.readouterr()
+    assert err.splitlines() == [f"lhlink analyze: {a / 'log01'}: its {event} events have no "
+                                f"'{name}' field"]
+    table2 = out.split("Table III")[0]
+    assert re.search(r"\ba +1 ", table2) and re.search(r"\bb +1 ", table2)
+

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import FIXTURES, without_field
 from lhlink.cli.main import main
 from lhlink.protocol import system_config
 from test_device import SCENE_CONFIG, big_log
@@ -20,7 +21,14 @@ def files(tmp_path):
     config = system_config.load(SCENE_CONFIG)
     (tmp_path / "no-geos.yaml").write_text(system_config.dumps(replace(config, geometries={})))
     (tmp_path / "no-calibs.yaml").write_text(system_config.dumps(replace(config, calibrations={})))
+    (tmp_path / "system-config.yaml").write_text(system_config.dumps(config))
+    sample = (FIXTURES / "sample_log").read_bytes()
+    for event, name in MISSING_FIELDS:
+        (tmp_path / f"no-{event}.{name}").write_bytes(without_field(sample, event, name))
     return tmp_path
+
+
+MISSING_FIELDS = [("lhAngle", "sensor"), ("lhAngle", "angle"), ("lhCrossingBeam", "x")]
 
 
 CASES = [
@@ -42,6 +50,12 @@ CASES = [
     (["analyze", "{d}/nothing"], "nothing: not a folder"),
     (["analyze", "{d}/latin1.yaml"], "latin1.yaml: not a folder"),
 ]
+# a log whose events lack a field the command reads: the file and the field, not a KeyError
+CASES += [(["replay", f"{{d}}/no-{e}.{n}", "--config", "{d}/system-config.yaml"],
+           f"{{d}}/no-{e}.{n}: its {e} events have no '{n}' field") for e, n in MISSING_FIELDS]
+CASES.append((["mock", "--port", "0", "--replay", "{d}/no-lhAngle.sensor", "--config",
+               "{d}/system-config.yaml", "--", "true"],
+              "{d}/no-lhAngle.sensor: its lhAngle events have no 'sensor' field"))
 if Path("/proc/self").is_dir():  # a folder that exists and takes no files, even for root
     CASES.append((["session", "udp://127.0.0.1:1", "--out", "/proc"], "--out /proc: cannot write"))
 

@@ -141,7 +141,11 @@ def run(args) -> int:
         servers = [served]
         if args.replay:
             from ..mock.playback import attach_replay
-            attach_replay(served.cf, args.replay, args.config)
+            try:
+                attach_replay(served.cf, args.replay, args.config)
+            except BaseException:  # a log or config it cannot play: nothing left behind
+                served.__exit__(None, None, None)
+                raise
     try:
         served.__enter__()
     except OSError as e:

@@ -57,6 +57,13 @@ def run(args) -> int:
     if args.out:
         refuse_overwrite(args.out, args.force)
     log, system = load_inputs(args.log, args.config)
+    try:
+        return _run(args, log, system)
+    except FormatError as e:  # a log that decodes but lacks what the replay reads (a field)
+        raise CliError(f"{args.log}: {e}") from None
+
+
+def _run(args, log, system) -> int:
     dtype = np.float64 if args.float64 else np.float32
     if args.from_frames:
         return _run_frames(args, log, system, dtype)

@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from lhlink.protocol import system_config, usdlog
+from lhlink.protocol.errors import FormatError
 
+from ..errors import EstimatorInputError, LhlinkError
 from ..estimate.crossing_beam_replay import angle_events, recorded_cycles
 from .crazyflie import SimCrazyflie
 from .decks.lighthouse import LighthouseDeck
@@ -53,20 +55,24 @@ class ReplayLighthouseDeck(LighthouseDeck):
 
 
 def attach_replay(cf: SimCrazyflie, log_path: Path, config_path: Path) -> ReplayLighthouseDeck:
-    """Make ``cf`` play ``log_path``: its Lighthouse memory takes the recording's configuration."""
-    log = usdlog.load(log_path)
-    config = system_config.load(config_path)
+    """Make ``cf`` play ``log_path``: its Lighthouse memory takes the recording's configuration.
+    A log that cannot be played raises EstimatorInputError naming it, before ``cf`` changes."""
+    config = system_config.load(config_path)  # its errors name the file
+    try:
+        log = usdlog.load(log_path)
+        deck = ReplayLighthouseDeck(cf.lighthouse, log)
+        imu = {}
+        if "fixedFrequency" in log and "gyro.x" in log["fixedFrequency"].fields:
+            ff = log["fixedFrequency"]
+            t_s = START_S + (ff.timestamp_ms - angle_events(log).timestamp_ms[0]) / 1000
+            imu = {f"{group}.{axis}": np.asarray(ff[f"{group}.{axis}"], float)
+                   for group in ("gyro", "acc") for axis in "xyz"}
+    except (FormatError, LhlinkError) as e:
+        raise EstimatorInputError(f"{log_path}: {e}") from None
     cf.lighthouse_memory.clear()
     cf.lighthouse_memory.load(config.geometries, config.calibrations)
-    cf.lighthouse.system_type = config.system_type
-    deck = ReplayLighthouseDeck(cf.lighthouse, log)
+    cf.lighthouse.system_type = deck.system_type = config.system_type
     cf.lighthouse = deck
-    if "fixedFrequency" in log and "gyro.x" in log["fixedFrequency"].fields:
-        ff = log["fixedFrequency"]
-        t0 = log["lhAngle"].timestamp_ms[0]
-        t_s = START_S + (ff.timestamp_ms - t0) / 1000
-        for group in ("gyro", "acc"):
-            for axis in "xyz":
-                values = np.asarray(ff[f"{group}.{axis}"], float)
-                cf.logvars.bind(f"{group}.{axis}", get=lambda v=values: float(np.interp(cf.t, t_s, v)))
+    for name, values in imu.items():
+        cf.logvars.bind(name, get=lambda v=values: float(np.interp(cf.t, t_s, v)))
     return deck

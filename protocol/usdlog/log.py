@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import LogFieldError
 from .schema import EventType
 
 
@@ -29,8 +30,15 @@ class Event:
         return len(self.timestamp_raw)
 
     def __getitem__(self, name: str) -> np.ndarray:
-        """A field by name; ``"timestamp"`` gives milliseconds, as the published decoder."""
-        return self.timestamp_ms if name == "timestamp" else self.fields[name]
+        """A field by name; ``"timestamp"`` gives milliseconds, as the published decoder. A field
+        the header did not declare raises LogFieldError (a FormatError: one line, not a
+        traceback, wherever a reader needs it)."""
+        if name == "timestamp":
+            return self.timestamp_ms
+        try:
+            return self.fields[name]
+        except KeyError:
+            raise LogFieldError(self.name, name) from None
 
 
 @dataclass
