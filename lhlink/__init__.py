@@ -167,7 +167,8 @@ def analyze(*folders: PathLike, estimator: str = "onboard") -> list[FolderResult
     A folder without logs stands for its scenario sub-folders (or those of its
     ``data/``, as in the public dataset's repository). ``estimator`` is one of
     :data:`ESTIMATORS`. Files that could not be analysed are named in each
-    result's ``problems``.
+    result's ``problems``; motion capture with no log beside it, in its ``left_out``
+    (sub-folders passed over: :func:`lhlink.analysis.folders.left_out`).
     """
     return [analyze_folder(f, estimator) for given in folders for f in scenario_folders(Path(given))]
 

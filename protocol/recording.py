@@ -14,6 +14,7 @@ from pathlib import Path
 LOG_STEM = "log"
 SYSTEM_CONFIG = "system-config.yaml"
 _LOG = re.compile(r"^(?P<stem>.+?)(?P<number>\d\d)$")
+_MOCAP = re.compile(r"^mocap\d\d\.npy$")
 
 
 def log_name(number: int, stem: str = LOG_STEM) -> str:
@@ -43,6 +44,11 @@ def logs(folder: str | Path, stem: str = LOG_STEM) -> list[Path]:
     folder = Path(folder)
     pattern = re.compile(rf"^{re.escape(stem)}\d\d$")
     return sorted(p for p in folder.iterdir() if pattern.match(p.name) and p.is_file())
+
+
+def mocaps(folder: str | Path) -> list[Path]:
+    """The folder's ``mocapNN.npy`` files, by number."""
+    return sorted(p for p in Path(folder).iterdir() if _MOCAP.match(p.name) and p.is_file())
 
 
 def next_free_number(folder: str | Path, stem: str = LOG_STEM) -> int:

@@ -305,3 +305,33 @@ def test_a_log_missing_a_field_is_named_and_the_others_analysed(tmp_path, capsys
     table2 = out.split("Table III")[0]
     assert re.search(r"\ba +1 ", table2) and re.search(r"\bb +1 ", table2)
 
+
+def test_what_the_walk_leaves_out_is_named(tmp_path, capsys):
+    sample = (FIXTURES / "sample_log").read_bytes()
+    root = tmp_path / "dataset"
+    _recording(root / "kept", {"log00": sample})
+    (root / "kept" / "mocap03.npy").write_bytes((root / "kept" / "mocap00.npy").read_bytes())
+    _recording(root / "many", {"log01": sample})
+    for n in (0, 2, 3):
+        (root / "many" / f"mocap0{n}.npy").write_bytes((root / "many" / "mocap01.npy").read_bytes())
+    (root / "mocap_only").mkdir()
+    (root / "mocap_only" / "mocap00.npy").write_bytes((root / "kept" / "mocap00.npy").read_bytes())
+    (root / "notes").mkdir()
+    (root / ".git").mkdir()
+    assert main(["analyze", str(root)]) == 0  # left out on purpose is no failure
+    err = capsys.readouterr().err.splitlines()
+    assert sorted(err) == sorted([
+        f"lhlink analyze: left out {root / 'mocap_only'}: motion capture (1 mocapNN.npy) but no "
+        "logNN to compare it with",
+        f"lhlink analyze: left out {root / 'notes'}: no logNN files",
+        f"lhlink analyze: left out {root / 'kept' / 'mocap03.npy'}: no log03 beside it",
+        f"lhlink analyze: left out 3 motion-capture files of {root / 'many'} (mocap00.npy, "
+        "mocap02.npy, mocap03.npy): no logNN of their numbers beside them"])
+    for n in range(5):  # many folders for one reason share a line
+        (root / f"more{n}").mkdir()
+        (root / f"more{n}" / "mocap00.npy").write_bytes((root / "kept" / "mocap00.npy").read_bytes())
+    assert main(["analyze", str(root)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert f"lhlink analyze: left out 6 folders of {root} (mocap_only, more0, more1, more2, " \
+           "more3, more4): motion capture but no logNN to compare it with" in err
+    assert len(err) == 4

@@ -3,7 +3,9 @@
 The folder I/O around :mod:`lhlink.analysis.core`: a file that cannot be
 analysed (a missing mocap file, no LED sync events, a bad log) is named in
 the result's ``problems``, one line each, and the other files are still
-analysed.
+analysed. What the walk leaves out on purpose (motion capture with no log to
+compare it with, folders without logs) is named too, in ``left_out`` and
+:func:`left_out`: not a failure, but nothing is dropped without a word.
 """
 from __future__ import annotations
 
@@ -49,6 +51,7 @@ class FolderResult:
     path: Path
     files: list[FileResult] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
+    left_out: list[str] = field(default_factory=list)  # files not analysed on purpose, and why
     stationary: bool = False
     precision: Precision | None = None
     mocap_precision: Precision | None = None
@@ -69,6 +72,55 @@ def scenario_folders(path: Path) -> list[Path]:
     base = path / "data" if (path / "data").is_dir() else path
     found = sorted(p for p in base.iterdir() if p.is_dir() and recording.logs(p))
     return found or [path]
+
+
+def left_out(path: Path) -> list[str]:
+    """What :func:`scenario_folders` leaves out of ``path``, and why, one line each (one line
+    per reason when more than a few folders share it): the sub-folders without logs, those
+    that hold motion capture first. Hidden folders are passed over without a word."""
+    path = Path(path)
+    if not path.is_dir() or recording.logs(path):
+        return []
+    base = path / "data" if (path / "data").is_dir() else path
+    skipped = [p for p in sorted(base.iterdir())
+               if p.is_dir() and not p.name.startswith(".") and not recording.logs(p)]
+    with_mocap = [p for p in skipped if recording.mocaps(p)]
+    empty = [p for p in skipped if p not in with_mocap]
+    lines = []
+    if len(with_mocap) > GROUP_ABOVE:
+        lines.append(f"left out {len(with_mocap)} folders of {base} "
+                     f"({_names(with_mocap)}): motion capture but no logNN to compare it with")
+    else:
+        lines += [f"left out {p}: motion capture ({len(recording.mocaps(p))} mocapNN.npy) but "
+                  "no logNN to compare it with" for p in with_mocap]
+    if len(empty) > GROUP_ABOVE:
+        lines.append(f"left out {len(empty)} folders of {base} ({_names(empty)}): no logNN files")
+    else:
+        lines += [f"left out {p}: no logNN files" for p in empty]
+    return lines
+
+
+def _unpaired_mocap(folder: Path, logs: list[Path]) -> list[str]:
+    """The line naming ``folder``'s motion-capture files that no log there belongs to."""
+    paired = {recording.mocap_for(log).name for log in logs}
+    alone = [p for p in recording.mocaps(folder) if p.name not in paired]
+    if not alone:
+        return []
+    if len(alone) == 1:
+        log = recording.log_name(recording.number_of(alone[0].stem))
+        return [f"left out {alone[0]}: no {log} beside it"]
+    return [f"left out {len(alone)} motion-capture files of {folder} ({_names(alone)}): "
+            "no logNN of their numbers beside them"]
+
+
+GROUP_ABOVE = 3
+"""More left-out folders than this for one reason share one line."""
+_LISTED = 6  # names a grouped line spells out
+
+
+def _names(paths: list[Path]) -> str:
+    shown = ", ".join(p.name for p in paths[:_LISTED])
+    return shown + (f" and {len(paths) - _LISTED} more" if len(paths) > _LISTED else "")
 
 
 def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSystem | None = None,
@@ -148,6 +200,7 @@ def analyze_folder(folder: Path, estimator: str = "onboard",
     if not logs:
         result.problems.append(f"{folder}: no logNN files")
         return result
+    result.left_out = _unpaired_mocap(folder, logs)
     for path in logs:
         try:
             file_result = analyze_file(path, estimator, system, quality_gate, report_quality)

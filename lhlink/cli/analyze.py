@@ -9,7 +9,7 @@ from pathlib import Path
 from lhlink.protocol import swarm as swarm_file
 from lhlink.protocol import tum
 
-from ..analysis.folders import (FolderResult, analyze_folder, scenario_folders,
+from ..analysis.folders import (FolderResult, analyze_folder, left_out, scenario_folders,
                                swarm_separations, to_json)
 from ..estimate.series import ESTIMATORS
 from .common import CliError, json_text, progress, refuse_overwrite, write_atomic
@@ -48,10 +48,12 @@ def run(args) -> int:
     results = [analyze_folder(folder, args.estimator, args.quality_gate,
                               report_quality=args.json is not None)  # only --json shows it
                for folder in progress(folders, "analysing", unit="folder")]
+    # what was left out on purpose is said, but is no failure: it does not set the exit status
+    notes = [n for given in args.folders for n in left_out(given)] + \
+        [n for r in results for n in r.left_out]
     if not any(r.files for r in results):
         problems = [problem for r in results for problem in r.problems]
-        for problem in problems[:-1]:
-            print(f"lhlink analyze: {problem}", file=sys.stderr)
+        _print_notes(notes + problems[:-1])
         # each problem names what and where: the last one is the error itself
         raise CliError(problems[-1] if problems else "nothing could be analysed")
     _print_tables(results)
@@ -72,9 +74,13 @@ def run(args) -> int:
     if args.export_tum:
         _export_tum(results, args.export_tum, args.force)
     problems = [p for r in results for p in r.problems]
-    for problem in problems:
-        print(f"lhlink analyze: {problem}", file=sys.stderr)
+    _print_notes(notes + problems)
     return 1 if problems else 0
+
+
+def _print_notes(lines: list[str]) -> None:
+    for line in lines:
+        print(f"lhlink analyze: {line}", file=sys.stderr)
 
 
 def _fmt(value, spec: str) -> str:
