@@ -2,13 +2,18 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
 
 from conftest import DATASET, FIXTURES, needs_dataset, present
 from lhlink.cli.main import main
+from lhlink.estimate.constants import LH1
+from lhlink.estimate.system import LighthouseSystem
+from lhlink.protocol import system_config
 from references import PRECISION
+from test_estimate import kinds_of_angles_log, make_config
 
 KEY = "lh2_crossingBeam_jitter/log00"
 
@@ -23,7 +28,9 @@ def test_json_report_and_exports(tmp_path, capsys):
     assert main(["replay", str(log), "--config", str(config), "--json", "--out", str(out)]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report) == {"corrected_angle", "crossing_beam"}
-    assert set(report["corrected_angle"]) == {"n", "max_abs_err_rad", "frac_within_1e-6"}
+    assert set(report["corrected_angle"]) == {"n", "max_abs_err_rad", "frac_within_1e-6", "pairs",
+                                              "lone", "not_comparable"}
+    assert report["corrected_angle"]["pairs"]["reproduced"] == report["corrected_angle"]["n"]
     beam = report["crossing_beam"]
     assert beam["onboard_count"] == estimates and beam["replayed_count"] == estimates
     assert {"n", "max_err_m", "median_err_m", "frac_within_1e-5"} <= set(beam["oracle"])
@@ -59,3 +66,18 @@ def test_out_suffix_is_checked(tmp_path, capsys):
     assert main(["replay", str(FIXTURES / "sample_log"), "--config", "x.yaml",
                  "--out", str(tmp_path / "est.txt")]) == 2
     assert "suffix must be .npz or .csv" in capsys.readouterr().err
+
+
+def test_the_summary_says_what_was_not_reproduced_and_why(tmp_path, capsys):
+    config = make_config(LH1)
+    (tmp_path / "system-config.yaml").write_text(system_config.dumps(config))
+    (tmp_path / "log00").write_bytes(kinds_of_angles_log(LighthouseSystem.from_config(config)))
+    assert main(["replay", str(tmp_path / "log00"), "--config",
+                 str(tmp_path / "system-config.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"8 events, 37\.5000% within 1e-6 rad of the logged value, max error "
+                     r"\d\.\d\de-\d\d rad\n", out)  # the maximum leaves out what has no value
+    assert "    in pairs        6: 2 reproduced, 2 corrected onboard from an older sweep 0 than the " \
+           "one written (not reproducible), 2 differ\n" in out
+    assert "    lone sweeps     2: 1 reproduced (" in out
+    assert "    not comparable  1: no replayed value (a lone sweep before any pair of its slot)" in out

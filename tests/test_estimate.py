@@ -17,6 +17,12 @@ from lhlink.protocol.lighthouse_mem import Calibration, Geometry, SweepCalibrati
 
 def make_system(system_type: int, calibrated: bool = True, seed: int = 3) -> LighthouseSystem:
     """Two stations looking down at the origin from 2-3 m, with LH-like calibrations."""
+    return LighthouseSystem.from_config(make_config(system_type, calibrated, seed))
+
+
+def make_config(system_type: int, calibrated: bool = True,
+                seed: int = 3) -> system_config.SystemConfig:
+    """:func:`make_system`'s stations as a ``system-config.yaml`` holds them."""
     rng = np.random.default_rng(seed)
     geos, cals = {}, {}
     for sid, (x, y) in enumerate([(-2.0, -0.5), (0.5, -2.5)]):
@@ -29,7 +35,7 @@ def make_system(system_type: int, calibrated: bool = True, seed: int = 3) -> Lig
         sweeps = tuple(SweepCalibration(*(rng.normal(0, 0.01, 7) if calibrated else np.zeros(7)))
                        for _ in range(2))
         cals[sid] = Calibration(sweeps, sid, True)
-    return LighthouseSystem.from_config(system_config.SystemConfig(system_type, geos, cals))
+    return system_config.SystemConfig(system_type, geos, cals)
 
 
 def test_arm_sine_is_the_table_approximation():
@@ -125,21 +131,68 @@ def _system_of(path) -> LighthouseSystem:
 def test_replay_reproduces_the_onboard_pipeline(path):
     # the logged correctedAngle and lhCrossingBeam values are the firmware's own outputs
     log = usdlog.load(path)
-    result = replay(log, _system_of(path))
-    paired = _paired(log)
-    err = np.abs(result.corrected - log["lhAngle"]["correctedAngle"])
-    assert (err[paired] <= 1e-6).mean() >= 0.9999  # every written pair is bit-faithful
+    system = _system_of(path)
+    result = replay(log, system)
+    report = compare(result, log, system)
+    angles = report["corrected_angle"]
+    pairs = angles["pairs"]
+    # every written pair is bit-faithful, but where the firmware corrected it from an older
+    # sweep 0 of its slot than the one written beside it (a newer one arrived before the write):
+    # then the logged correction is that older angle's, which the log holds, bit for bit
+    assert pairs["differ"] == 0 and angles["not_comparable"] == 0
+    assert pairs["reproduced"] + pairs["from_earlier_sweep0"] == pairs["n"] == _paired(log).sum()
     # a lone sweep lost its partner to the onboard ring buffer: the log cannot say what the
-    # firmware corrected it against, so only the rest must match
-    lone = int((~paired).sum())
-    assert (err <= 1e-6).mean() >= 1 - lone / len(err) - 1e-4
-    beam = compare(result, log)["crossing_beam"]
+    # firmware corrected it against, so it alone may differ
+    lone = angles["lone"]["n"]
+    assert lone == (~_paired(log)).sum() and angles["n"] == pairs["n"] + lone
+    beam = report["crossing_beam"]
     if beam["onboard_count"]:
         # each lost angle event can cost (or, through its cycle, change) one estimate at most
         slack = 0.01 + lone / beam["onboard_count"]
         assert beam["oracle"]["frac_within_1e-5"] >= 1 - slack
         assert beam["oracle"]["delta_frac_within_1e-5"] >= 1 - slack
         assert abs(beam["replayed_count"] - beam["onboard_count"]) <= slack * beam["onboard_count"]
+
+
+ANGLE_FIELDS = tuple(usdlog.Field(n, t) for n, t in (("sensor", "B"), ("basestation", "B"),
+                                                       ("sweep", "B"), ("angle", "f"),
+                                                       ("correctedAngle", "f")))
+
+
+def kinds_of_angles_log(system: LighthouseSystem) -> bytes:
+    """One sensor's angles from one LH1 station, each kind of event the replay tells apart:
+    a lone sweep before any pair (its slot's value unknown), a pair, a lone sweep logging that
+    pair's correction, a pair whose logged correction is of the lone sweep's angle (a newer
+    sweep 0 written beside it), and a pair logged with values no rule gives."""
+    writer = usdlog.LogWriter(2, (usdlog.EventType(1, "lhAngle", ANGLE_FIELDS),))
+    calib = system.calibrations[[0]]
+
+    def corrected(a0, a1):
+        return correct_pair(a0, a1, calib)
+    a = corrected(0.10, 0.20)
+    older = corrected(0.12, 0.25)
+    events = [(0, 0.11, 0.0), (0, 0.10, a[0]), (1, 0.20, a[1]), (0, 0.12, a[0]),
+              (0, 0.13, older[0]), (1, 0.25, older[1]), (0, 0.14, 0.5), (1, 0.26, 0.6)]
+    for k, (sweep, angle, logged) in enumerate(events):
+        writer.add("lhAngle", 1_000_000 + 33_000 * k, [0, 0, sweep, angle, float(logged)])
+    return writer.finish()
+
+
+def correct_pair(a0: float, a1: float, calib: np.ndarray) -> np.ndarray:
+    return calibration.correct(np.array([[a0, a1]], np.float32), calib, LH1)[0]
+
+
+def test_the_comparison_says_which_angles_the_replay_cannot_reproduce():
+    system = make_system(LH1)
+    log = usdlog.loads(kinds_of_angles_log(system))
+    result = replay(log, system)
+    angles = compare(result, log, system)["corrected_angle"]
+    assert np.isnan(result.corrected[0])  # nothing says what the slot held before the log
+    assert angles["not_comparable"] == 1 and np.isfinite(angles["max_abs_err_rad"])
+    assert angles["pairs"] == {"n": 6, "reproduced": 2, "from_earlier_sweep0": 2, "differ": 2}
+    assert angles["lone"] == {"n": 2, "reproduced": 1}
+    worst = np.abs(np.array([0.5, 0.6]) - result.corrected[6:]).max()  # the pair no rule gives
+    assert angles["max_abs_err_rad"] == pytest.approx(worst, abs=1e-6)
 
 
 def _uart_log(offsets: np.ndarray) -> usdlog.UsdLog:

@@ -72,7 +72,7 @@ def _run(args, log, system) -> int:
     if args.estimator == "ekf":
         return _run_ekf(args, log, system, dtype)
     result = replay(log, system, dtype)
-    report = compare(result, log)
+    report = compare(result, log, system)
     agreement = report.get("corrected_angle", {}).get("frac_within_1e-6", 1.0)
     if agreement < 0.5:
         print(f"lhlink replay: warning: {args.config}'s calibration reproduces only "
@@ -138,6 +138,7 @@ def _print_report(path: Path, report: dict) -> None:
     if ca:
         print(f"  corrected angles  {ca['n']} events, {ca['frac_within_1e-6']:.4%} within 1e-6 rad "
               f"of the logged value, max error {ca['max_abs_err_rad']:.2e} rad")
+        _print_angle_kinds(ca)
     cb = report["crossing_beam"]
     print(f"  crossing beam     {cb['replayed_count']} replayed estimates, "
           f"{cb['onboard_count']} computed onboard")
@@ -145,3 +146,23 @@ def _print_report(path: Path, report: dict) -> None:
     if oracle:
         print(f"  at onboard events {oracle['frac_within_1e-5']:.2%} within 1e-5 m, median error "
               f"{oracle['median_err_m']:.2e} m, max {oracle['max_err_m']:.2e} m")
+
+
+def _print_angle_kinds(ca: dict) -> None:
+    """Which logged angles the replay could not reproduce, and why (see angle_agreement)."""
+    pairs, lone = ca["pairs"], ca["lone"]
+    if pairs["n"] == pairs["reproduced"] and not lone["n"] and not ca["not_comparable"]:
+        return
+    line = f"    in pairs        {pairs['n']}: {pairs['reproduced']} reproduced"
+    if pairs["from_earlier_sweep0"]:
+        line += (f", {pairs['from_earlier_sweep0']} corrected onboard from an older sweep 0 than "
+                 "the one written (not reproducible)")
+    if pairs["differ"]:
+        line += f", {pairs['differ']} differ"
+    print(line)
+    if lone["n"]:
+        print(f"    lone sweeps     {lone['n']}: {lone['reproduced']} reproduced (each logs what its "
+              "slot last held, shown only if that correction was written)")
+    if ca["not_comparable"]:
+        print(f"    not comparable  {ca['not_comparable']}: no replayed value (a lone sweep before "
+              "any pair of its slot) or no logged one (NaN)")

@@ -335,14 +335,95 @@ def replay(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> Replay:
                   oracle(log, corrected, system, dtype))
 
 
-def compare(result: Replay, log: UsdLog) -> dict:
+ANGLE_TOLERANCE_RAD = 1e-6
+"""A replayed corrected angle this close to the logged one is the firmware's (float32 rounding)."""
+EARLIER_SWEEPS = 8
+"""How many of a slot's sweep-0 angles before a written pair :func:`from_earlier_sweep0` tries."""
+
+
+def from_earlier_sweep0(log: UsdLog, system: LighthouseSystem, corrected: np.ndarray,
+                        dtype=np.float32) -> np.ndarray:
+    """Which events of written pairs the firmware corrected from an earlier sweep-0 angle of
+    their slot than the one written beside them, so no replay of the written pair can
+    reproduce them.
+
+    The firmware corrects a pair from the angles its slot holds when the second sweep
+    arrives; a newer sweep 0 can reach the slot before the events are written, and the write
+    then shows the new sweep-0 angle beside the old correction (in hand-held LH1 logs: 7 of
+    16051 pairs). Nothing in the written pair tells them apart (a third of the pairs repeat
+    their sweep-1 angle; a pair after a lone sweep 0 is almost always corrected from its own
+    sweep 0), so the replay keeps the written pair, and this names, for a comparison, the
+    pairs the replay misses whose logged correction is the calibration of an earlier sweep-0
+    angle the log holds for that slot (since the slot's previous pair, that pair's
+    included) with the written sweep-1 angle, to ``ANGLE_TOLERANCE_RAD``.
+    """
+    a = angle_events(log)
+    sensor, station, sweep = (a[k].astype(np.int64) for k in ("sensor", "basestation", "sweep"))
+    raw = np.asarray(a["angle"], dtype)
+    logged = np.asarray(a["correctedAngle"], np.float64)
+    partner = _partners(sensor, station, sweep)
+    missed = np.abs(corrected.astype(np.float64) - logged) > ANGLE_TOLERANCE_RAD
+    found = np.zeros(len(raw), bool)
+    firsts = np.flatnonzero((partner >= 0) & (sweep == 0))
+    firsts = firsts[missed[firsts] | missed[partner[firsts]]]
+    if not len(firsts):
+        return found
+    slot = sensor * MAX_STATIONS + station
+    tried_first, tried_raw0 = [], []
+    for k in np.unique(slot[firsts]):
+        zeros = np.flatnonzero((slot == k) & (sweep == 0))  # the slot's sweep-0 events, in order
+        at = np.searchsorted(zeros, firsts[slot[firsts] == k])
+        pair_at = np.where(partner[zeros] >= 0, np.arange(len(zeros)), -1)
+        previous = np.concatenate([[-1], np.maximum.accumulate(pair_at)[:-1]])[at]
+        for first, end, start in zip(zeros[at], at, np.maximum(previous, at - EARLIER_SWEEPS)):
+            for c in zeros[max(start, 0):end]:
+                tried_first.append(first)
+                tried_raw0.append(raw[c])
+    if not tried_first:
+        return found
+    first = np.asarray(tried_first)
+    second = partner[first]
+    pairs = np.stack([np.asarray(tried_raw0, dtype), raw[second]], axis=-1)
+    again = correct(pairs, system.calibrations[station[first]], system.system_type, dtype)
+    fits = np.all(np.abs(again.astype(np.float64) - np.stack([logged[first], logged[second]], -1))
+                  <= ANGLE_TOLERANCE_RAD, axis=-1)
+    found[first[fits]] = found[second[fits]] = True
+    return found
+
+
+def angle_agreement(log: UsdLog, system: LighthouseSystem, corrected: np.ndarray) -> dict:
+    """How the replayed corrected angles match the logged ones, and why those that do not.
+
+    Written pairs should match bit for bit, except those :func:`from_earlier_sweep0` names
+    (``pairs.from_earlier_sweep0``; ``pairs.differ`` counts the rest, which no rule
+    explains). A lone sweep logs what its slot last held, which the log shows only where
+    the slot's last correction was written (``lone``). ``not_comparable``: events without a
+    replayed value (a lone sweep before any written pair of its slot: the log does not say
+    what the slot held) or without a logged one (NaN); the maximum error leaves them out.
+    """
+    logged = log["lhAngle"]["correctedAngle"].astype(np.float64)
+    err = np.abs(corrected.astype(np.float64) - logged)
+    comparable = np.isfinite(err)
+    within = err <= ANGLE_TOLERANCE_RAD
+    lone = lone_sweeps(log)
+    earlier = from_earlier_sweep0(log, system, corrected) & ~within
+    paired = ~lone & comparable
+    return {"n": int(len(err)),
+            "max_abs_err_rad": float(err[comparable].max()) if comparable.any() else np.nan,
+            "frac_within_1e-6": float(within.mean()) if len(err) else np.nan,
+            "not_comparable": int((~comparable).sum()),
+            "pairs": {"n": int((~lone).sum()), "reproduced": int((paired & within).sum()),
+                      "from_earlier_sweep0": int(earlier.sum()),
+                      "differ": int((paired & ~within & ~earlier).sum())},
+            "lone": {"n": int(lone.sum()), "reproduced": int((lone & within).sum())}}
+
+
+def compare(result: Replay, log: UsdLog, system: LighthouseSystem) -> dict:
     """How the replay matches what the Crazyflie computed onboard (the CLI's --json)."""
     a = log["lhAngle"]
     out = {}
     if "correctedAngle" in a.fields:
-        err = np.abs(result.corrected.astype(np.float64) - a["correctedAngle"])
-        out["corrected_angle"] = {"n": int(len(err)), "max_abs_err_rad": float(err.max()),
-                                  "frac_within_1e-6": float((err <= 1e-6).mean())}
+        out["corrected_angle"] = angle_agreement(log, system, result.corrected)
     beam = {"onboard_count": len(log["lhCrossingBeam"]) if "lhCrossingBeam" in log.events else 0,
             "replayed_count": int(len(result.estimates.t_ms))}
     if result.oracle is not None:
