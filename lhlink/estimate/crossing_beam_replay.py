@@ -349,13 +349,14 @@ def from_earlier_sweep0(log: UsdLog, system: LighthouseSystem, corrected: np.nda
 
     The firmware corrects a pair from the angles its slot holds when the second sweep
     arrives; a newer sweep 0 can reach the slot before the events are written, and the write
-    then shows the new sweep-0 angle beside the old correction (in hand-held LH1 logs: 7 of
-    16051 pairs). Nothing in the written pair tells them apart (a third of the pairs repeat
-    their sweep-1 angle; a pair after a lone sweep 0 is almost always corrected from its own
-    sweep 0), so the replay keeps the written pair, and this names, for a comparison, the
+    then shows the new sweep-0 angle beside the old correction (hand-held logs, where the
+    ring buffer overflows). Nothing in the written pair tells these apart from the pairs
+    corrected as written (a repeated sweep-1 angle, or a lone sweep 0 just before, is common
+    in both), so the replay keeps the written pair, and this names, for a comparison, the
     pairs the replay misses whose logged correction is the calibration of an earlier sweep-0
     angle the log holds for that slot (since the slot's previous pair, that pair's
-    included) with the written sweep-1 angle, to ``ANGLE_TOLERANCE_RAD``.
+    included) with the written sweep-1 angle, to ``ANGLE_TOLERANCE_RAD``: a rule that a
+    wrong calibration cannot meet.
     """
     a = angle_events(log)
     sensor, station, sweep = (a[k].astype(np.int64) for k in ("sensor", "basestation", "sweep"))
