@@ -69,9 +69,13 @@ def scenario_folders(path: Path) -> list[Path]:
     path = Path(path)
     if not path.is_dir() or recording.logs(path):
         return [path]
-    base = path / "data" if (path / "data").is_dir() else path
-    found = sorted(p for p in base.iterdir() if p.is_dir() and recording.logs(p))
+    found = sorted(p for p in _base(path).iterdir() if p.is_dir() and recording.logs(p))
     return found or [path]
+
+
+def _base(path: Path) -> Path:
+    """Where a dataset's scenario folders are: its ``data/`` if it has one."""
+    return path / "data" if (path / "data").is_dir() else path
 
 
 def left_out(path: Path) -> list[str]:
@@ -81,7 +85,7 @@ def left_out(path: Path) -> list[str]:
     path = Path(path)
     if not path.is_dir() or recording.logs(path):
         return []
-    base = path / "data" if (path / "data").is_dir() else path
+    base = _base(path)
     skipped = [p for p in sorted(base.iterdir())
                if p.is_dir() and not p.name.startswith(".") and not recording.logs(p)]
     with_mocap = [p for p in skipped if recording.mocaps(p)]
