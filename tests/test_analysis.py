@@ -3,13 +3,15 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import shutil
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import DATASET, folder_of_files, needs_dataset, present, smallest_log
+from conftest import (DATASET, FIXTURES, folder_of_files, needs_dataset, present, smallest_log,
+                      without_field)
 from lhlink.analysis.core import alignment
 from lhlink.analysis.folders import analyze_folder
 from lhlink.analysis.core.metrics import precision
@@ -19,6 +21,7 @@ from lhlink.cli.main import main
 from lhlink.protocol import mocap, tum, usdlog
 from lhlink.protocol.mocap import Mocap
 from references import ACCURACY, POOLED, PRECISION, folder_of, pool
+from test_device import SCENE_CONFIG
 
 LOG_PRECISION = [k for k in PRECISION if not k.endswith(".npy")]
 
@@ -274,3 +277,61 @@ def test_json_output_writes_nan_as_null_and_keeps_names():
     from lhlink.cli.common import json_text
     data = json.loads(json_text({"folder_NaN_1": {"mean_m": float("nan"), "n": [1, float("nan")]}}))
     assert data == {"folder_NaN_1": {"mean_m": None, "n": [1, None]}}
+
+
+def _recording(folder, logs: dict) -> None:
+    """A recording folder: the given ``logNN`` bytes, each with a motion-capture file of a
+    Crazyflie standing still (so nothing is to be aligned) and the mock's stations."""
+    folder.mkdir(parents=True, exist_ok=True)
+    still = mocap.dumps(Mocap(np.arange(900) * 3.333, np.tile([0.1, -0.2, 0.5], (900, 1))))
+    for name, data in logs.items():
+        (folder / name).write_bytes(data)
+        (folder / f"mocap{name[3:]}.npy").write_bytes(still)
+    shutil.copy(SCENE_CONFIG, folder / "system-config.yaml")
+
+
+@pytest.mark.parametrize("event, name, estimator", [("lhCrossingBeam", "x", "onboard"),
+                                                    ("lhAngle", "sensor", "replay-cb")])
+def test_a_log_missing_a_field_is_named_and_the_others_analysed(tmp_path, capsys, event, name,
+                                                                 estimator):
+    sample = (FIXTURES / "sample_log").read_bytes()
+    a, b = tmp_path / "a", tmp_path / "b"
+    _recording(a, {"log00": sample, "log01": without_field(sample, event, name)})
+    _recording(b, {"log00": sample})
+    assert main(["analyze", str(a), str(b), "--estimator", estimator]) == 1
+    out, err = capsys.readouterr()
+    assert err.splitlines() == [f"lhlink analyze: {a / 'log01'}: its {event} events have no "
+                                f"'{name}' field"]
+    table2 = out.split("Table III")[0]
+    assert re.search(r"\ba +1 ", table2) and re.search(r"\bb +1 ", table2)
+
+
+def test_what_the_walk_leaves_out_is_named(tmp_path, capsys):
+    sample = (FIXTURES / "sample_log").read_bytes()
+    root = tmp_path / "dataset"
+    _recording(root / "kept", {"log00": sample})
+    (root / "kept" / "mocap03.npy").write_bytes((root / "kept" / "mocap00.npy").read_bytes())
+    _recording(root / "many", {"log01": sample})
+    for n in (0, 2, 3):
+        (root / "many" / f"mocap0{n}.npy").write_bytes((root / "many" / "mocap01.npy").read_bytes())
+    (root / "mocap_only").mkdir()
+    (root / "mocap_only" / "mocap00.npy").write_bytes((root / "kept" / "mocap00.npy").read_bytes())
+    (root / "notes").mkdir()
+    (root / ".git").mkdir()
+    assert main(["analyze", str(root)]) == 0  # left out on purpose is no failure
+    err = capsys.readouterr().err.splitlines()
+    assert sorted(err) == sorted([
+        f"lhlink analyze: left out {root / 'mocap_only'}: motion capture (1 mocapNN.npy) but no "
+        "logNN to compare it with",
+        f"lhlink analyze: left out {root / 'notes'}: no logNN files",
+        f"lhlink analyze: left out {root / 'kept' / 'mocap03.npy'}: no log03 beside it",
+        f"lhlink analyze: left out 3 motion-capture files of {root / 'many'} (mocap00.npy, "
+        "mocap02.npy, mocap03.npy): no logNN of their numbers beside them"])
+    for n in range(5):  # many folders for one reason share a line
+        (root / f"more{n}").mkdir()
+        (root / f"more{n}" / "mocap00.npy").write_bytes((root / "kept" / "mocap00.npy").read_bytes())
+    assert main(["analyze", str(root)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert f"lhlink analyze: left out 6 folders of {root} (mocap_only, more0, more1, more2, " \
+           "more3, more4): motion capture but no logNN to compare it with" in err
+    assert len(err) == 4
