@@ -120,3 +120,36 @@ def test_tuning_improves_held_out_jitter(monkeypatch):
     assert result.best["sweep_std_lh1"] == pytest.approx(0.0008)
     assert result.held_out["best"]["jitter_mm"] < result.held_out["defaults"]["jitter_mm"]
     assert result.train["best"]["jitter_mm"] < result.train["defaults"]["jitter_mm"]
+
+
+def test_the_supervisor_resets_a_state_out_of_bounds_and_lets_nan_pass_as_c_does():
+    """kalman_supervisor.c: |position| <= 100 m and |velocity| <= 10 m/s, else the Kalman task
+    resets the filter; its comparisons are C's, false for NaN."""
+    ekf = Ekf(EkfParams(initial_x=1.5))
+    ekf.S[3], ekf.updated = 10.5, True  # body velocity x
+    assert ekf.finalize_supervised() and ekf.S[3] == 0 and ekf.position[0] == np.float32(1.5)
+    ekf.S[2], ekf.updated = -100.5, True
+    assert ekf.finalize_supervised() and ekf.position[2] == 0
+    ekf.S[0], ekf.updated = 99.0, True
+    assert not ekf.finalize_supervised() and ekf.position[0] == 99.0
+    ekf.S[1] = np.nan
+    assert ekf.within_bounds()
+
+
+def test_a_diverged_angle_gives_nan_not_an_exception():
+    from lhlink.estimate.arm_math import arm_sin_scalar
+    assert all(np.isnan(arm_sin_scalar(x, cos)) for x in (np.nan, np.inf, -np.inf) for cos in (False, True))
+
+
+@needs_dataset
+def test_the_ekf_replay_of_a_diverging_log_stays_finite_through_the_supervisor(capsys):
+    """The LH1 hand-held crossing-beam log's sweeps drive the replayed filter out of bounds;
+    without the supervisor its state overflowed to NaN and the replay stopped with a traceback."""
+    log_path = DATASET / "lh1_crossingBeam_move" / "log02"
+    if not log_path.is_file():
+        pytest.skip("real-data test: lh1_crossingBeam_move/log02 is not in the dataset here")
+    code = main(["replay", str(log_path), "--config", str(log_path.parent / "system-config.yaml"),
+                 "--estimator", "ekf"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "nan" not in out

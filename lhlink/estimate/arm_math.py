@@ -38,7 +38,12 @@ _SIN_LIST = _SIN_TABLE.astype(float).tolist()
 
 
 def arm_sin_scalar(x: float, cos: bool = False) -> float:
-    """The same table sine for one Python float (the EKF's scalar path), in float64 arithmetic."""
+    """The same table sine for one Python float (the EKF's scalar path), in float64 arithmetic.
+
+    A NaN or infinite angle (a diverged filter's) gives NaN, as the table lookup does on the
+    Cortex-M4, whose float-to-integer conversion saturates instead of trapping."""
+    if not math.isfinite(x):
+        return math.nan
     turns = x * 0.159154943092 + (0.25 if cos else 0.0)
     frac = turns - math.floor(turns)
     findex = _TABLE_SIZE * frac

@@ -22,6 +22,8 @@ from .constants import GRAVITY
 X, Y, Z, PX, PY, PZ, D0, D1, D2 = range(9)
 MAX_COVARIANCE = 100.0
 MIN_COVARIANCE = 1e-6
+MAX_POSITION_M = 100.0  # kalman_supervisor.c's kalman.maxPos
+MAX_VELOCITY_MPS = 10.0  # kalman_supervisor.c's kalman.maxVel
 EPS = 1e-6
 
 
@@ -190,10 +192,11 @@ class Ekf:
         self._bound()
         self.updated = True
 
-    def finalize(self) -> None:
-        """Move the attitude error into the reference quaternion, rotating the covariance along."""
+    def finalize(self) -> bool:
+        """Move the attitude error into the reference quaternion, rotating the covariance along;
+        whether there was an update to finalize."""
         if not self.updated:
-            return
+            return False
         f = self.dtype
         v = self.S[[D0, D1, D2]]
         if np.any(np.abs(v) > 0.1e-3) and np.all(np.abs(v) < 10):
@@ -208,6 +211,23 @@ class Ekf:
         self.S[[D0, D1, D2]] = 0
         self._bound()
         self.updated = False
+        return True
+
+    def within_bounds(self) -> bool:
+        """``kalmanSupervisorIsStateWithinBounds``: position and velocity inside the
+        supervisor's limits. Each is compared as C compares, so a NaN state passes."""
+        pos, vel = self.S[[X, Y, Z]], self.S[[PX, PY, PZ]]
+        return not (np.any(pos > MAX_POSITION_M) or np.any(pos < -MAX_POSITION_M)
+                    or np.any(vel > MAX_VELOCITY_MPS) or np.any(vel < -MAX_VELOCITY_MPS))
+
+    def finalize_supervised(self) -> bool:
+        """The end of one pass of the Kalman task: finalize, and reset the filter if the
+        supervisor finds the state out of bounds (``estimator_kalman.c`` resets at the start of
+        the next pass, before anything else uses the state); whether it reset."""
+        if self.finalize() and not self.within_bounds():
+            self.reset()
+            return True
+        return False
 
     def update_sweep(self, sensor_body, origin, rotor_rotation, predict_model, tilt, measured: float,
                      std: float, gate: OutlierFilter, now_ms: float) -> bool:

@@ -162,7 +162,7 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
             origin, rot, model, tilt = models[sid, int(inp.sweep[i])]
             ekf.update_sweep(SENSOR_BODY[inp.sensor[i]], origin, rot, model, tilt, inp.raw[i], std,
                              gates[sid], float(tick))
-        ekf.finalize()
+        ekf.finalize_supervised()
     return EkfEstimates(np.asarray(out_t, np.float64), np.asarray(out_p, np.float64))
 
 

@@ -48,6 +48,7 @@ BOOT_CLOCK_S = 5.0  # the Crazyflie clock reads this at simulated time 0
 BOOT_S = 1.0  # a reboot's silence: the STM32 starting again
 FLIGHT_DRAIN_V_PER_S = 0.004
 EKF_PREDICT_S = 0.010
+EKF_WARNING_HOLD_BACK_S = 2.0  # estimator_kalman.c: WARNING_HOLD_BACK_TIME
 ATTITUDE_NOISE_DEG = 0.02  # the attitude estimate's jitter, as logged
 ON, STM_OFF, BOOTING, BOOTLOADER, OFF = "on", "stm off", "booting", "bootloader", "off"
 LH_STORAGE = "lh/"
@@ -138,6 +139,7 @@ class SimCrazyflie:
         self._next_tick = self._next_step = self.t
         self._step_count = 0
         self._ekf, self._ekf_gates, self._since_predict = Ekf(self._ekf_params()), {}, 0.0
+        self._ekf_warned_at = -math.inf  # estimator_kalman.c holds the reset warning back 2 s
         self._models, self._models_for = {}, None
         self._boot_console = (
             "SYS: ----------------------------\n"
@@ -265,7 +267,9 @@ class SimCrazyflie:
             gyro = np.radians(self._gyro_dps())
             ekf.predict(acc, gyro, self._since_predict, self.body.flying)
             self._since_predict = 0.0
-        ekf.finalize()
+        if ekf.finalize_supervised() and t - self._ekf_warned_at >= EKF_WARNING_HOLD_BACK_S:
+            self._ekf_warned_at = t
+            self.console("State out of bounds, resetting\n")
         self.estimate = ekf.position.astype(float)
 
     def _ekf_sweep(self, t_ms: float, station: int, sensor: int, sweep: int, raw: float) -> None:
