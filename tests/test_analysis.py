@@ -14,7 +14,7 @@ from conftest import (DATASET, FIXTURES, folder_of_files, needs_dataset, present
                       without_field)
 from lhlink.analysis.core import alignment
 from lhlink.analysis.folders import analyze_folder
-from lhlink.analysis.core.metrics import precision
+from lhlink.analysis.core.metrics import accuracy, precision
 from lhlink.estimate.series import CROSSING_BEAM, EstimateSeries, onboard
 from lhlink.analysis.core.alignment import sync_events
 from lhlink.cli.main import main
@@ -163,6 +163,14 @@ def test_rigid_transform_agrees_with_scipy():
     assert np.allclose(t[0], [1, 2, 3], atol=1e-3)
 
 
+def test_accuracy_statistics_of_known_errors():
+    a = accuracy(np.array([0.03, 0.04, 0.0, 0.05]))
+    assert (a.n, a.mean_m, a.max_m) == (4, pytest.approx(0.03), 0.05)
+    assert a.rms_m == pytest.approx(np.sqrt((9 + 16 + 0 + 25) / 4) / 100)
+    assert a.median_m == pytest.approx(0.035)
+    assert np.isnan(accuracy(np.zeros(0)).rms_m)
+
+
 def test_jitter_skips_nan_differences_and_pools_files():
     t = [np.arange(5) * 10.0, np.arange(3) * 20.0]
     p = [np.array([[0, 0, 0], [1, 0, 0], [np.nan] * 3, [1, 0, 0], [1, 1, 0]], float) / 1000,
@@ -193,8 +201,8 @@ def test_cli_handles_missing_inputs_and_writes_outputs(tmp_path, capsys):
     report = json.loads(out.read_text())["folders"]
     f, ref = report[good.name]["files"]["log01"], ACCURACY[key]
     assert abs(f["n"] - ref.points) <= 0.01 * ref.points and f["mean_m"] <= ref.mean_m + 5e-5
-    assert set(f) >= {"n", "mean_m", "median_m", "p95_m", "max_m", "offsets_ms", "rotation",
-                      "translation"}
+    assert set(f) >= {"n", "mean_m", "rms_m", "median_m", "p95_m", "max_m", "offsets_ms",
+                      "rotation", "translation"}
     assert report[good.name]["table2"]["files"] == 2
     est = tum.load(tmp_path / "tum" / f"{good.name}_log01_estimate.tum")
     truth = tum.load(tmp_path / "tum" / f"{good.name}_log01_groundtruth.tum")

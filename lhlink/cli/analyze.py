@@ -105,8 +105,8 @@ def _print_tables(results: list[FolderResult]) -> None:
               f"{_fmt(p.per_s, '.1f'):>8}{_fmt(p.jitter_mm, '.3f'):>13}{p.samples:>9}"
               f"{_fmt(m.jitter_mm if m else None, '.3f'):>12}{mark}")
     print("\nAccuracy after spatiotemporal alignment")
-    print(f"  {'file':<34}{'points':>7}{'mean [m]':>10}{'median':>9}{'p95':>9}{'max':>9}"
-          f"{'offsets start/end [ms]':>25}")
+    print(f"  {'file':<34}{'points':>7}{'mean [m]':>10}{'rms':>9}{'median':>9}{'p95':>9}"
+          f"{'max':>9}{'offsets start/end [ms]':>25}")
     for r in results:
         if r.stationary:
             print(f"  {r.name:<34}  stationary: the frame transform is not identifiable, "
@@ -117,12 +117,12 @@ def _print_tables(results: list[FolderResult]) -> None:
                 continue
             a = f.accuracy
             o = f.alignment.offsets_ms
-            print(f"  {r.name + '/' + f.name:<34}{a.n:>7}{a.mean_m:>10.4f}{a.median_m:>9.4f}"
-                  f"{a.p95_m:>9.4f}{a.max_m:>9.4f}{o[0]:>13.2f} / {o[1]:.2f}")
+            print(f"  {r.name + '/' + f.name:<34}{a.n:>7}{a.mean_m:>10.4f}{a.rms_m:>9.4f}"
+                  f"{a.median_m:>9.4f}{a.p95_m:>9.4f}{a.max_m:>9.4f}{o[0]:>13.2f} / {o[1]:.2f}")
         if r.accuracy is not None and len([f for f in r.files if f.accuracy]) > 1:
             a = r.accuracy
-            print(f"  {r.name + ' (all)':<34}{a.n:>7}{a.mean_m:>10.4f}{a.median_m:>9.4f}"
-                  f"{a.p95_m:>9.4f}{a.max_m:>9.4f}")
+            print(f"  {r.name + ' (all)':<34}{a.n:>7}{a.mean_m:>10.4f}{a.rms_m:>9.4f}"
+                  f"{a.median_m:>9.4f}{a.p95_m:>9.4f}{a.max_m:>9.4f}")
 
 
 def _print_gate(results: list[FolderResult], gate: float) -> None:

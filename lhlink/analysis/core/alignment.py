@@ -105,7 +105,7 @@ class Alignment:
 
     @property
     def accuracy(self) -> Accuracy:
-        """Eq. (16) statistics of the valid points: mean, median, 95th percentile, max."""
+        """Eq. (16) statistics of the valid points: mean, RMS, median, 95th percentile, max."""
         return accuracy(self.error_m)
 
 

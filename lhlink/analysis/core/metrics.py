@@ -49,6 +49,7 @@ class Accuracy:
     median_m: float
     p95_m: float
     max_m: float
+    rms_m: float = float("nan")  # root mean square: what evo_ape reports as rmse
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -58,9 +59,9 @@ def accuracy(error_m: np.ndarray) -> Accuracy:
     e = np.asarray(error_m, np.float64)
     if not len(e):
         nan = float("nan")
-        return Accuracy(0, nan, nan, nan, nan)
+        return Accuracy(0, nan, nan, nan, nan, nan)
     return Accuracy(int(len(e)), float(e.mean()), float(np.median(e)),
-                    float(np.percentile(e, 95)), float(e.max()))
+                    float(np.percentile(e, 95)), float(e.max()), float(np.sqrt(np.mean(e ** 2))))
 
 
 STATIONARY_RANGE_M = 0.01
