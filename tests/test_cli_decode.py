@@ -34,9 +34,11 @@ def test_csv_and_npz_exports(tmp_path, capsys):
     assert np.array_equal(arrays["lhCrossingBeam/x"], log["lhCrossingBeam"]["x"])
     assert np.array_equal(arrays["fixedFrequency/timestamp"], log["fixedFrequency"]["timestamp"])
     rows = (tmp_path / "csv" / "lhAngle.csv").read_text().splitlines()
-    assert rows[0] == "timestamp_ms,timestamp_raw,sensor,basestation,sweep,angle,correctedAngle"
+    # the time column as the published decoder names it, in its unit (ms), and the stored ticks
+    assert rows[0] == "timestamp,timestamp_raw,sensor,basestation,sweep,angle,correctedAngle"
     assert len(rows) == len(log["lhAngle"]) + 1
     first = rows[1].split(",")
+    assert float(first[0]) == log["lhAngle"]["timestamp"][0] == int(first[1]) / 1000  # v2: us
     assert np.float32(first[5]) == log["lhAngle"]["angle"][0]
     # existing outputs are not overwritten unasked
     assert main(["decode", str(SAMPLE), "--npz", str(npz)]) == 2

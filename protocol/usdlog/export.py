@@ -10,15 +10,19 @@ from .log import UsdLog
 
 
 def csv_tables(log: UsdLog) -> dict[str, str]:
-    """Per event, a CSV text: ``timestamp_ms, timestamp_raw`` then its fields, one row a record.
+    """Per event, a CSV text: ``timestamp, timestamp_raw`` then its fields, one row a record.
 
-    Floats are written as numpy prints them, the shortest text that reads
-    back to the same float32, so no digits are invented.
+    ``timestamp`` is in milliseconds, the name and unit the published decoder
+    (cfusdlog) gives it, so a script written for its output reads these
+    tables; ``timestamp_raw`` is the integer the file holds (v1: ms, v2: us),
+    as ``npz_bytes`` names it too. Floats are written as numpy prints them,
+    the shortest text that reads back to the same float32, so no digits are
+    invented.
     """
     tables = {}
     for name, event in log.events.items():
         columns = [event.timestamp_ms, event.timestamp_raw] + list(event.fields.values())
-        lines = [",".join(["timestamp_ms", "timestamp_raw"] + list(event.fields))]
+        lines = [",".join(["timestamp", "timestamp_raw"] + list(event.fields))]
         if len(event):
             rows = functools.reduce(lambda a, b: np.char.add(np.char.add(a, ","), b),
                                     [c.astype(str) for c in columns])
