@@ -1,7 +1,8 @@
 """TUM trajectory text format (``timestamp tx ty tz qx qy qz qw``), as evo and others read it.
 
-One pose per line, seconds and metres, ``#`` comments; without orientations
-the identity quaternion is written.
+One pose per line, seconds and metres, single spaces between the numbers (evo
+splits on each space), ``#`` comments; without orientations the identity
+quaternion is written.
 """
 from __future__ import annotations
 
@@ -20,12 +21,14 @@ class Trajectory:
     quaternion_xyzw: np.ndarray | None = None  # (n, 4), None: orientation unknown
 
 
-def dumps(trajectory: Trajectory) -> str:
+def dumps(trajectory: Trajectory, header: list[str] | tuple[str, ...] = ()) -> str:
+    """The poses, after ``header``'s lines as ``#`` comments (what the file holds, for a reader)."""
     n = len(trajectory.t_s)
     q = trajectory.quaternion_xyzw
     q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)) if q is None else q
     rows = np.column_stack([trajectory.t_s, trajectory.position, q])
-    return "".join(" ".join(f"{v:.9f}" for v in row) + "\n" for row in rows)
+    comments = "".join("# " + " ".join(line.split()) + "\n" for line in header)
+    return comments + "".join(" ".join(f"{v:.9f}" for v in row) + "\n" for row in rows)
 
 
 def loads(text: str) -> Trajectory:

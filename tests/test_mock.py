@@ -213,29 +213,18 @@ def test_same_seed_same_log(tmp_path):
 
 def _simulated_session(folder, latency_ms: float):
     """A hand-held sweep with the LEDs on from start to end, logged and seen by the mocap."""
-    import shutil
     from lhlink.analysis.core.alignment import AlignmentInput, align, search_offsets
     from lhlink.estimate.series import onboard
     from lhlink.analysis.core.alignment import sync_events
     from lhlink.mock.motion import Sweep
+    from simulated import last_log, record
     scene = load(DEFAULT_SCENE)
     scene.pulse_processor = None  # ideal sweeps: a known truth to align with, nothing lost
     scene.mocap.latency_ms = latency_ms
     scene.clock_drift_ppm, scene.mocap.clock_drift_ppm = 2000.0, -500.0  # drift worth finding
     scene.motion = Sweep([0.0, 0.0, 1.0], [0.7, 0.6, 0.4], start_s=0.0)
-    folder.mkdir()
-    shutil.copy(DEFAULT_SCENE.parent / "config.txt", folder)
-    cf = SimCrazyflie(scene, folder)
-    cf.set_param("lighthouse.method", 0)
-    cf.set_param("activeMarker.mode", 0)
-    cf.usd.set_logging(1, cf.cf_us(0))
-    _run(cf, 0.5)
-    cf.set_param("activeMarker.mode", 1)
-    _run(cf, 15.0)
-    cf.set_param("activeMarker.mode", 0)
-    _run(cf, 0.5)
-    cf.usd.set_logging(0, cf.cf_us(cf.t))
-    log = usdlog.loads(cf.usd.last_closed)
+    cf = record(folder, scene, 15.0)
+    log = last_log(cf)
     mocap = cf.mocap_recordings["log00"]
     problem = AlignmentInput(onboard(log), mocap, *sync_events(log))
     offsets, _ = search_offsets(problem)

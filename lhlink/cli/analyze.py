@@ -7,7 +7,6 @@ from dataclasses import asdict
 from pathlib import Path
 
 from lhlink.protocol import swarm as swarm_file
-from lhlink.protocol import tum
 
 from ..analysis.folders import (FolderResult, analyze_folder, left_out, scenario_folders,
                                swarm_separations, to_json)
@@ -34,7 +33,9 @@ def add_parser(sub) -> None:
                         "MM before the figures")
     p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures into DIR")
     p.add_argument("--export-tum", type=Path, metavar="DIR",
-                   help="write aligned estimate and ground-truth trajectories (TUM format)")
+                   help="write each log's estimate and ground-truth trajectories for evo (TUM "
+                        "format), raw (each in its own clock and frame) and aligned, with the "
+                        "attitude where it is known; each file's header says what it holds")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.set_defaults(run=run)
 
@@ -72,7 +73,7 @@ def run(args) -> int:
     if args.plots:
         _write_plots(results, args.plots, args.force)
     if args.export_tum:
-        _export_tum(results, args.export_tum, args.force)
+        _export_tum(results, args.export_tum, args.estimator, args.force)
     problems = [p for r in results for p in r.problems]
     _print_notes(notes + problems)
     return 1 if problems else 0
@@ -162,14 +163,10 @@ def _write_plots(results: list[FolderResult], folder: Path, force: bool) -> None
         make(path)
 
 
-def _export_tum(results: list[FolderResult], folder: Path, force: bool) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
-    for r in results:
-        for f in r.files:
-            a = f.alignment
-            if a is None:
-                continue
-            v = a.valid
-            for kind, positions in (("estimate", a.estimate), ("groundtruth", a.truth)):
-                write_atomic(folder / f"{r.name}_{f.name}_{kind}.tum",
-                             tum.dumps(tum.Trajectory(a.t_s[v], positions[v])).encode(), force=force)
+def _export_tum(results: list[FolderResult], folder: Path, estimator: str, force: bool) -> None:
+    from ..analysis.tum_export import tum_files
+    files = tum_files(results, estimator)
+    for f in files:
+        refuse_overwrite(folder / f.name, force)
+    for f in files:
+        write_atomic(folder / f.name, f.text.encode(), force=True)

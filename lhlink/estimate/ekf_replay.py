@@ -41,6 +41,7 @@ SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
 class EkfEstimates:
     t_ms: np.ndarray
     position: np.ndarray  # (n, 3) at every prediction (100 Hz)
+    quaternion_xyzw: np.ndarray | None = None  # (n, 4) the attitude then, body to Lighthouse frame
 
 
 def compare_to_onboard(est: EkfEstimates, log: UsdLog) -> dict:
@@ -123,7 +124,7 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
     end = int(max(imu_ms[-1], angle_ms[-1]))
     if until_s is not None:
         end = min(end, start + int(until_s * 1000))
-    out_t, out_p = [], []
+    out_t, out_p, out_q = [], [], []
     k_imu = k_ang = 0
     last_noise = last_predict = start
     pending = []  # IMU samples since the last prediction
@@ -144,6 +145,7 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
             pending = []
             out_t.append(tick)
             out_p.append(ekf.position)
+            out_q.append(ekf.q[[1, 2, 3, 0]])  # the filter keeps w, x, y, z
         ekf.add_process_noise(int(tick - last_noise))
         last_noise = tick
         while k_ang < len(angle_ms) and angle_ms[k_ang] <= tick:
@@ -163,7 +165,8 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
             ekf.update_sweep(SENSOR_BODY[inp.sensor[i]], origin, rot, model, tilt, inp.raw[i], std,
                              gates[sid], float(tick))
         ekf.finalize_supervised()
-    return EkfEstimates(np.asarray(out_t, np.float64), np.asarray(out_p, np.float64))
+    return EkfEstimates(np.asarray(out_t, np.float64), np.asarray(out_p, np.float64),
+                        np.asarray(out_q, np.float64).reshape(-1, 4))
 
 
 def ekf_models(system: LighthouseSystem):

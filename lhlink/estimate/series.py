@@ -36,6 +36,7 @@ class EstimateSeries:
     position: np.ndarray  # (n, 3) m, Lighthouse frame
     delta: np.ndarray | None  # crossing beam only: mean distance of the rays, m
     angle_t_ms: np.ndarray  # lhAngle timestamps: the EKF's "no Lighthouse data" gaps
+    quaternion_xyzw: np.ndarray | None = None  # (n, 4) attitude, body to Lighthouse frame, if known
 
     def __len__(self) -> int:
         return len(self.t_ms)
@@ -72,9 +73,28 @@ def onboard(log: UsdLog) -> EstimateSeries:
     if "fixedFrequency" in log and "stateEstimate.x" in log["fixedFrequency"].fields:
         ff = log["fixedFrequency"]
         pos = np.stack([ff[f"stateEstimate.{a}"] for a in "xyz"], axis=-1).astype(np.float64)
-        return EstimateSeries(EKF, ff.timestamp_ms, pos, None, _angle_times(log))
+        return EstimateSeries(EKF, ff.timestamp_ms, pos, None, _angle_times(log),
+                              logged_quaternion(log))
     raise EstimatorInputError("the log has neither lhCrossingBeam events nor stateEstimate in "
                               "fixedFrequency")
+
+
+LOGGED_QUATERNIONS = (tuple(f"stateEstimate.q{a}" for a in "xyzw"),
+                      tuple(f"kalman.q{i}" for i in (1, 2, 3, 0)))
+"""The firmware's attitude log variables, x, y, z, w: the state estimate's, or the EKF's own
+(``kalman.q0`` is w). The public dataset's logs hold neither."""
+
+
+def logged_quaternion(log: UsdLog) -> np.ndarray | None:
+    """The attitude logged beside the EKF's position in ``fixedFrequency``, ``(n, 4)`` x, y, z,
+    w, unit length; None when the log holds none."""
+    fields = log["fixedFrequency"].fields if "fixedFrequency" in log else {}
+    for names in LOGGED_QUATERNIONS:
+        if all(n in fields for n in names):
+            q = np.stack([fields[n] for n in names], axis=-1).astype(np.float64)
+            norm = np.linalg.norm(q, axis=1, keepdims=True)
+            return np.divide(q, norm, out=np.full_like(q, np.nan), where=norm > 0)
+    return None
 
 
 def estimates(log: UsdLog, estimator: str = "onboard", system: LighthouseSystem | None = None,
@@ -105,4 +125,4 @@ def estimates(log: UsdLog, estimator: str = "onboard", system: LighthouseSystem 
                               _angle_times(log))
     crossing_beam_replay.check_system_type(log, system)
     e = ekf_replay.replay_ekf(log, system, dtype=dtype)
-    return EstimateSeries(EKF, e.t_ms, e.position, None, _angle_times(log))
+    return EstimateSeries(EKF, e.t_ms, e.position, None, _angle_times(log), e.quaternion_xyzw)

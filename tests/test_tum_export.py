@@ -1,0 +1,175 @@
+"""``lhlink analyze --export-tum``: the files as evo reads them, lhlink's accuracy from the aligned
+ones, and the attitude where the estimator has one, against simulated truth and the dataset."""
+from __future__ import annotations
+
+import csv
+import json
+import re
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from conftest import folder_of_files, needs_dataset, present
+from lhlink.cli.main import main
+from lhlink.mock.motion import Sweep
+from lhlink.mock.scene import DEFAULT_SCENE, load, standing
+from references import ACCURACY
+from simulated import record
+
+IDENTITY_WXYZ = [1.0, 0.0, 0.0, 0.0]
+
+
+def read_as_evo(path):
+    """As evo's ``file_interface.read_tum_trajectory_file``: lines that start with ``#`` skipped,
+    each split on single spaces into 8 entries; returns times, positions, quaternions w first."""
+    with open(path) as f:
+        rows = list(csv.reader((line for line in f if not line.startswith("#")), delimiter=" "))
+    assert rows and len(rows[0]) == 8 and all(len(r) == 8 for r in rows), path
+    mat = np.array(rows).astype(float)
+    return mat[:, 0], mat[:, 1:4], np.roll(mat[:, 4:], 1, axis=1)
+
+
+def header(path) -> list[str]:
+    with open(path) as f:
+        return [line[2:].strip() for line in f if line.startswith("#")]
+
+
+def _export(folder, out, *extra):
+    code = main(["analyze", str(folder), "--export-tum", str(out / "tum"), "--json",
+                 str(out / "r.json"), *extra])
+    return code, json.loads((out / "r.json").read_text())["folders"][folder.name]["files"]
+
+
+def _check_aligned_pair(out, stem, figures):
+    t, est, q = read_as_evo(out / "tum" / f"{stem}_estimate.tum")
+    t_gt, truth, q_gt = read_as_evo(out / "tum" / f"{stem}_groundtruth.tum")
+    assert np.array_equal(t, t_gt) and len(t) == figures["n"]
+    err = np.linalg.norm(est - truth, axis=1)
+    assert err.mean() == pytest.approx(figures["mean_m"], abs=1e-6)
+    assert np.sqrt(np.mean(err ** 2)) == pytest.approx(figures["rms_m"], abs=1e-6)
+    assert err.max() == pytest.approx(figures["max_m"], abs=1e-6)
+    assert np.allclose(q_gt, IDENTITY_WXYZ)  # the mocap's centroid has no attitude
+    assert np.allclose(np.linalg.norm(q, axis=1), 1, atol=1e-6)
+    return t, est, q
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """A hand-held sweep with the crossing beam, level and facing the Lighthouse frame's x."""
+    scene = load(DEFAULT_SCENE)
+    scene.motion = Sweep([0.0, 0.0, 1.0], [0.7, 0.6, 0.4], start_s=0.0)
+    folder = tmp_path_factory.mktemp("swept") / "sweep"
+    record(folder, scene, 8.0)
+    return scene, folder
+
+
+def test_export_of_a_simulated_sweep_reads_as_evo_and_gives_lhlinks_accuracy(swept, tmp_path):
+    scene, folder = swept
+    code, files = _export(folder, tmp_path)
+    assert code == 0
+    stem = f"{folder.name}_log00"
+    assert sorted(p.name for p in (tmp_path / "tum").iterdir()) == sorted(
+        f"{stem}_{kind}.tum" for kind in ("estimate", "groundtruth", "estimate_raw",
+                                          "groundtruth_raw"))
+    _, _, q = _check_aligned_pair(tmp_path, stem, files["log00"])
+    # the deck was level and faced x of the Lighthouse frame: its yaw from the four sensors is
+    # 0 there, and in the mocap frame the turn between the frames (the scene's 30 degrees)
+    t_raw, _, q_raw = read_as_evo(tmp_path / "tum" / f"{stem}_estimate_raw.tum")
+    yaw_raw = Rotation.from_quat(np.roll(q_raw, -1, axis=1)).as_euler("ZYX", degrees=True)
+    assert np.abs(np.median(yaw_raw, axis=0)).max() < 0.5 and np.abs(yaw_raw[:, 1:]).max() == 0
+    turn = Rotation.from_quat(np.roll(q, -1, axis=1)) * Rotation.from_matrix(scene.mocap.rotation).inv()
+    assert np.median(np.degrees(turn.magnitude())) < 0.5
+    # raw: the Crazyflie's clock and the motion capture's, each as recorded
+    assert np.all(np.diff(t_raw) >= 0) and len(t_raw) > files["log00"]["n"]
+    t_mc, p_mc, _ = read_as_evo(tmp_path / "tum" / f"{stem}_groundtruth_raw.tum")
+    assert np.isfinite(p_mc).all() and len(t_mc) > 250 * 8 * 0.9  # 300 Hz, the dropouts left out
+    for kind in ("estimate", "estimate_raw", "groundtruth", "groundtruth_raw"):
+        lines = header(tmp_path / "tum" / f"{stem}_{kind}.tum")
+        assert any(line.startswith("clock:") for line in lines)
+        assert any(line.startswith("attitude:") for line in lines)
+    # an existing export is not overwritten unasked
+    assert main(["analyze", str(folder), "--export-tum", str(tmp_path / "tum")]) == 2
+
+
+def test_evo_itself_reads_the_export_and_reports_lhlinks_figures(swept, tmp_path):
+    file_interface = pytest.importorskip("evo.tools.file_interface")
+    from evo.core import metrics, sync
+    _, folder = swept
+    _, files = _export(folder, tmp_path)
+    stem = f"{folder.name}_log00"
+    ref = file_interface.read_tum_trajectory_file(str(tmp_path / "tum" / f"{stem}_groundtruth.tum"))
+    est = file_interface.read_tum_trajectory_file(str(tmp_path / "tum" / f"{stem}_estimate.tum"))
+    ref, est = sync.associate_trajectories(ref, est)
+    ape = metrics.APE(metrics.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    stats = ape.get_all_statistics()
+    figures = files["log00"]
+    for evo_name, ours in (("mean", "mean_m"), ("rmse", "rms_m"), ("median", "median_m"),
+                           ("max", "max_m")):
+        assert stats[evo_name] == pytest.approx(figures[ours], abs=1e-6)
+
+
+@pytest.mark.parametrize("method", ["crossing-beam", "ekf"])
+def test_a_standing_crazyflie_is_exported_with_its_yaw(method, tmp_path):
+    scene = load(DEFAULT_SCENE)
+    scene = standing(scene.system, [0.3, -0.2, 0.0], yaw_deg=40.0)
+    if method == "crossing-beam":
+        config = None  # the packaged config: onboard crossing-beam estimates and the angles
+    else:  # the onboard EKF, its attitude logged as current firmware names it
+        config = ("1\n4096\nlog\n0\non:fixedFrequency\n100\n1\nstateEstimate.x\nstateEstimate.y\n"
+                  "stateEstimate.z\nstateEstimate.qx\nstateEstimate.qy\nstateEstimate.qz\n"
+                  "stateEstimate.qw\non:activeMarkerModeChanged\non:lhAngle\n")
+    folder = tmp_path / "standing"
+    record(folder, scene, 3.0, method=0 if method == "crossing-beam" else 1, config=config)
+    code, files = _export(folder, tmp_path)
+    assert code == 0 and files == {}  # standing still: not aligned, the raw tracks written
+    path = tmp_path / "tum" / "standing_log00_estimate_raw.tum"
+    _, _, q = read_as_evo(path)
+    yaw = Rotation.from_quat(np.roll(q, -1, axis=1)).as_euler("ZYX", degrees=True)[:, 0]
+    assert np.median(yaw) == pytest.approx(40.0, abs=0.5)
+    source = next(line for line in header(path) if line.startswith("attitude:"))
+    assert ("four sensor" in source) if method == "crossing-beam" else ("stateEstimate.qx" in source)
+    assert not (tmp_path / "tum" / "standing_log00_estimate.tum").exists()
+
+
+@needs_dataset
+def test_replayed_ekf_export_carries_the_filters_attitude_into_the_mocap_frame(tmp_path):
+    key = "lh2_kalman_flight/log01"
+    if key not in present(ACCURACY):
+        pytest.skip(f"no {key} in this dataset")
+    folder = folder_of_files(tmp_path, [key])
+    code, files = _export(folder, tmp_path, "--estimator", "replay-ekf")
+    assert code == 0
+    stem = f"{folder.name}_log01"
+    t, _, q = _check_aligned_pair(tmp_path, stem, files["log01"])
+    assert not np.allclose(q, IDENTITY_WXYZ, atol=1e-3)
+    # each aligned point is a raw estimate, at the time the raw file's header maps it to, its
+    # attitude turned by the fitted rotation
+    t_raw, _, q_raw = read_as_evo(tmp_path / "tum" / f"{stem}_estimate_raw.tum")
+    line = next(h for h in header(tmp_path / "tum" / f"{stem}_estimate_raw.tum") if "puts" in h)
+    a, b = (float(v) for v in re.search(r"at ([-\d.]+) \+ ([\d.]+) t", line).groups())
+    line = next(h for h in header(tmp_path / "tum" / f"{stem}_estimate.tum") if "clock:" in h)
+    t0 = float(re.search(r"first frame \(([-\d.]+) s", line).group(1))
+    at = (t + t0 - a) / b  # the aligned times on the Crazyflie's clock
+    i = np.clip(np.searchsorted(t_raw, at), 1, len(t_raw) - 1)
+    i = np.where(np.abs(t_raw[i - 1] - at) < np.abs(t_raw[i] - at), i - 1, i)
+    assert np.abs(t_raw[i] - at).max() < 1e-5
+    turned = Rotation.from_matrix(np.array(files["log01"]["rotation"])) * \
+        Rotation.from_quat(np.roll(q_raw[i], -1, axis=1))
+    aligned = Rotation.from_quat(np.roll(q, -1, axis=1))
+    assert np.degrees((turned.inv() * aligned).magnitude()).max() < 1e-4
+
+
+@needs_dataset
+def test_onboard_ekf_logs_of_the_dataset_have_no_attitude_and_say_so(tmp_path):
+    key = "lh2_kalman_flight/log01"
+    if key not in present(ACCURACY):
+        pytest.skip(f"no {key} in this dataset")
+    folder = folder_of_files(tmp_path, [key])
+    _export(folder, tmp_path)
+    path = tmp_path / "tum" / f"{folder.name}_log01_estimate.tum"
+    _, _, q = read_as_evo(path)
+    assert np.allclose(q, IDENTITY_WXYZ)
+    assert any(line.startswith("attitude: identity: the log holds no attitude")
+               for line in header(path))
