@@ -74,6 +74,21 @@ def dataset() -> Path:
     return DATASET
 
 
+@pytest.fixture(scope="session")
+def swept_folder(tmp_path_factory):
+    """``(scene, folder)``: a recording folder without the dataset: 8 s of a simulated hand-held
+    sweep with the onboard crossing beam, level and facing the Lighthouse frame's x, its motion
+    capture and its stations' system-config.yaml (:mod:`simulated`)."""
+    from lhlink.mock.motion import Sweep
+    from lhlink.mock.scene import DEFAULT_SCENE, load
+    from simulated import record
+    scene = load(DEFAULT_SCENE)
+    scene.motion = Sweep([0.0, 0.0, 1.0], [0.7, 0.6, 0.4], start_s=0.0)
+    folder = tmp_path_factory.mktemp("swept") / "sweep"
+    record(folder, scene, 8.0)
+    return scene, folder
+
+
 def folder_of_files(tmp_path: Path, keys: list[str]) -> Path:
     """A folder holding only the given ``folder/logNN`` files (as links), with their mocap files
     and the folder's system-config.yaml: so a folder figure covers exactly the files named."""

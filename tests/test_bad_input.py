@@ -49,6 +49,7 @@ CASES = [
     (["session", "udp://127.0.0.1:1", "--out", "{d}/log00/out"], "--out {d}/log00/out: cannot write"),
     (["analyze", "{d}/nothing"], "nothing: not a folder"),
     (["analyze", "{d}/latin1.yaml"], "latin1.yaml: not a folder"),
+    (["analyze", "{d}/nothing", "--report", "{d}/latin1.yaml"], "latin1.yaml exists; pass --force"),
 ]
 # a log whose events lack a field the command reads: the file and the field, not a KeyError
 CASES += [(["replay", f"{{d}}/no-{e}.{n}", "--config", "{d}/system-config.yaml"],

@@ -12,7 +12,6 @@ from scipy.spatial.transform import Rotation
 
 from conftest import folder_of_files, needs_dataset, present
 from lhlink.cli.main import main
-from lhlink.mock.motion import Sweep
 from lhlink.mock.scene import DEFAULT_SCENE, load, standing
 from references import ACCURACY
 from simulated import record
@@ -54,18 +53,8 @@ def _check_aligned_pair(out, stem, figures):
     return t, est, q
 
 
-@pytest.fixture(scope="module")
-def swept(tmp_path_factory):
-    """A hand-held sweep with the crossing beam, level and facing the Lighthouse frame's x."""
-    scene = load(DEFAULT_SCENE)
-    scene.motion = Sweep([0.0, 0.0, 1.0], [0.7, 0.6, 0.4], start_s=0.0)
-    folder = tmp_path_factory.mktemp("swept") / "sweep"
-    record(folder, scene, 8.0)
-    return scene, folder
-
-
-def test_export_of_a_simulated_sweep_reads_as_evo_and_gives_lhlinks_accuracy(swept, tmp_path):
-    scene, folder = swept
+def test_export_of_a_simulated_sweep_reads_as_evo_and_gives_lhlinks_accuracy(swept_folder, tmp_path):
+    scene, folder = swept_folder
     code, files = _export(folder, tmp_path)
     assert code == 0
     stem = f"{folder.name}_log00"
@@ -92,10 +81,10 @@ def test_export_of_a_simulated_sweep_reads_as_evo_and_gives_lhlinks_accuracy(swe
     assert main(["analyze", str(folder), "--export-tum", str(tmp_path / "tum")]) == 2
 
 
-def test_evo_itself_reads_the_export_and_reports_lhlinks_figures(swept, tmp_path):
+def test_evo_itself_reads_the_export_and_reports_lhlinks_figures(swept_folder, tmp_path):
     file_interface = pytest.importorskip("evo.tools.file_interface")
     from evo.core import metrics, sync
-    _, folder = swept
+    _, folder = swept_folder
     _, files = _export(folder, tmp_path)
     stem = f"{folder.name}_log00"
     ref = file_interface.read_tum_trajectory_file(str(tmp_path / "tum" / f"{stem}_groundtruth.tum"))

@@ -32,6 +32,9 @@ def add_parser(sub) -> None:
                         "sensors' crossing points' departure from the deck's layout, mm) is above "
                         "MM before the figures")
     p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures into DIR")
+    p.add_argument("--report", type=Path, metavar="FILE.html",
+                   help="write the tables, figures and how each was obtained as one "
+                        "self-contained HTML page (it loads nothing from the network)")
     p.add_argument("--export-tum", type=Path, metavar="DIR",
                    help="write each log's estimate and ground-truth trajectories for evo (TUM "
                         "format), raw (each in its own clock and frame) and aligned, with the "
@@ -41,13 +44,15 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    if args.json:
-        refuse_overwrite(args.json, args.force)
+    for path in (args.json, args.report):
+        if path:
+            refuse_overwrite(path, args.force)
     if args.quality_gate is not None and not args.quality_gate > 0:
         raise CliError(f"--quality-gate {args.quality_gate}: millimetres above 0")
     folders = [f for given in args.folders for f in scenario_folders(given)]
     results = [analyze_folder(folder, args.estimator, args.quality_gate,
-                              report_quality=args.json is not None)  # only --json shows it
+                              # only --json and --report show it
+                              report_quality=args.json is not None or args.report is not None)
                for folder in progress(folders, "analysing", unit="folder")]
     # what was left out on purpose is said, but is no failure: it does not set the exit status
     notes = [n for given in args.folders for n in left_out(given)] + \
@@ -70,6 +75,8 @@ def run(args) -> int:
             document["swarms"] = {given: [{"log": log, **asdict(pair)} for log, pair in pairs]
                                   for given, pairs in swarms.items()}
         write_atomic(args.json, json_text(document).encode(), force=True)
+    if args.report:
+        _write_report(results, args, swarms)
     if args.plots:
         _write_plots(results, args.plots, args.force)
     if args.export_tum:
@@ -146,6 +153,17 @@ def _print_separations(folder: str, pairs: list) -> None:
     for log, p in pairs:
         print(f"  {p.a + ' - ' + p.b:<24}{log:>7}{p.true_min_m:>14.3f}{p.estimated_min_m:>14.3f}"
               f"{max(p.worst_underestimate_m, 0.0):>36.4f}")
+
+
+def _write_report(results: list[FolderResult], args, swarms: dict) -> None:
+    from .. import __version__
+    from ..analysis.report import html_report
+    command = ["lhlink", "analyze", *map(str, args.folders), "--estimator", args.estimator]
+    if args.quality_gate is not None:
+        command += ["--quality-gate", f"{args.quality_gate:g}"]
+    page = html_report(results, args.estimator, args.quality_gate, swarms, " ".join(command),
+                       f"lhlink {__version__}")
+    write_atomic(args.report, page.encode(), force=True)
 
 
 def _write_plots(results: list[FolderResult], folder: Path, force: bool) -> None:
