@@ -120,6 +120,14 @@ def test_a_standing_crazyflie_is_exported_with_its_yaw(method, tmp_path):
     source = next(line for line in header(path) if line.startswith("attitude:"))
     assert ("four sensor" in source) if method == "crossing-beam" else ("stateEstimate.qx" in source)
     assert not (tmp_path / "tum" / "standing_log00_estimate.tum").exists()
+    if method == "crossing-beam":  # the log has the IMU and the angles: the EKF replays from it
+        again = tmp_path / "again"
+        again.mkdir()
+        _export(folder, again, "--estimator", "replay-ekf")
+        _, _, q = read_as_evo(again / "tum" / "standing_log00_estimate_raw.tum")
+        yaw = Rotation.from_quat(np.roll(q, -1, axis=1)).as_euler("ZYX", degrees=True)[:, 0]
+        # the filter's yaw, from its four-sensor yaw updates, a little short of the truth
+        assert np.median(yaw) == pytest.approx(40.0, abs=2.5)
 
 
 @needs_dataset
