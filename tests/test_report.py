@@ -159,10 +159,11 @@ def test_report_escapes_what_it_shows(tmp_path):
     from lhlink.analysis.report import html_report
     nasty = FolderResult('<img src="http://x/y.png">', tmp_path,
                          problems=['<script src="//x.js"></script> & more'])
-    text = html_report([nasty], command="lhlink analyze '<b>'")
+    text = html_report([nasty], notes=["left out <x>: no logNN files"], command="lhlink '<b>'")
     page = check_page(text, filled=False)
     assert '<script src="//x.js">' not in text and "&lt;script" in text
     assert page.rows["table-2"] == [['<img src="http://x/y.png">', "0", "0.0"]]
+    assert "problems" in page.by_id and "left out &lt;x&gt;" in text
 
 
 @needs_dataset

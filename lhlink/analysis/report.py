@@ -271,9 +271,11 @@ def _method(page: _Page, results: list[FolderResult], estimator: str,
 
 def html_report(results: list[FolderResult], estimator: str = "onboard",
                 quality_gate: float | None = None, swarms: dict | None = None,
-                command: str | None = None, version: str | None = None) -> str:
-    """The page for ``results`` (``swarms``: ``{folder: [(log, Separation)]}``; ``command``,
-    ``version``: what made it, shown at the top)."""
+                notes: list[str] = (), command: str | None = None,
+                version: str | None = None) -> str:
+    """The page for ``results`` (``swarms``: ``{folder: [(log, Separation)]}``; ``notes``:
+    what the analysis left out on purpose, and why; ``command``, ``version``: what made it,
+    shown at the top)."""
     page = _Page()
     files = sum(len(r.files) for r in results)
     made = " ".join(x for x in (version and f"by {version}",
@@ -284,9 +286,12 @@ def html_report(results: list[FolderResult], estimator: str = "onboard",
     _figures(page, results)
     _method(page, results, estimator, quality_gate)
     problems = [p for r in results for p in r.problems]
-    if problems:
-        page.add('<h2 id="problems">Problems</h2><ul>'
-                 + "".join(f"<li>{_e(p)}</li>" for p in problems) + "</ul>")
+    for ident, title, lines in (("problems", "Problems", problems),
+                                ("left-out", "Left out", list(notes))):
+        if lines:
+            page.ids.add(ident)
+            page.add(f'<h2 id="{ident}">{title}</h2><ul>'
+                     + "".join(f"<li>{_e(line)}</li>" for line in lines) + "</ul>")
     contents = "".join(f'<li><a href="#{ident}" data-kind="{kind}">{_e(title)}</a></li>'
                        for ident, kind, title in page.contents)
     head = (f"<h1>Lighthouse positioning: accuracy and precision</h1>"

@@ -76,7 +76,7 @@ def run(args) -> int:
                                   for given, pairs in swarms.items()}
         write_atomic(args.json, json_text(document).encode(), force=True)
     if args.report:
-        _write_report(results, args, swarms)
+        _write_report(results, args, swarms, notes)
     if args.plots:
         _write_plots(results, args.plots, args.force)
     if args.export_tum:
@@ -155,14 +155,14 @@ def _print_separations(folder: str, pairs: list) -> None:
               f"{max(p.worst_underestimate_m, 0.0):>36.4f}")
 
 
-def _write_report(results: list[FolderResult], args, swarms: dict) -> None:
+def _write_report(results: list[FolderResult], args, swarms: dict, notes: list[str]) -> None:
     from .. import __version__
     from ..analysis.report import html_report
     command = ["lhlink", "analyze", *map(str, args.folders), "--estimator", args.estimator]
     if args.quality_gate is not None:
         command += ["--quality-gate", f"{args.quality_gate:g}"]
-    page = html_report(results, args.estimator, args.quality_gate, swarms, " ".join(command),
-                       f"lhlink {__version__}")
+    page = html_report(results, args.estimator, args.quality_gate, swarms, notes,
+                       " ".join(command), f"lhlink {__version__}")
     write_atomic(args.report, page.encode(), force=True)
 
 
