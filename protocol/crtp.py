@@ -13,6 +13,8 @@ import os
 import struct
 from dataclasses import dataclass
 
+from .errors import FormatError
+
 MAX_PAYLOAD = 30
 # What lhlink's mock writes on the console of a second client while another owns the link (a
 # Crazyflie serves one link; UDP has no connections to refuse)
@@ -133,23 +135,27 @@ class HighLevel:
 
 @dataclass(frozen=True)
 class Packet:
+    """One CRTP packet; a payload longer than :data:`MAX_PAYLOAD` is refused when it is made,
+    so no such packet exists to be answered, echoed or sent (``FormatError``)."""
     port: int
     channel: int
     data: bytes = b""
+
+    def __post_init__(self):
+        if len(self.data) > MAX_PAYLOAD:
+            raise FormatError(f"CRTP payload of {len(self.data)} bytes exceeds {MAX_PAYLOAD}")
 
     @property
     def header(self) -> int:
         return (self.port & 0x0F) << 4 | 0x3 << 2 | (self.channel & 0x03)
 
     def to_bytes(self) -> bytes:
-        if len(self.data) > MAX_PAYLOAD:
-            raise ValueError(f"CRTP payload of {len(self.data)} bytes exceeds {MAX_PAYLOAD}")
         return bytes([self.header]) + bytes(self.data)
 
     @classmethod
     def from_bytes(cls, raw: bytes) -> "Packet":
         if not raw:
-            raise ValueError("empty CRTP packet")
+            raise FormatError("empty CRTP packet")
         return cls(raw[0] >> 4, raw[0] & 0x03, bytes(raw[1:]))
 
 
@@ -185,7 +191,6 @@ def dump(packets: list[Captured], path: str | os.PathLike) -> None:
 
 
 def load(path: str | os.PathLike) -> list[Captured]:
-    from .errors import FormatError
     with open(path, "rb") as f:
         data = f.read()
     if not data.startswith(CAPTURE_MAGIC):
