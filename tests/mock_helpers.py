@@ -13,6 +13,16 @@ from lhlink.mock.server import LinkSettings, MockServer
 cflib.crtp.init_drivers()
 
 
+class ManualClock:
+    """A wall clock the test moves itself (``MockServer(clock=...)``): nothing waits on real time."""
+
+    def __init__(self, t: float = 0.0):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
 @contextmanager
 def connected(tmp_path, speed: float = 1.0, link: LinkSettings | None = None, **kwargs):
     with MockServer(port=0, card=tmp_path / "card", speed=speed, link=link, **kwargs) as mock:

@@ -1,7 +1,9 @@
 """Bad input to commands: exit status 2, one line on stderr naming what and where, no file
-touched (issue 16's cases that gave tracebacks or were accepted without a word)."""
+touched (issue 16's cases that gave tracebacks or were accepted without a word); and hostile
+datagrams to the mock: dropped alone, told once, and the mock answers on (issue 27)."""
 from __future__ import annotations
 
+import socket
 from dataclasses import replace
 from pathlib import Path
 
@@ -9,6 +11,8 @@ import pytest
 
 from conftest import FIXTURES, without_field
 from lhlink.cli.main import main
+from lhlink.mock.health import Health
+from lhlink.mock.server import MockServer
 from lhlink.protocol import system_config
 from test_device import SCENE_CONFIG, big_log
 
@@ -70,3 +74,37 @@ def test_a_bad_input_exits_2_with_one_line_and_touches_nothing(files, capsys, ar
     assert code == 2, err
     assert message.format(d=files) in err and len(err.strip().splitlines()) == 1, err
     assert {p: p.read_bytes() for p in files.rglob("*") if p.is_file()} == before
+
+
+# (datagram, what the mock's one line says, case): each stopped the mock, or could have
+DATAGRAMS = [
+    (bytes([0xD0]) + bytes(31), "CRTP payload of 31 bytes exceeds 30",
+     "platform SET_CONT_WAVE of 31 bytes, echoed whole"),
+    (bytes([0xFC]) + bytes(31), "CRTP payload of 31 bytes exceeds 30", "link-control echo of 31 bytes"),
+    (bytes([0xF3, 0xFE, 0xFF]) + bytes(29), "CRTP payload of 31 bytes exceeds 30",
+     "radio-chip RESET_INIT of 31 bytes"),
+    (bytes([0x2C]) + bytes(63), "CRTP payload of 63 bytes exceeds 30", "parameter TOC of 63 bytes"),
+]
+
+
+@pytest.fixture
+def mock(tmp_path):
+    """A running mock and the lines it tells; stopped however the test ends."""
+    lines = []
+    with MockServer(port=0, card=tmp_path / "card", health=Health(lines.append)) as server:
+        yield server, lines
+
+
+@pytest.mark.parametrize("datagram, message", [c[:2] for c in DATAGRAMS], ids=[c[2] for c in DATAGRAMS])
+def test_a_hostile_datagram_is_dropped_alone_and_told_once(mock, datagram, message):
+    server, lines = mock
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.settimeout(10)
+        for _ in range(3):
+            sock.sendto(datagram, (server.host, server.port))
+        token = bytes([0xFC]) + b"still there?"
+        sock.sendto(token, (server.host, server.port))
+        assert sock.recv(64) == token  # nothing answered to the datagrams, the echo at once
+    assert all(thread.is_alive() for thread in server._threads)
+    assert sum(server.health.dropped_packets.values()) == 3
+    assert len(lines) == 1 and message in lines[0] and lines[0].startswith("lhlink mock: "), lines

@@ -16,9 +16,11 @@ from cflib.crazyflie.syncLogger import SyncLogger
 
 from conftest import dataset_logs, needs_dataset
 from lhlink.mock.crazyflie import SimCrazyflie
+from lhlink.mock.flight.stabilizer import RATE_HZ
+from lhlink.mock.health import Health
 from lhlink.mock.scene import DEFAULT_SCENE, SCENES, load
-from lhlink.mock.server import BASE_PORT, MockServer
-from mock_helpers import connected, read_memory, refresh_memories, set_param
+from lhlink.mock.server import BASE_PORT, IDLE_WAKE_S, MockServer, catch_up
+from mock_helpers import ManualClock, connected, read_memory, refresh_memories, set_param
 from lhlink.protocol import mocap as mocap_format
 from lhlink.protocol import usdlog
 from lhlink.protocol.crtp import Mem, Packet, Port
@@ -409,3 +411,107 @@ def test_the_packaged_scene_simulates_the_frames_and_says_so(tmp_path):
     cf.set_param("usd.logging", 0)
     log = usdlog.load(tmp_path / cf.usd.last_name)
     assert len(log["lhUartFrame"]) > 1000 and 0 < len(log["lhCrossingBeam"]) < 3 * 50
+
+
+def test_an_estimator_that_fails_at_every_step_leaves_the_mock_answering_cflib(tmp_path, monkeypatch):
+    """Issue 27: an EKF that fails at every step (there, a geometry uploaded through cflib
+    turned its state to NaN and the table sine raised ValueError) stopped the mock. The mock
+    skips the estimator's steps, says so once, and goes on answering and logging."""
+    from lhlink.estimate.ekf import Ekf
+
+    def diverged(*args, **kwargs):
+        raise ValueError("cannot convert float NaN to integer")
+
+    lines = []
+    with connected(tmp_path, speed=2.0, health=Health(lines.append)) as (mock, scf):
+        cf = scf.cf
+        set_param(cf, "lighthouse.method", 1)  # the EKF
+        monkeypatch.setattr(Ekf, "predict", diverged)
+        config = LogConfig("after", period_in_ms=10)
+        config.add_variable("stateEstimate.x", "float")
+        with SyncLogger(scf, config) as logger:
+            samples, first = [], None
+            for timestamp, values, _ in logger:  # a simulated second of log data, failing
+                first = timestamp if first is None else first
+                samples.append(values["stateEstimate.x"])
+                if timestamp - first >= 1000:
+                    break
+        assert len(samples) >= 90 and np.isfinite(samples).all()  # the last estimate it had
+        assert cf.param.get_value("deck.bcLighthouse4") == "1"  # still answering
+        assert all(thread.is_alive() for thread in mock._threads)
+        assert mock.health.failed_steps["estimator"] >= 90  # one a predict step, 100 a second
+    said = [line for line in lines if "the estimator failed" in line]
+    assert len(said) == 1 and "ValueError: cannot convert" in said[0], lines
+
+
+def _boom(*args, **kwargs):
+    raise ValueError("a step of the mock's that fails")
+
+
+@pytest.mark.parametrize("part, owner, step", [
+    ("flight controller", "stabilizer", "step"),
+    ("lighthouse deck", "lighthouse", "_true_angles"),  # inside a frame, once it is scheduled
+    ("uSD deck", "usd", "advance"),
+])
+def test_a_failing_simulation_step_is_skipped_told_once_and_the_rest_goes_on(
+        tmp_path, monkeypatch, part, owner, step):
+    lines = []
+    cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path, health=Health(lines.append))
+    calls = []
+    monkeypatch.setattr(getattr(cf, owner), step, lambda *a: (calls.append(cf.t), _boom()))
+    _run(cf, 2.0)
+    assert cf.t == 2.0
+    assert cf.health.failed_steps == {part: len(calls)}  # each failed step counted
+    assert calls[-1] > 1.9  # and the part tried again at each of its steps, up to the end
+    assert len(lines) == 1 and f"the {part} failed" in lines[0] and "a step of the mock's" in lines[0]
+    if part != "flight controller":
+        assert len(calls) < 2.0 * RATE_HZ
+        assert cf._next_step > 2.0  # the stabilizer went on
+    if part != "lighthouse deck":
+        assert cf.lighthouse.last_frame_s > 1.9  # and the deck
+
+
+def test_a_failing_step_that_would_come_again_at_once_stops_its_part_only(tmp_path):
+    """A part whose failing step leaves its schedule where it was would fail at that instant for
+    ever (and time would never move on): stopped until the Crazyflie reboots, and said."""
+    scene = load(DEFAULT_SCENE)
+    scene.mocap.rate_hz = 0  # its next frame: 1 / 0
+    lines = []
+    cf = SimCrazyflie(scene, tmp_path, health=Health(lines.append))
+    cf.set_param("activeMarker.mode", 1)  # the LEDs lit: the motion capture records
+    _run(cf, 1.0)
+    assert cf.t == 1.0 and cf.health.failed_steps == {"motion capture": 1}
+    assert len(lines) == 2 and "ZeroDivisionError" in lines[0] and "stopped until" in lines[1]
+    assert cf.lighthouse.last_frame_s > 0.9
+
+
+def test_the_mock_says_once_when_its_simulation_falls_behind_real_time(tmp_path):
+    """Driven as the service loop drives it, on the test's clock: a machine on which each
+    simulated second takes three seconds is behind once (one line, one count), however many
+    rounds that lasts; caught up, and behind again, is a second time."""
+    clock, lines = ManualClock(), []
+    server = MockServer(card=tmp_path / "card", clock=clock, health=Health(lines.append))
+    advance, cost = server.cf.advance, {"s": 0.0}  # wall seconds one simulated second takes
+
+    def costly(t_end: float) -> None:
+        clock.t += cost["s"] * (t_end - server.cf.t)
+        advance(t_end)
+
+    server.cf.advance = costly
+
+    def run(seconds: float, cost_s: float) -> None:
+        cost["s"], end = cost_s, clock.t + seconds
+        while clock.t < end:
+            clock.t += IDLE_WAKE_S  # the loop's wait for requests
+            catch_up([server])
+
+    run(0.5, 0.0)
+    assert server.behind_count == 0 and lines == []
+    run(1.5, 3.0)
+    assert server.behind_count == 1 and len(lines) == 1 and "behind real time" in lines[0]
+    assert server.sim_time() - server.cf.t > 0.5  # it is: a second of simulated time to catch up
+    run(2.0, 0.0)
+    assert not server.health.behind and server.behind_count == 1  # caught up, nothing more said
+    assert server.sim_time() - server.cf.t < 0.1
+    run(1.5, 3.0)
+    assert server.behind_count == 2 and len(lines) == 2

@@ -3,7 +3,9 @@
 ``advance(t)`` moves simulated time forward, firing every scheduled thing
 (stabilizer steps, station frames, motion-capture frames, uSD sampling, log
 blocks) in time order, so a run is deterministic for a seed whatever drives
-the clock: the UDP server in real time, or a test as fast as it can.
+the clock: the UDP server in real time, or a test as fast as it can. A part
+whose step fails (the estimator, a deck, the flight controller) has that step
+skipped and told to :class:`~.health.Health`; the rest of the Crazyflie goes on.
 
 What a reboot resets is built in :meth:`_boot` (parameters at their
 defaults, then the persisted ones; logging, setpoints, supervisor, EKF);
@@ -31,6 +33,7 @@ from .decks import CATALOG
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
 from .flight.stabilizer import RATE_HZ, STOPPED, Stabilizer
+from .health import Health
 from .memories import (DeckMemory, EepromMemory, LighthouseMemory, MocapMemory, OneWireMemory,
                        TesterMemory, TrajectoryMemory, UsdMemory)
 from .motion import ScriptedBody
@@ -58,11 +61,17 @@ EKF_NOISE_PARAMS = {"kalman.pNAcc_xy": "proc_noise_acc_xy", "kalman.pNAcc_z": "p
                     "kalman.mNGyro_rollpitch": "meas_noise_gyro_rollpitch",
                     "kalman.mNGyro_yaw": "meas_noise_gyro_yaw"}
 """The EKF's noise parameters: the mock's filter starts from these at a reset."""
+# the simulation's parts, as failures name them
+FLIGHT, LH_DECK, MOCAP, ESTIMATOR, USD_DECK, LOG = (
+    "flight controller", "lighthouse deck", "motion capture", "estimator", "uSD deck",
+    "log service")
 
 
 class SimCrazyflie:
-    def __init__(self, scene: Scene, card: Path, state: Path | None = None):
+    def __init__(self, scene: Scene, card: Path, state: Path | None = None,
+                 health: Health | None = None):
         self.scene = scene
+        self.health = health or Health()
         self.card = Path(card)
         self.storage = Storage(state)
         self.rng = np.random.default_rng(scene.seed)
@@ -137,6 +146,7 @@ class SimCrazyflie:
         self.mocap.leds(self._led_lit, self.t)
         self._logs_before_leds = 0
         self._next_tick = self._next_step = self.t
+        self._stalled: set[str] = set()  # parts stopped until this boot ends (Health.stopped)
         self._step_count = 0
         self._ekf, self._ekf_gates, self._since_predict = Ekf(self._ekf_params()), {}, 0.0
         self._ekf_warned_at = -math.inf  # estimator_kalman.c holds the reset warning back 2 s
@@ -207,8 +217,9 @@ class SimCrazyflie:
             if self.power == BOOTING and self.t >= self._powered_at + BOOT_S:
                 self._finish_boot()
             on = self.power == ON
-            t_lh = self.lighthouse.next_time() if on and "lighthouse" in self.scene.decks else math.inf
-            t_mc = self.mocap.next_time()
+            t_lh = self.lighthouse.next_time() \
+                if on and "lighthouse" in self.scene.decks and LH_DECK not in self._stalled else math.inf
+            t_mc = self.mocap.next_time() if MOCAP not in self._stalled else math.inf
             t_tick = self._next_tick if on else math.inf
             t_step = self._next_step
             t_next = min(t_lh, t_mc, t_tick, t_step)
@@ -216,17 +227,34 @@ class SimCrazyflie:
                 break
             self.t = t_next
             if t_next == t_step:
-                self._step(t_next, on)
+                self._guarded(FLIGHT, self._step, t_next, on)
             elif t_next == t_lh:
-                self.lighthouse.fire(t_next, self.cf_us, self.body)
+                if not self._guarded(LH_DECK, self.lighthouse.fire, t_next, self.cf_us, self.body):
+                    self._stall_if_stuck(LH_DECK, self.lighthouse.next_time())
             elif t_next == t_mc:
-                self.mocap.fire(t_next, self.pose)
+                if not self._guarded(MOCAP, self.mocap.fire, t_next, self.pose):
+                    self._stall_if_stuck(MOCAP, self.mocap.next_time())
             else:
                 self._tick(t_next)
         self.t = max(self.t, t_end)
 
+    def _guarded(self, part: str, step, *args) -> bool:
+        """One step of a part; a failure skips that step only (told to ``health``). True if it ran."""
+        try:
+            step(*args)
+        except Exception as e:  # noqa: BLE001 - any failure of one step, kept to that step
+            self.health.failed(part, e, self.t)
+            return False
+        return True
+
+    def _stall_if_stuck(self, part: str, next_s: float) -> None:
+        if next_s <= self.t:  # its failed step is due again at once: it would never let time on
+            self._stalled.add(part)
+            self.health.stopped(part)
+
     def _step(self, t: float, on: bool) -> None:
         """One stabilizer step (the body moves whether or not the STM32 runs: unpowered, it falls)."""
+        self._next_step = t + 1.0 / RATE_HZ  # first: a step that fails is skipped, not retried
         if on:
             self.stabilizer.step(t)
         else:
@@ -238,15 +266,19 @@ class SimCrazyflie:
                     self.body.step(0.5 / RATE_HZ, STOPPED)
         if any(m > 0 for m in self.stabilizer.motors):
             self.flight_s += 1.0 / RATE_HZ
-        self._next_step = t + 1.0 / RATE_HZ
 
     def _tick(self, t: float) -> None:
-        now_us = self.cf_us(t)
-        self._ekf_tick(t)
-        self.lighthouse.update_status(t)
-        self.usd.advance(now_us, TICK_S)
-        self.outbox.extend(self.log.tick(now_us / 1000))
+        """The tick's parts, each on its own: a failing estimator stops neither the card nor the
+        log data."""
         self._next_tick = t + TICK_S
+        now_us = self.cf_us(t)
+        self._guarded(ESTIMATOR, self._ekf_tick, t)
+        self._guarded(LH_DECK, self.lighthouse.update_status, t)
+        self._guarded(USD_DECK, self.usd.advance, now_us, TICK_S)
+        self._guarded(LOG, self._log_tick, now_us)
+
+    def _log_tick(self, now_us: int) -> None:
+        self.outbox.extend(self.log.tick(now_us / 1000))
 
     # the EKF, for lighthouse.method 1: the offline replay's filter, run live
     def _ekf_params(self) -> EkfParams:
@@ -273,6 +305,10 @@ class SimCrazyflie:
         self.estimate = ekf.position.astype(float)
 
     def _ekf_sweep(self, t_ms: float, station: int, sensor: int, sweep: int, raw: float) -> None:
+        """One sweep for the EKF, from the deck's frame (a failure is the estimator's, not the deck's)."""
+        self._guarded(ESTIMATOR, self._ekf_update, station, sensor, sweep, raw, t_ms)
+
+    def _ekf_update(self, station: int, sensor: int, sweep: int, raw: float, t_ms: float) -> None:
         models = self._ekf_models()
         if (station, sweep) not in models:
             return

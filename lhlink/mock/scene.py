@@ -242,6 +242,7 @@ class MocapRecorder:
         return self._next
 
     def fire(self, t_s: float, pose) -> None:
+        self._next = t_s + 1 / self.s.rate_hz  # first: a frame that fails is lost, not retried
         truth = pose(t_s - self.s.latency_ms / 1000)
         p = self._rotation @ truth + self._translation
         p = p + self.rng.normal(0, self.s.noise_std_m, 3) if self.s.noise_std_m else p
@@ -249,7 +250,6 @@ class MocapRecorder:
             p = np.full(3, np.nan)
         t_ms = self.clock_offset_ms + t_s * 1000 * (1 + self.s.clock_drift_ppm * 1e-6)
         self.rows.append((t_ms, p))
-        self._next = t_s + 1 / self.s.rate_hz
 
     def recording(self) -> Mocap | None:
         if len(self.rows) < 2:

@@ -15,6 +15,12 @@ the STM32's transmit queue (200 packets, as ``crtp.c``; log data that does
 not fit is dropped) until the chip takes it, one for every packet heard.
 While a radio client is active (a packet heard in the last second, as
 ``radiolink.c`` judges a connection) the Crazyflie talks on the radio.
+
+The mock never stops answering: bytes that are no CRTP packet, a packet the
+simulation fails on and a failing simulation step are each dropped alone,
+counted and told once (:mod:`.health`), and so is falling behind real time.
+A second client is told the link is taken within one budget for all sources
+(a token bucket), so a flood from spoofed addresses gets a bounded answer.
 """
 from __future__ import annotations
 
@@ -25,21 +31,23 @@ import math
 import selectors
 import shutil
 import socket
-import sys
 import tempfile
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from lhlink.protocol.crtp import LINK_TAKEN, Mem, Packet, Port
+from lhlink.protocol.errors import FormatError
 
 from .crazyflie import OFF, SimCrazyflie
 from ..radio import air
 from ..radio.nrf import RadioChip
+from .health import Health
 from .scene import DEFAULT_SCENE, SCENES, Scene, load
 from .services import link as link_service
 from ..radio.uart import VirtualUart
@@ -57,6 +65,35 @@ NRF_ANSWERS = {link_service.RESET_INIT}  # the radio chip's commands it answers 
 # until its socket is closed (seen directly for a client on this machine) or it has been
 # silent this long (a connected cflib pings ten times a second)
 OWNER_IDLE_S = 2.0
+# Newcomers refused are told why within one budget for every source: at most this many
+# times a second, after a burst (each telling is three console packets, 70 bytes)
+BUSY_TELLS_PER_S = 1.0
+BUSY_BURST = 3
+
+
+class TokenBucket:
+    """A budget of ``rate`` a second saved up to ``burst``: what a rate cap lets through."""
+
+    def __init__(self, rate: float, burst: float, now: float, full: bool = False):
+        self.rate, self.burst = rate, burst
+        self.tokens = float(burst) if full else 0.0
+        self._at = now
+
+    def refill(self, now: float) -> None:
+        self.tokens = min(self.burst, self.tokens + (now - self._at) * self.rate)
+        self._at = now
+
+    def take(self, now: float) -> bool:
+        """Spend one if there is one (refilled up to ``now`` first)."""
+        self.refill(now)
+        if self.tokens < 1:
+            return False
+        self.tokens -= 1
+        return True
+
+    def wait_s(self) -> float:
+        """Seconds until one is there."""
+        return max(0.0, (1 - self.tokens) / self.rate)
 
 
 @dataclass
@@ -74,13 +111,16 @@ class MockServer:
                  link: LinkSettings | None = None, speed: float = 1.0,
                  state: Path | str | None = None, radio: air.RadioAddress | None = None,
                  conditions: air.AirConditions | None = None, safelink: bool = True,
-                 serial: str | None = None):
+                 serial: str | None = None, clock: Callable[[], float] = time.monotonic,
+                 health: Health | None = None):
         """``card`` stands in for the uSD card (a temporary folder if None); ``state`` holds the
         Crazyflie's storage (persistent parameters, flashed geometry, radio config), by default
         ``CARD.state`` beside a given card, in memory only for a temporary one. ``radio`` makes
         the Crazyflie listen on that channel and address too, in ``conditions``' air; without
         ``safelink`` its radio chip predates safelink (cflib then resends on timers). ``serial``
-        names a virtual serial port (a pty) where the Crazyflie's UART speaks CPX."""
+        names a virtual serial port (a pty) where the Crazyflie's UART speaks CPX. ``clock``
+        is the wall clock simulated time follows (seconds; a test may drive its own);
+        ``health`` counts and tells what the mock dropped or skipped (:mod:`.health`)."""
         self.scene = scene or load(DEFAULT_SCENE)
         self._tmp = None
         if card is None:
@@ -92,7 +132,9 @@ class MockServer:
         self.card.mkdir(parents=True, exist_ok=True)
         if not (self.card / "config.txt").exists():
             shutil.copy(DEFAULT_CARD_CONFIG, self.card / "config.txt")  # a fresh card, ready to log
-        self.cf = SimCrazyflie(self.scene, self.card, state)
+        self.clock = clock
+        self.health = health or Health()
+        self.cf = SimCrazyflie(self.scene, self.card, state, self.health)
         self._usd_memory_id = self.cf.memories.of_type(Mem.TYPE_USD)[0]
         self.link = link or LinkSettings()
         self.speed = speed
@@ -103,14 +145,15 @@ class MockServer:
         self._peer = None  # the client that owns the link: log data and console go there
         self._peer_heard = -math.inf
         self._peer_holds = False  # whether the owner has used the Crazyflie, not only its radio
-        self._told: dict = {}  # newcomers refused, and when they were last told why
+        self._busy = TokenBucket(BUSY_TELLS_PER_S, BUSY_BURST, clock(), full=True)
         self._reads = 0
         self.lock = threading.RLock()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._sock = None
-        self._tokens = 0.0  # the link's packet budget: a token bucket refilled at the rate cap
-        self._refilled = time.monotonic()
+        rate = self.link.rate_pkts_s  # the link's packet budget
+        self._budget = TokenBucket(rate, LINK_BURST, clock()) if rate else None
+        self._t0 = clock()
         self.radio = radio
         self.conditions = conditions or air.AirConditions()
         self._air_sock = None
@@ -147,7 +190,7 @@ class MockServer:
         if self.serial_name is not None:
             self.uart = VirtualUart(self.serial_name, self._from_serial)
             self.uart.announce()
-        self._t0 = time.monotonic()
+        self._t0 = self.clock()
 
     def start(self) -> "MockServer":
         self.open()
@@ -184,7 +227,18 @@ class MockServer:
             self._tmp.cleanup()
 
     def sim_time(self) -> float:
-        return (time.monotonic() - self._t0) * self.speed
+        return (self.clock() - self._t0) * self.speed
+
+    @property
+    def behind_count(self) -> int:
+        """Episodes of the simulation falling behind real time (:meth:`.Health.pace`)."""
+        return self.health.behind_count
+
+    def check_pace(self) -> None:
+        """How far behind real time the simulation is, once it has reached the time it was
+        asked for (what the catching up itself took): told to ``health``."""
+        lag_s = (self.sim_time() - self.cf.t) / self.speed if self.speed > 0 else 0.0
+        self.health.pace(lag_s, self.cf.t)
 
     @property
     def radio_uri(self) -> str | None:
@@ -192,7 +246,7 @@ class MockServer:
 
     @property
     def on_radio(self) -> bool:
-        return time.monotonic() - self._heard_at < RADIO_ACTIVITY_S
+        return self.clock() - self._heard_at < RADIO_ACTIVITY_S
 
     # the service loop's parts (see serve)
     def sockets(self) -> list:
@@ -203,7 +257,10 @@ class MockServer:
     def readable(self, sock) -> None:
         if sock is self.uart:
             with self.lock:
-                self.uart.readable()
+                try:
+                    self.uart.readable()
+                except Exception as e:  # noqa: BLE001 - what the serial port brought, dropped alone
+                    self.health.dropped("serial data the mock failed on", e)
         else:
             self._receive(self.link.latency_ms / 1000)
 
@@ -211,66 +268,91 @@ class MockServer:
         """Seconds until this server needs the loop again (the next due packet, or a while)."""
         timeout = IDLE_WAKE_S
         if self._queue:  # wake up when the next packet is due and the link may send it
-            due = self._queue[0][0] - time.monotonic()
-            if self.link.rate_pkts_s:
-                due = max(due, (1 - self._tokens) / self.link.rate_pkts_s)
+            due = self._queue[0][0] - self.clock()
+            if self._budget is not None:
+                due = max(due, self._budget.wait_s())
             timeout = max(0.0, min(timeout, due))
         return timeout
 
     def advance_slice(self, target: float) -> bool:
         """One slice of simulated time towards ``target`` (and the radio's packets first);
-        True once the Crazyflie is there."""
+        True once the Crazyflie is there. The simulation's parts hold their own failures; one
+        that escapes them gives the slice up (told to ``health``), so time goes on."""
         with self.lock:
             self._handle_radio_packets()
-            self.cf.advance(min(target, self.cf.t + SLICE_S))
+            try:
+                self.cf.advance(min(target, self.cf.t + SLICE_S))
+            except Exception as e:  # noqa: BLE001 - the server outlives any simulation failure
+                self.health.failed("simulation", e, self.cf.t)
+                self.cf.t = min(target, self.cf.t + SLICE_S)
             return self.cf.t >= target
 
     def flush(self) -> None:
         """What the Crazyflie sent meanwhile, on its way (serial, radio queue or UDP)."""
         with self.lock:
-            if self.uart is not None:
-                self.uart.tick()
-            if self.uart is not None and self.uart.active:
-                for pk in self.cf.outbox:
-                    self.uart.send(pk)
-            elif self.on_radio:
-                for pk in self.cf.outbox:  # log data and console: dropped when the queue is full
-                    if len(self._stm_txq) < CRTP_TX_QUEUE:
-                        self._stm_txq.append(pk)
-            elif self._peer is not None:
-                for pk in self.cf.outbox:
-                    self._enqueue(pk, self._peer, self.link.latency_ms / 1000)
+            try:
+                self._pass_on_outbox()
+            except Exception as e:  # noqa: BLE001 - those packets are lost, the link goes on
+                self.health.dropped("packets the Crazyflie sent, as the mock failed to pass them on", e)
             self.cf.outbox.clear()
         self._send_due()
+
+    def _pass_on_outbox(self) -> None:
+        if self.uart is not None:
+            self.uart.tick()
+        if self.uart is not None and self.uart.active:
+            for pk in self.cf.outbox:
+                self.uart.send(pk)
+        elif self.on_radio:
+            for pk in self.cf.outbox:  # log data and console: dropped when the queue is full
+                if len(self._stm_txq) < CRTP_TX_QUEUE:
+                    self._stm_txq.append(pk)
+        elif self._peer is not None:
+            for pk in self.cf.outbox:
+                self._enqueue(pk, self._peer, self.link.latency_ms / 1000)
 
     def _receive(self, latency: float) -> None:
         while True:
             try:
                 raw, address = self._sock.recvfrom(64)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
+            except OSError:  # nothing more to read (BlockingIOError), or the socket is gone
                 return
             if not raw or self.disconnected:
                 continue
-            if raw == SCAN_PROBE:  # cflib's UDP scan: the endpoint answers, the Crazyflie never sees it
-                if address == self._peer:
-                    self._peer_heard = time.monotonic()
-                self._enqueue(Packet.from_bytes(raw), address, 2 * latency)
-                continue
-            pk = Packet.from_bytes(raw)
-            if not self._owns_link(address, pk.port, latency):
-                continue
-            # latency on the way in: the request is seen later; the reply inherits it
-            with self.lock:
-                replies = self._handle(pk)
-            for reply in replies:
-                if reply.port == Port.MEM and reply.channel == Mem.READ and reply.data \
-                        and reply.data[0] == self._usd_memory_id:  # the log's reads only
-                    self._reads += 1
-                    if self.link.read_loss and self._rng.random() < self.link.read_loss:
-                        continue
-                self._enqueue(reply, address, 2 * latency)
+            try:
+                self._datagram(raw, address, latency)
+            except Exception as e:  # noqa: BLE001 - one datagram's failure, kept to it
+                self.health.dropped("a datagram the mock failed on", e)
+
+    def _datagram(self, raw: bytes, address, latency: float) -> None:
+        if raw == SCAN_PROBE:  # cflib's UDP scan: the endpoint answers, the Crazyflie never sees it
+            if address == self._peer:
+                self._peer_heard = self.clock()
+            self._enqueue(Packet.from_bytes(raw), address, 2 * latency)
+            return
+        pk = self._packet(raw)
+        if pk is None or not self._owns_link(address, pk.port, latency):
+            return
+        # latency on the way in: the request is seen later; the reply inherits it
+        with self.lock:
+            replies = self._handle(pk)
+        for reply in replies:
+            if reply.port == Port.MEM and reply.channel == Mem.READ and reply.data \
+                    and reply.data[0] == self._usd_memory_id:  # the log's reads only
+                self._reads += 1
+                if self.link.read_loss and self._rng.random() < self.link.read_loss:
+                    continue
+            self._enqueue(reply, address, 2 * latency)
+
+    def _packet(self, raw: bytes) -> Packet | None:
+        """The CRTP packet a link brought, or None: bytes that are none (nothing, or a payload
+        over 30 bytes, more than the firmware's packets hold: crtp.h's CRTP_MAX_DATA_SIZE) are
+        dropped, never answered (an echo of them would be no CRTP packet either)."""
+        try:
+            return Packet.from_bytes(raw)
+        except FormatError as e:
+            self.health.dropped("bytes that are no CRTP packet", e)
+            return None
 
     def _owns_link(self, address, port: int, latency: float) -> bool:
         """Whether a packet from ``address`` reaches the Crazyflie: the owner's do, and a
@@ -280,16 +362,13 @@ class MockServer:
         cflib's power switch only sends bootloader commands, and leaves its socket open),
         for as long as its socket is open and it is heard (a connected cflib pings ten times
         a second)."""
-        now = time.monotonic()
+        now = self.clock()
         if address == self._peer:
             self._peer_heard = now
             self._peer_holds |= port != Port.LINKCTRL
             return True
         if self._peer is not None and self._peer_holds and not self._owner_gone(now):
-            if now - self._told.get(address, -math.inf) > 1.0:
-                if len(self._told) > 1000:
-                    self._told.clear()
-                self._told[address] = now
+            if self._busy.take(now):  # one budget for all: spoofed sources get no more of it
                 for line in link_service.console_lines(LINK_TAKEN + "\n"):
                     self._enqueue(line, address, 2 * latency)
             return False
@@ -315,42 +394,50 @@ class MockServer:
         while True:
             try:
                 raw, address = self._air_sock.recvfrom(128)
-            except (BlockingIOError, InterruptedError, OSError):
+            except OSError:  # nothing more to read (BlockingIOError), or the socket is gone
                 return
             try:
-                seq, radio, payload, no_ack = air.decode_attempt(raw)
-            except Exception:
-                continue
-            if radio != self.radio or self.cf.power == OFF:
-                continue  # another channel or address, or the radio chip is off: nothing heard
-            self._heard_at = time.monotonic()
-            ack = self.chip.hear(payload, broadcast=no_ack)  # only the radio thread touches the chip
-            if ack is not None:
-                try:
-                    self._air_sock.sendto(air.REPLY.pack(seq) + ack, address)
-                except OSError:
-                    pass
-            if self.lock.acquire(blocking=False):  # the STM32 is idle between two slices: now
-                try:
-                    self._handle_radio_packets()
-                finally:
-                    self.lock.release()
+                self._attempt(raw, address)
+            except Exception as e:  # noqa: BLE001 - one radio packet's failure, kept to it
+                self.health.dropped("a radio packet the mock failed on", e)
+
+    def _attempt(self, raw: bytes, address) -> None:
+        """One transmission in the air: heard and acknowledged if it is for this Crazyflie."""
+        try:
+            seq, radio, payload, no_ack = air.decode_attempt(raw)
+        except Exception:  # noqa: BLE001 - noise in the air: nothing heard
+            return
+        if radio != self.radio or self.cf.power == OFF or not payload:
+            return  # another channel or address, no payload, or the radio chip is off: nothing heard
+        self._heard_at = self.clock()
+        ack = self.chip.hear(payload, broadcast=no_ack)  # only the radio thread touches the chip
+        if ack is not None:
+            try:
+                self._air_sock.sendto(air.REPLY.pack(seq) + ack, address)
+            except OSError:
+                pass
+        if self.lock.acquire(blocking=False):  # the STM32 is idle between two slices: now
+            try:
+                self._handle_radio_packets()
+            finally:
+                self.lock.release()
 
     def _handle(self, pk: Packet) -> list:
-        """The Crazyflie's answer to one packet. A packet the simulation fails on is dropped with
-        one line on stderr (a bug of the mock's, worth a report): a Crazyflie never stops
-        answering because of what one packet held."""
+        """The Crazyflie's answer to one packet. A packet the simulation fails on is dropped,
+        counted and told once a kind (a bug of the mock's, worth a report): a Crazyflie never
+        stops answering because of what one packet held."""
         try:
             return self.cf.handle(pk)
         except Exception as e:  # noqa: BLE001 - any failure of one packet, kept to that packet
-            print(f"lhlink mock: dropped a packet on port {pk.port} channel {pk.channel} "
-                  f"({len(pk.data)} bytes) it failed on: {type(e).__name__}: {e}",
-                  file=sys.stderr, flush=True)
+            self.health.dropped(f"a packet on port {pk.port} channel {pk.channel} the simulation "
+                                "failed on", e)
             return []
 
     def _handle_radio_packets(self) -> None:
         while self._stm_rxq:
-            self._from_radio(self._stm_rxq.popleft())
+            pk = self._packet(self._stm_rxq.popleft())
+            if pk is not None:
+                self._from_radio(pk)
 
     def _from_radio(self, pk: Packet) -> None:
         """A packet the radio chip passed on: to the STM32, or the chip's own command."""
@@ -363,27 +450,22 @@ class MockServer:
             return
         self._stm_txq.extend(replies)
 
-    def _from_serial(self, pk: Packet) -> None:
-        for reply in self._handle(pk):
+    def _from_serial(self, raw: bytes) -> None:
+        pk = self._packet(raw)
+        for reply in self._handle(pk) if pk is not None else ():
             self.uart.send(reply)
 
     def _next_downlink(self) -> Packet | None:
         return self._stm_txq.popleft() if self._stm_txq else None
 
     def _enqueue(self, pk: Packet, address, delay: float) -> None:
-        heapq.heappush(self._queue, (time.monotonic() + delay, next(self._seq), pk.to_bytes(), address))
+        heapq.heappush(self._queue, (self.clock() + delay, next(self._seq), pk.to_bytes(), address))
 
     def _send_due(self) -> None:
-        now = time.monotonic()
-        rate = self.link.rate_pkts_s
-        if rate:
-            self._tokens = min(LINK_BURST, self._tokens + (now - self._refilled) * rate)
-            self._refilled = now
+        now = self.clock()
         while self._queue and self._queue[0][0] <= now:
-            if rate:
-                if self._tokens < 1:
-                    return  # the link's budget is spent: the rest waits its turn
-                self._tokens -= 1
+            if self._budget is not None and not self._budget.take(now):
+                return  # the link's budget is spent: the rest waits its turn
             _, _, raw, address = heapq.heappop(self._queue)
             if self.disconnected:
                 continue
@@ -393,11 +475,30 @@ class MockServer:
                 pass
 
 
+def catch_up(servers: list[MockServer], between: Callable[[], None] = lambda: None) -> None:
+    """Simulated time up to now, every Crazyflie a slice at a time in turn, ``between()`` (a
+    look at the sockets) after each slice: a request never waits for more than a round of
+    slices, and the Crazyflies of a swarm stay within a slice of each other however far the
+    machine lets the simulation fall behind (one catching up alone would fly ahead). Then how
+    far behind real time the catching up left each (:meth:`MockServer.check_pace`)."""
+    due = [(server, server.sim_time()) for server in servers]
+    while due:
+        still = []
+        for server, target in due:
+            if not server.advance_slice(target):
+                still.append((server, target))
+            between()
+        due = still
+    for server in servers:
+        server.check_pace()
+
+
 def serve(servers: list[MockServer], stop: threading.Event) -> None:
     """One thread for several simulated Crazyflies: requests answered as they come, each
     Crazyflie's time moved on in turn and in slices, and the sockets looked at between slices,
     so a radio chip answers within a round trip however many Crazyflies share the thread
-    (threads of their own would wait for each other's turn at the interpreter)."""
+    (threads of their own would wait for each other's turn at the interpreter). The servers
+    hold their own failures; one that escapes them costs a round, never the thread."""
     sel = selectors.DefaultSelector()
     owner = {}
 
@@ -417,22 +518,15 @@ def serve(servers: list[MockServer], stop: threading.Event) -> None:
 
     try:
         while not stop.is_set():
-            listen()
-            answer(min(server.wake_in() for server in servers))
-            # simulated time up to now, every Crazyflie a slice at a time in turn (the sockets
-            # looked at between slices): a request never waits for more than a round of slices,
-            # and the Crazyflies of a swarm stay within a slice of each other however far the
-            # machine lets the simulation fall behind (one catching up alone would fly ahead)
-            behind = [(server, server.sim_time()) for server in servers]
-            while behind:
-                still = []
-                for server, target in behind:
-                    if not server.advance_slice(target):
-                        still.append((server, target))
-                    answer()
-                behind = still
-            for server in servers:
-                server.flush()
+            try:
+                listen()
+                answer(min(server.wake_in() for server in servers))
+                catch_up(servers, answer)
+                for server in servers:
+                    server.flush()
+            except Exception as e:  # noqa: BLE001 - the loop outlives any failure
+                servers[0].health.failed("mock's service loop", e, servers[0].cf.t)
+                stop.wait(IDLE_WAKE_S)  # a failure that repeats costs no busy loop
     finally:
         sel.close()
 
@@ -445,8 +539,12 @@ def air_loop(servers: list[MockServer], stop: threading.Event) -> None:
         sel.register(server._air_sock, selectors.EVENT_READ, server)
     try:
         while not stop.is_set():
-            for key, _ in sel.select(0.05):
-                key.data._receive_air()
+            try:
+                for key, _ in sel.select(0.05):
+                    key.data._receive_air()
+            except Exception as e:  # noqa: BLE001 - the radio outlives any failure
+                servers[0].health.failed("mock's radio loop", e, servers[0].cf.t)
+                stop.wait(IDLE_WAKE_S)
     finally:
         sel.close()
 
@@ -473,7 +571,7 @@ class MockGroup:
     def __enter__(self) -> "MockGroup":
         for server in self.servers:
             server.open()
-        t0 = time.monotonic()
+        t0 = self.servers[0].clock()
         for server in self.servers:  # one simulated clock for all
             server._t0 = t0
         self._threads = start_threads(self.servers, self._stop, "lhlink-mock-group")

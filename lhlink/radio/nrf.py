@@ -22,15 +22,14 @@ from __future__ import annotations
 
 from collections import deque
 
-from lhlink.protocol.crtp import Packet
-
 TXQ_SLOTS = 7
 SAFELINK = (0xFF, 0x05)
 
 
 class RadioChip:
     def __init__(self, deliver, next_downlink, safelink_supported: bool = True):
-        """``deliver(packet)`` hands an uplink CRTP packet to the STM32; ``next_downlink()`` takes
+        """``deliver(raw)`` hands an uplink CRTP packet's bytes to the STM32 (which checks they
+        are one); ``next_downlink()`` takes
         the next packet of the STM32's transmit queue, or None. Without ``safelink_supported``
         the chip is an nRF firmware from before safelink: the handshake is an ordinary packet."""
         self.deliver = deliver
@@ -82,7 +81,7 @@ class RadioChip:
             pk = self.next_downlink()
             if pk is not None:
                 self.txq.append(bytearray(pk.to_bytes()))
-        self.deliver(Packet.from_bytes(bytes(payload)))
+        self.deliver(bytes(payload))
 
     def _setup_tx(self, retry: bool) -> bytes:
         """``setupTx``: the last payload again, or the next one (service, queue, empty ACK)."""

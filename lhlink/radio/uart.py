@@ -58,7 +58,8 @@ class VirtualUart:
     """One pty standing in for the Crazyflie's UART; the mock's loop reads and ticks it."""
 
     def __init__(self, name: str, deliver):
-        """``deliver(packet)`` hands a CRTP packet from the client to the Crazyflie."""
+        """``deliver(raw)`` hands the bytes of a CRTP packet from the client to the Crazyflie
+        (which checks they are one)."""
         self.name = name
         self.deliver = deliver
         self.master, slave = os.openpty()
@@ -157,7 +158,7 @@ class VirtualUart:
             if checksum(head + data) != check or len(data) < 2:
                 continue
             if data[0] & 0x07 == STM32 and data[1] & 0x3F == CPX_CRTP and len(data) > 2:
-                self.deliver(Packet.from_bytes(data[2:]))
+                self.deliver(data[2:])
             # CPX_SYSTEM (bridge on, client connected) needs nothing of the mock
 
     def _flush(self) -> None:
