@@ -57,6 +57,7 @@ DEFAULT_CARD_CONFIG = SCENES / "config.txt"
 LINK_BURST = 4  # packets the rate-capped link may send back to back after a pause
 IDLE_WAKE_S = 0.005  # simulated time moves on at least this often (requests wake it at once)
 SLICE_S = 0.002  # simulated seconds between two looks at the sockets
+ROUND_S = 0.05  # simulated seconds one round covers at most before what it sent goes out
 SCAN_PROBE = b"\xff"  # what cflib's UDP driver sends to find a Crazyflie, expecting any answer
 CRTP_TX_QUEUE = 200  # crtp.c: the STM32's transmit queue
 RADIO_ACTIVITY_S = 1.0  # radiolink.c: a radio link is connected while packets come this often
@@ -267,6 +268,8 @@ class MockServer:
     def wake_in(self) -> float:
         """Seconds until this server needs the loop again (the next due packet, or a while)."""
         timeout = IDLE_WAKE_S
+        if self.sim_time() - self.cf.t > ROUND_S:
+            return 0.0  # behind real time: the next round at once
         if self._queue:  # wake up when the next packet is due and the link may send it
             due = self._queue[0][0] - self.clock()
             if self._budget is not None:
@@ -295,7 +298,7 @@ class MockServer:
             except Exception as e:  # noqa: BLE001 - those packets are lost, the link goes on
                 self.health.dropped("packets the Crazyflie sent, as the mock failed to pass them on", e)
             self.cf.outbox.clear()
-        self._send_due()
+        self.send_due()
 
     def _pass_on_outbox(self) -> None:
         if self.uart is not None:
@@ -461,7 +464,8 @@ class MockServer:
     def _enqueue(self, pk: Packet, address, delay: float) -> None:
         heapq.heappush(self._queue, (self.clock() + delay, next(self._seq), pk.to_bytes(), address))
 
-    def _send_due(self) -> None:
+    def send_due(self) -> None:
+        """What the link may send now of the queued replies and log data."""
         now = self.clock()
         while self._queue and self._queue[0][0] <= now:
             if self._budget is not None and not self._budget.take(now):
@@ -476,12 +480,14 @@ class MockServer:
 
 
 def catch_up(servers: list[MockServer], between: Callable[[], None] = lambda: None) -> None:
-    """Simulated time up to now, every Crazyflie a slice at a time in turn, ``between()`` (a
-    look at the sockets) after each slice: a request never waits for more than a round of
-    slices, and the Crazyflies of a swarm stay within a slice of each other however far the
-    machine lets the simulation fall behind (one catching up alone would fly ahead). Then how
-    far behind real time the catching up left each (:meth:`MockServer.check_pace`)."""
-    due = [(server, server.sim_time()) for server in servers]
+    """Simulated time up to now, or :data:`ROUND_S` on, every Crazyflie a slice at a time in
+    turn, ``between()`` (a look at the sockets) after each slice: a request never waits for
+    more than a round of slices, and the Crazyflies of a swarm stay within a slice of each
+    other however far the machine lets the simulation fall behind (one catching up alone
+    would fly ahead). Behind real time, the rounds stay short, so what the Crazyflie sends
+    leaves as it is made rather than in a burst its client would drop. Then how far behind
+    real time each is left (:meth:`MockServer.check_pace`)."""
+    due = [(server, min(server.sim_time(), server.cf.t + ROUND_S)) for server in servers]
     while due:
         still = []
         for server, target in due:
@@ -515,6 +521,8 @@ def serve(servers: list[MockServer], stop: threading.Event) -> None:
         for key, _ in sel.select(timeout):
             if key.fileobj in owner:
                 owner[key.fileobj].readable(key.fileobj)
+        for server in servers:  # the replies at once, not after the round: a simulation
+            server.send_due()  # that has fallen behind real time still answers within a slice
 
     try:
         while not stop.is_set():
