@@ -26,10 +26,8 @@ def precision(times_ms: list[np.ndarray], positions: list[np.ndarray]) -> Precis
     figure: how many estimates a second (count over span), which the paper's
     frequency (the mean of 1/dt, dominated by the short gaps) is not.
     """
-    dt_s = [np.diff(t) / 1000 for t in times_ms]
-    dp = [np.diff(p, axis=0) for p in positions]
-    dt_s = np.concatenate(dt_s) if dt_s else np.zeros(0)
-    dp = np.concatenate(dp) if dp else np.zeros((0, 3))
+    dt_s = np.concatenate([np.diff(t) / 1000 for t in times_ms]) if times_ms else np.zeros(0)
+    dp = np.concatenate([np.diff(p, axis=0) for p in positions]) if positions else np.zeros((0, 3))
     ok = ~np.isnan(dp).any(axis=1)
     dt_s, dp = dt_s[ok], dp[ok]
     if not len(dp):

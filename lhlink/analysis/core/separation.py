@@ -62,7 +62,11 @@ def estimated_track(mocap: Mocap, alignment: Alignment) -> tuple[np.ndarray, np.
     return t[alignment.valid], alignment.estimate[alignment.valid]
 
 
-def separation(a: str, b: str, truth_a, truth_b, estimate_a, estimate_b) -> Separation | None:
+Track = tuple[np.ndarray, np.ndarray]  # (time s, positions) on the camera clock
+
+
+def separation(a: str, b: str, truth_a: Track, truth_b: Track, estimate_a: Track,
+               estimate_b: Track) -> Separation | None:
     """The pair's true and estimated separation over the time both are tracked and estimated;
     each argument is a (time s, positions) pair on the camera clock. None if they never overlap."""
     start = max(truth_a[0][0], truth_b[0][0], estimate_a[0][0], estimate_b[0][0])
