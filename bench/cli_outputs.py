@@ -27,6 +27,7 @@ def commands(data: Path, out: Path) -> dict[str, list[str]]:
     cb = data / "lh2_crossingBeam_flight"
     lh1 = data / "lh1_crossingBeam_flight"
     kf = data / "lh2_kalman_jitter"
+    jit = data / "lh2_crossingBeam_jitter"
     return {
         "decode": ["decode", str(cb / "log01")],
         "decode-json": ["decode", str(lh1 / "log00"), "--json"],
@@ -37,12 +38,19 @@ def commands(data: Path, out: Path) -> dict[str, list[str]]:
                             str(lh1 / "system-config.yaml"), "--json", "--out", str(out / "cb.csv")],
         "replay-ekf": ["replay", str(kf / "log01"), "--config", str(kf / "system-config.yaml"),
                        "--estimator", "ekf", "--json", "--out", str(out / "ekf.npz")],
+        "replay-frames": ["replay", str(jit / "log00"), "--config", str(jit / "system-config.yaml"),
+                          "--from-frames", "three-sensor", "--json", "--out", str(out / "frames.csv")],
+        "replay-frames-compensated": ["replay", str(jit / "log01"), "--config",
+                                      str(jit / "system-config.yaml"), "--from-frames", "relaxed",
+                                      "--compensate-motion"],
         "analyze": ["analyze", *folders, "--json", str(out / "analyze.json"), "--plots",
                     str(out / "plots"), "--export-tum", str(out / "tum")],
         "analyze-replay-cb": ["analyze", *[f for f in folders if "crossingBeam" in f],
                               "--estimator", "replay-cb", "--json", str(out / "analyze-cb.json")],
         "analyze-replay-ekf": ["analyze", str(data / "lh2_kalman_flight"), str(kf),
                                "--estimator", "replay-ekf"],
+        "analyze-replay-frames": ["analyze", str(jit), "--estimator", "replay-frames-compensated",
+                                  "--json", str(out / "analyze-frames.json")],
         "bad-log": ["decode", str(data / "lh2_kalman_flight" / "system-config.yaml")],
     }
 
