@@ -21,6 +21,7 @@ import numpy as np
 from _common import dataset_root
 
 from lhlink.analysis.core.metrics import precision
+from lhlink.estimate import registry
 from lhlink.estimate.crossing_beam_replay import lone_sweeps
 from lhlink.estimate.frames import replay_frames
 from lhlink.estimate.pose import stationary_pose
@@ -43,8 +44,9 @@ def row(name, t, p, logs) -> str:
 
 
 def main() -> None:
-    for name, processors in (("lh2_crossingBeam_jitter", (None, "firmware", "relaxed")),
-                             ("lh1_crossingBeam_jitter", (None, "firmware"))):
+    ideal, firmware, relaxed = registry.IDEAL, registry.LH2_FIRMWARE, registry.RELAXED
+    for name, processors in (("lh2_crossingBeam_jitter", (ideal, firmware, relaxed)),
+                             ("lh1_crossingBeam_jitter", (ideal, registry.LH1_FIRMWARE))):
         folder = dataset_root() / name
         if folder.is_dir():
             print(f"\n{name}{'':<16}{'per s':>5}{'1/dt [Hz]':>14}{'jitter [mm]':>12}{'lone [%]':>9}")
@@ -61,24 +63,28 @@ def compare(folder: Path, processors) -> None:
             for k, log in enumerate(logs):
                 position, yaw = stationary_pose(log, system)
                 t, p = _cb(log)
-                if processor == "relaxed":
-                    e = replay_frames(log, system, "relaxed").estimates
+                if processor.relaxed:  # the real frames through it, too
+                    e = replay_frames(log, system, processor)
                     t, p = e.t_ms, e.position.astype(np.float64)
                 real_t.append(t)
                 real_p.append(p)
                 m = record_standing(config, position, yaw, (t[-1] - t[0]) / 1000,
-                                    Path(tmp) / f"{processor}-{k}", processor, k + 1)
+                                    Path(tmp) / f"{processor.name}-{k}", processor, k + 1)
                 mt, mp = _cb(m)
                 mock_logs.append(m)
                 mock_t.append(mt)
                 mock_p.append(mp)
                 print(f"  log {k} at {np.round(position, 3)}, yaw {yaw:.1f} deg")
-                print(row("    real" + (" (relaxed replay)" if processor == "relaxed" else ""), [t], [p],
-                          [log]))
-                print(row(f"    mock ({processor or 'ideal sweeps'})", [mt], [mp], [m]))
-            print(row(f"pooled real{' (relaxed)' if processor == 'relaxed' else ''}", real_t, real_p,
-                      logs))
-            print(row(f"pooled mock ({processor or 'ideal sweeps'})", mock_t, mock_p, mock_logs))
+                replayed = f" ({processor.name} replay)" if processor.relaxed else ""
+                print(row("    real" + replayed, [t], [p], [log]))
+                print(row(f"    mock ({_deck(processor)})", [mt], [mp], [m]))
+            replayed = f" ({processor.name})" if processor.relaxed else ""
+            print(row(f"pooled real{replayed}", real_t, real_p, logs))
+            print(row(f"pooled mock ({_deck(processor)})", mock_t, mock_p, mock_logs))
+
+
+def _deck(processor) -> str:
+    return processor.name if processor.frames else "ideal sweeps"
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ from lhlink.analysis.calibrate import refine_folders
 from lhlink.analysis.core.alignment import rigid_transform
 from lhlink.analysis.folders import analyze_file, analyze_folder
 from lhlink.estimate import quality
-from lhlink.estimate.series import FRAME_ESTIMATORS
+from lhlink.estimate import registry
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import recording, system_config, usdlog
 
@@ -49,19 +49,20 @@ def frames_report(folder) -> None:
     print(f"\n{folder.name}")
     print(f"  {'estimator':<30}{'per s':>7}{'1/dt [Hz]':>16}{'jitter [mm]':>13}  mean error per moving file [mm]")
     base = None
-    for estimator in ("onboard", *FRAME_ESTIMATORS):
+    from_frames = [e for e in registry.ESTIMATORS.values() if e.pulse_processor is not None]
+    for estimator in (registry.ONBOARD, *from_frames):
         r = analyze_folder(folder, estimator)
         p = r.precision
         errors = [f"{f.accuracy.mean_m * 1000:.1f}" for f in r.files if f.accuracy is not None]
         ratio = "" if base is None else f"  ({p.per_s / base:.2f}x onboard)"
         base = base or p.per_s
-        print(f"  {estimator:<30}{p.per_s:>7.1f}{p.freq_mean_hz:>8.2f} ± {p.freq_std_hz:<5.2f}"
+        print(f"  {estimator.name:<30}{p.per_s:>7.1f}{p.freq_mean_hz:>8.2f} ± {p.freq_std_hz:<5.2f}"
               f"{p.jitter_mm:>13.3f}  {' '.join(errors) or '-'}{ratio}")
 
 
 def quality_report(folder) -> None:
     system = LighthouseSystem.from_config(system_config.load(folder / recording.SYSTEM_CONFIG))
-    for f in analyze_folder(folder, "onboard").files:
+    for f in analyze_folder(folder).files:
         if f.alignment is None:
             continue
         feats = quality.onboard_features(usdlog.load(folder / f.name), system)
@@ -87,7 +88,8 @@ def geometry_share_report(data) -> None:
         recorded = system_config.load(hand_held / recording.SYSTEM_CONFIG)
         refined = refine_folders([flight], recorded).config
         for path in recording.logs(hand_held):
-            errors = [analyze_file(path, "replay-cb", LighthouseSystem.from_config(c)).alignment.error_m
+            errors = [analyze_file(path, registry.CROSSING_BEAM_REPLAY,
+                                   LighthouseSystem.from_config(c)).alignment.error_m
                       for c in (recorded, refined)]
             over = [float((e > quality_core.LARGE_ERROR_M).mean()) for e in errors]
             print(f"  {hand_held.name}/{path.name}: errors over 5 cm {over[0]:.1%} with the recorded "
@@ -109,24 +111,26 @@ def calibration_report(data) -> None:
               f"{refinement.turned_deg:.2f} deg; marker offset "
               f"{_offset(refinement.marker_offset_mm)}); flights {held_out}")
         system = LighthouseSystem.from_config(recorded)
-        correction = smooth_correction([_aligned(analyze_file(p, "replay-cb", system))
+        replayed = registry.CROSSING_BEAM_REPLAY
+        correction = smooth_correction([_aligned(analyze_file(p, replayed, system))
                                         for p in recording.logs(fit_on)])
         for path in flights:
-            as_recorded = analyze_file(path, "replay-cb", system)
-            refined = analyze_file(path, "replay-cb", LighthouseSystem.from_config(refinement.config))
+            as_recorded = analyze_file(path, replayed, system)
+            refined = analyze_file(path, replayed, LighthouseSystem.from_config(refinement.config))
             errors = [as_recorded.accuracy.mean_m, refined.accuracy.mean_m]
             bound = corrected_error(_aligned(as_recorded), correction)
             print(f"    {path.parent.name}/{path.name}: mean error {errors[0] * 1000:.1f} mm recorded, "
                   f"{errors[1] * 1000:.1f} mm refined ({errors[1] / errors[0]:.2f}x); a smooth "
                   f"position correction fitted on the same files: {bound * 1000:.1f} mm (the bound)")
             if system_name == "lh2" and "lhUartFrame" in usdlog.load(path):
-                errors = [analyze_file(path, "replay-frames-compensated", s).accuracy.mean_m
+                compensated = registry.FRAMES_COMPENSATED
+                errors = [analyze_file(path, compensated, s).accuracy.mean_m
                           for s in (system, LighthouseSystem.from_config(refinement.config))]
-                print(f"      with the motion between the sweeps compensated (replay-frames-compensated): "
+                print(f"      with the motion between the sweeps compensated ({compensated.name}): "
                       f"{errors[0] * 1000:.1f} mm recorded, {errors[1] * 1000:.1f} mm refined")
         ekf_flights = data / f"{system_name}_kalman_flight"
         for path in _same_room_logs(ekf_flights, recorded) if fit_on == hand_held else []:
-            errors = [analyze_file(path, "replay-ekf", s).accuracy.mean_m
+            errors = [analyze_file(path, registry.EKF_REPLAY, s).accuracy.mean_m
                       for s in (system, LighthouseSystem.from_config(refinement.config))]
             print(f"    {path.parent.name}/{path.name} (offline EKF, held out): mean error "
                   f"{errors[0] * 1000:.1f} mm recorded, {errors[1] * 1000:.1f} mm refined "

@@ -74,7 +74,9 @@ from .analysis.folders import FileResult, FolderResult, analyze_folder, scenario
 from .device.link import Device  # noqa: E402
 from .device.link import connect as _connect  # noqa: E402
 from .errors import LhlinkError  # noqa: E402
-from .estimate.series import ESTIMATORS, EstimateSeries, estimates, onboard  # noqa: E402
+from .estimate import registry as _registry  # noqa: E402
+from .estimate.registry import ESTIMATORS, REPLAYS, Estimator  # noqa: E402
+from .estimate.series import EstimateSeries, estimates, onboard  # noqa: E402
 from .estimate.system import LighthouseSystem  # noqa: E402
 from .mock.scene import DEFAULT_SCENE, Scene  # noqa: E402
 from .mock.scene import load as _load_scene  # noqa: E402
@@ -95,7 +97,8 @@ __all__ = [
     "decode", "load_mocap", "load_system_config", "onboard", "replay", "align", "analyze",
     "precision", "accuracy", "connect", "Device", "run_swarm", "MockServer", "Swarm", "load_scene", "Scene",
     "UsdLog", "Mocap", "SystemConfig", "EstimateSeries", "Alignment", "FolderResult",
-    "FileResult", "Accuracy", "Precision", "ESTIMATORS", "LhlinkError", "FormatError",
+    "FileResult", "Accuracy", "Precision", "ESTIMATORS", "REPLAYS", "Estimator", "LhlinkError",
+    "FormatError",
     "protocol", "estimate", "analysis", "device", "mock",
 ]
 
@@ -123,27 +126,27 @@ def load_system_config(path: PathLike) -> SystemConfig:
     return _system_config.load(path)
 
 
-def replay(log: UsdLog, config: SystemConfig | PathLike, estimator: str = "crossing-beam",
+def replay(log: UsdLog, config: SystemConfig | PathLike,
+           estimator: str | Estimator = _registry.CROSSING_BEAM_REPLAY.name,
            float64: bool = False) -> EstimateSeries:
     """The onboard estimator replayed from the log's raw sweep angles.
 
-    ``estimator`` is ``"crossing-beam"`` (bit-faithful to the firmware's
-    float32 pipeline), ``"ekf"`` (the Crazyflie's error-state Kalman filter
-    over the log's IMU samples and sweeps), or, for LH2 logs with the deck's
-    raw frames, ``"frames"``, ``"frames-relaxed"`` or ``"frames-three-sensor"``
-    (the crossing beam from ``lhUartFrame`` events with the firmware's pulse
-    processor or less conservative ones). ``float64`` computes in double
-    precision instead, for comparison. A config whose system type
-    contradicts the log is refused.
+    ``estimator`` is one of :data:`REPLAYS` (or its entry): ``"crossing-beam"``
+    (bit-faithful to the firmware's float32 pipeline), ``"ekf"`` (the
+    Crazyflie's error-state Kalman filter over the log's IMU samples and
+    sweeps), or, for LH2 logs with the deck's raw frames, ``"frames"``,
+    ``"frames-relaxed"`` or ``"frames-three-sensor"`` (the crossing beam from
+    ``lhUartFrame`` events with the firmware's pulse processor or less
+    conservative ones) and ``"frames-compensated"`` (the less conservative
+    one's, with the deck's motion between its sweeps taken back). ``float64``
+    computes in double precision instead, for comparison. A config whose
+    system type contradicts the log is refused; an unknown estimator raises
+    :class:`ValueError`.
     """
+    chosen = _registry.estimator(estimator, REPLAYS)
     if not isinstance(config, SystemConfig):
         config = _system_config.load(config)
-    names = {"crossing-beam": "replay-cb", "ekf": "replay-ekf", "frames": "replay-frames",
-             "frames-relaxed": "replay-frames-relaxed",
-             "frames-three-sensor": "replay-frames-three-sensor"}
-    if estimator not in names:
-        raise ValueError(f"estimator is one of {', '.join(map(repr, names))}, not {estimator!r}")
-    return estimates(log, names[estimator], LighthouseSystem.from_config(config),
+    return estimates(log, chosen, LighthouseSystem.from_config(config),
                      np.float64 if float64 else np.float32)
 
 
@@ -161,15 +164,17 @@ def align(series: EstimateSeries, mocap: Mocap, log: UsdLog,
     return _align_at(pair, offsets)
 
 
-def analyze(*folders: PathLike, estimator: str = "onboard") -> list[FolderResult]:
+def analyze(*folders: PathLike,
+            estimator: str | Estimator = _registry.ONBOARD.name) -> list[FolderResult]:
     """Tables II and III and the accuracy of recording folders, as ``lhlink analyze`` prints them.
 
     A folder without logs stands for its scenario sub-folders (or those of its
     ``data/``, as in the public dataset's repository). ``estimator`` is one of
-    :data:`ESTIMATORS`. Files that could not be analysed are named in each
-    result's ``problems``.
+    :data:`ESTIMATORS` (or its entry). Files that could not be analysed are
+    named in each result's ``problems``.
     """
-    return [analyze_folder(f, estimator) for given in folders for f in scenario_folders(Path(given))]
+    chosen = _registry.estimator(estimator)
+    return [analyze_folder(f, chosen) for given in folders for f in scenario_folders(Path(given))]
 
 
 def connect(uri: str, timeout_s: float = 10.0, op_timeout_s: float = 5.0):

@@ -11,3 +11,7 @@ class EstimatorInputError(LhlinkError):
 
 class AnalysisInputError(LhlinkError):
     """A log or mocap file lacks what the analysis needs (LED sync events, estimates)."""
+
+
+class ChoiceError(LhlinkError, ValueError):
+    """A name that is no estimator or pulse processor, or none for the system asked for."""

@@ -12,7 +12,10 @@ import io
 from dataclasses import dataclass
 from importlib import resources
 
-LIGHTHOUSE_METHODS = {"crossing-beam": 0, "ekf": 1}
+CROSSING_BEAM, EKF = "crossing-beam", "ekf"
+"""The firmware's two Lighthouse methods by name (and the estimators replaying them offline)."""
+
+LIGHTHOUSE_METHODS = {CROSSING_BEAM: 0, EKF: 1}
 """``lighthouse.method``: 0 crossing beam, 1 sweep angles into the EKF."""
 
 LIGHTHOUSE_STATUS = {0: "not receiving", 1: "missing data", 2: "feeding the estimator"}

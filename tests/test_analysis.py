@@ -13,6 +13,7 @@ from conftest import DATASET, folder_of_files, needs_dataset, present, smallest_
 from lhlink.analysis.core import alignment
 from lhlink.analysis.folders import analyze_folder
 from lhlink.analysis.core.metrics import precision
+from lhlink.estimate.registry import CROSSING_BEAM_REPLAY
 from lhlink.estimate.series import CROSSING_BEAM, EstimateSeries, onboard
 from lhlink.analysis.core.alignment import sync_events
 from lhlink.cli.main import main
@@ -225,7 +226,7 @@ def test_replayed_crossing_beam_is_as_accurate_as_onboard(key, tmp_path):
         pytest.skip("no moving crossing-beam file with a reference figure in this dataset")
     folder = folder_of_files(tmp_path, [key])
     onboard_result = analyze_folder(folder)
-    replayed = analyze_folder(folder, estimator="replay-cb")
+    replayed = analyze_folder(folder, estimator=CROSSING_BEAM_REPLAY)
     a, b = onboard_result.files[0].accuracy, replayed.files[0].accuracy
     assert abs(a.mean_m - b.mean_m) < 1e-4 and abs(a.n - b.n) <= 0.02 * a.n
     assert replayed.precision.samples == pytest.approx(onboard_result.precision.samples, rel=0.02)

@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from conftest import dataset_logs, needs_dataset
 from lhlink.analysis.calibrate import Samples, refine
 from lhlink.cli.main import main
+from lhlink.estimate import registry
 from lhlink.estimate.constants import N_SENSORS, SENSOR_POSITIONS_M
 from lhlink.estimate.measurement import predict
 from lhlink.estimate.system import LighthouseSystem
@@ -90,10 +91,10 @@ def test_calibrate_refuses_to_overwrite_and_needs_moving_recordings(tmp_path, ca
 
 
 @needs_dataset
-@pytest.mark.parametrize("flights, estimator", [("lh2_crossingBeam_flight", "replay-cb"),
-                                                ("lh2_kalman_flight", "replay-ekf"),
-                                                ("lh2_crossingBeam_flight", "replay-frames-compensated"),
-                                                ("lh1_crossingBeam_flight", "replay-cb")])
+@pytest.mark.parametrize("flights, estimator", [("lh2_crossingBeam_flight", "crossing-beam"),
+                                                ("lh2_kalman_flight", "ekf"),
+                                                ("lh2_crossingBeam_flight", "frames-compensated"),
+                                                ("lh1_crossingBeam_flight", "crossing-beam")])
 def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_on(flights, estimator):
     """The issue's target: the crossing-beam replay of flights with the geometry refined on
     the hand-held recordings is at least 40 % more accurate than with the recorded one. The
@@ -101,6 +102,7 @@ def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_o
     a refined geometry uploaded to the Crazyflie serves its onboard EKF too."""
     from lhlink.analysis.calibrate import refine_folders
     from lhlink.analysis.folders import analyze_file
+    estimator = registry.estimator(estimator)
     system_name = flights[:3]
     hand_held = sorted({p.parent for p in dataset_logs(f"{system_name}_crossingBeam_move")})
     paths = dataset_logs(flights)
@@ -109,7 +111,7 @@ def test_geometry_fitted_on_hand_held_files_improves_flights_it_was_not_fitted_o
     recorded = system_config.load(hand_held[0] / "system-config.yaml")
     refined = refine_folders(hand_held, recorded).config
     same_room = [p for p in paths if system_config.load(p.parent / "system-config.yaml") == recorded
-                 and (not estimator.startswith("replay-frames") or "lhUartFrame" in usdlog.load(p))]
+                 and (estimator.pulse_processor is None or "lhUartFrame" in usdlog.load(p))]
     if not same_room:
         pytest.skip(f"{flights} holds no recording of the hand-held files' geometry "
                     "(with frames, for a frame replay)")

@@ -13,6 +13,7 @@ from lhlink.cli.main import main
 from lhlink.errors import EstimatorInputError
 from lhlink.estimate.ekf import Ekf, EkfParams
 from lhlink.estimate.ekf_replay import replay_ekf
+from lhlink.estimate.registry import EKF_REPLAY
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.scene import DEFAULT_SCENE, load
@@ -58,7 +59,7 @@ def test_flight_accuracy_is_the_onboard_filters(key, tmp_path):
         pytest.skip("no moving Kalman file with a reference figure in this dataset")
     from lhlink.analysis.folders import analyze_folder
     folder = folder_of_files(tmp_path, [key])
-    ours = analyze_folder(folder, estimator="replay-ekf").files[0].accuracy
+    ours = analyze_folder(folder, estimator=EKF_REPLAY).files[0].accuracy
     theirs = analyze_folder(folder).files[0].accuracy
     assert ours.mean_m <= 1.2 * theirs.mean_m and abs(ours.n - theirs.n) <= 0.02 * theirs.n
 

@@ -10,7 +10,8 @@ import pytest
 from conftest import dataset_logs, needs_dataset
 from lhlink.analysis.core.metrics import precision
 from lhlink.cli.main import main
-from lhlink.estimate import frames
+from lhlink.estimate import frames, registry
+from lhlink.estimate.registry import LH1_FIRMWARE, LH2_FIRMWARE, RELAXED, THREE_SENSOR
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.usdlog import EventType, Field, LogWriter
@@ -73,7 +74,7 @@ def log_of(rows) -> usdlog.UsdLog:
 
 
 def test_the_firmware_processor_reads_back_the_sweep_angles_of_every_revolution():
-    p = frames.PulseProcessor(SYSTEM, relaxed=False)
+    p = frames.PulseProcessor(SYSTEM, LH2_FIRMWARE)
     for f in frames.frames_of(log_of(revolutions())):
         p.feed(f)
     assert len(p.out) == 5  # the last revolution's second sweeps wait for a next group
@@ -89,10 +90,10 @@ def test_the_firmware_processor_reads_back_the_sweep_angles_of_every_revolution(
 
 def test_two_offsets_in_a_block_reject_its_group_in_the_firmware_but_not_relaxed():
     rows = revolutions(change={(2, 1, 1): {"offsets_at": (1, 3)}})  # station 1, third revolution
-    firmware = frames.replay_frames(log_of(rows), SYSTEM, "firmware")
-    relaxed = frames.replay_frames(log_of(rows), SYSTEM, "relaxed")
-    assert firmware.sweep_pairs == {0: 6, 1: 4} and len(firmware.estimates.t_ms) == 4
-    assert relaxed.sweep_pairs == {0: 6, 1: 5} and len(relaxed.estimates.t_ms) == 5
+    firmware = frames.replay_frames(log_of(rows), SYSTEM, LH2_FIRMWARE)
+    relaxed = frames.replay_frames(log_of(rows), SYSTEM, RELAXED)
+    assert firmware.frames.sweep_pairs == {0: 6, 1: 4} and len(firmware.t_ms) == 4
+    assert relaxed.frames.sweep_pairs == {0: 6, 1: 5} and len(relaxed.t_ms) == 5
 
 
 @pytest.mark.parametrize("sweep", [0, 1])
@@ -101,11 +102,11 @@ def test_a_sweep_whose_beam_word_decoded_nowhere_is_placed_by_its_rotor_in_relax
     firmware loses that revolution's estimate; relaxed projects station 1's rotor from the
     revolution before and reads the same angles back."""
     rows = revolutions(change={(3, sweep, 1): {"decoded": False}})
-    firmware = frames.replay_frames(log_of(rows), SYSTEM, "firmware")
-    p = frames.PulseProcessor.named("relaxed", SYSTEM)
+    firmware = frames.replay_frames(log_of(rows), SYSTEM, LH2_FIRMWARE)
+    p = frames.PulseProcessor(SYSTEM, RELAXED)
     for f in frames.frames_of(log_of(rows)):
         p.feed(f)
-    assert len(firmware.estimates.t_ms) == 4 and len(p.out) == 5
+    assert len(firmware.t_ms) == 4 and len(p.out) == 5
     for _, _, raw, _ in p.out:
         for k in (0, 1):
             assert np.allclose(raw[:, k], ANGLES[k], atol=2 * np.pi / frames.CYCLE_PERIODS[k])
@@ -115,14 +116,14 @@ def test_an_undecoded_sweep_with_no_rotor_to_place_it_is_dropped():
     """The first revolution's station-1 sweep undecoded: no earlier revolution of that station
     to project from, so relaxed drops it rather than guess a channel."""
     rows = revolutions(change={(0, 1, 1): {"decoded": False}})
-    relaxed = frames.replay_frames(log_of(rows), SYSTEM, "relaxed")
-    assert relaxed.sweep_pairs == {0: 6, 1: 4}
+    relaxed = frames.replay_frames(log_of(rows), SYSTEM, RELAXED)
+    assert relaxed.frames.sweep_pairs == {0: 6, 1: 4}
 
 
 def test_a_dropped_hit_costs_the_estimate_except_with_three_sensor_blocks():
     rows = revolutions(change={(1, 0, 0): {"drop": (2,)}})
-    counts = {name: len(frames.replay_frames(log_of(rows), SYSTEM, name).estimates.t_ms)
-              for name in frames.PROCESSORS}
+    counts = {p.name: len(frames.replay_frames(log_of(rows), SYSTEM, p).t_ms)
+              for p in (LH2_FIRMWARE, RELAXED, THREE_SENSOR)}
     assert counts == {"firmware": 4, "relaxed": 4, "three-sensor": 5}
 
 
@@ -130,18 +131,22 @@ def test_an_lh1_config_is_refused_in_one_line(tmp_path, capsys):
     (tmp_path / "log00").write_bytes(log_bytes(revolutions()))
     lh1 = tmp_path / "lh1.yaml"
     lh1.write_text(SCENE_CONFIG.read_text().replace("systemType: 2", "systemType: 1"))
-    code = main(["replay", str(tmp_path / "log00"), "--config", str(lh1), "--from-frames",
-                 "firmware"])
+    code = main(["replay", str(tmp_path / "log00"), "--config", str(lh1), "--estimator",
+                 "frames"])
     err = capsys.readouterr().err
     assert code == 2 and len(err.splitlines()) == 1 and "LH2" in err
 
 
-def test_motion_compensation_needs_the_frames(tmp_path, capsys):
+@pytest.mark.parametrize("old, new", [
+    (["--from-frames", "relaxed"], "--from-frames relaxed is now --estimator frames-relaxed "),
+    (["--from-frames", "firmware", "--compensate-motion"], "--from-frames firmware is now "
+                                                            "--estimator frames "),
+    (["--compensate-motion"], "--compensate-motion is now --estimator frames-compensated")])
+def test_the_former_frame_options_are_refused_naming_the_estimator(tmp_path, capsys, old, new):
     (tmp_path / "log00").write_bytes(log_bytes(revolutions()))
-    code = main(["replay", str(tmp_path / "log00"), "--config", str(SCENE_CONFIG),
-                 "--compensate-motion"])
+    code = main(["replay", str(tmp_path / "log00"), "--config", str(SCENE_CONFIG), *old])
     err = capsys.readouterr().err
-    assert code == 2 and len(err.splitlines()) == 1 and "--from-frames" in err
+    assert code == 2 and len(err.splitlines()) == 1 and err.startswith(f"lhlink replay: {new}")
 
 
 def _lh2_folder(name):
@@ -160,7 +165,7 @@ def _pooled(logs, system, processor=None):
             t.append(cb.timestamp_ms)
             p.append(np.stack([cb["x"], cb["y"], cb["z"]], axis=-1).astype(np.float64))
         else:
-            e = frames.replay_frames(log, system, processor).estimates
+            e = frames.replay_frames(log, system, processor)
             t.append(e.t_ms)
             p.append(e.position.astype(np.float64))
     return precision(t, p)
@@ -173,7 +178,7 @@ def test_the_firmware_processor_reproduces_the_logged_crossing_beam_rate():
     1 Hz (mean) and 1.5 Hz (std). The replay finds somewhat more estimates than were logged:
     the card's event queue drops some."""
     logs, system = _lh2_folder("lh2_crossingBeam_jitter")
-    onboard, replayed = _pooled(logs, system), _pooled(logs, system, "firmware")
+    onboard, replayed = _pooled(logs, system), _pooled(logs, system, LH2_FIRMWARE)
     assert abs(replayed.freq_mean_hz - onboard.freq_mean_hz) <= 1.0
     assert abs(replayed.freq_std_hz - onboard.freq_std_hz) <= 1.5
     assert onboard.samples <= replayed.samples <= 1.3 * onboard.samples
@@ -182,8 +187,8 @@ def test_the_firmware_processor_reproduces_the_logged_crossing_beam_rate():
 @needs_dataset
 def test_the_relaxed_processor_gives_more_estimates_at_the_onboard_precision():
     logs, system = _lh2_folder("lh2_crossingBeam_jitter")
-    onboard, relaxed = _pooled(logs, system), _pooled(logs, system, "relaxed")
-    firmware = _pooled(logs, system, "firmware")
+    onboard, relaxed = _pooled(logs, system), _pooled(logs, system, RELAXED)
+    firmware = _pooled(logs, system, LH2_FIRMWARE)
     assert relaxed.per_s >= 1.3 * onboard.per_s and relaxed.per_s > firmware.per_s
     assert relaxed.jitter_mm <= 1.25 * onboard.jitter_mm  # the issue's target: 1.1 (see notes)
 
@@ -196,19 +201,20 @@ def test_estimates_from_frames_are_as_accurate_as_the_onboard_ones_on_moving_fil
     if not folders:
         pytest.skip("no moving LH2 crossing-beam folder in the dataset here")
     for folder in sorted(set(folders)):
-        onboard, relaxed = (analyze_folder(folder, e) for e in ("onboard", "replay-frames-relaxed"))
+        onboard, relaxed = (analyze_folder(folder, e) for e in (registry.ONBOARD,
+                                                                 registry.FRAMES_RELAXED))
         # the issue's targets, pooled: flight 20/s against the onboard 12.2, hand-held 10.5 vs 7.8
         assert relaxed.precision.per_s >= 1.25 * onboard.precision.per_s, folder.name
         accuracy = {f.name: f.accuracy for f in relaxed.files}
         compensated = {f.name: f.accuracy for f in
-                       analyze_folder(folder, "replay-frames-compensated").files}
+                       analyze_folder(folder, registry.FRAMES_COMPENSATED).files}
         for f in onboard.files:
             assert accuracy[f.name].mean_m <= f.accuracy.mean_m + 0.001, (folder.name, f.name)
             # the motion between the sweeps taken back: hand-held 26.4 -> 14.5 mm measured
             assert compensated[f.name].mean_m < accuracy[f.name].mean_m, (folder.name, f.name)
 
 
-@pytest.mark.parametrize("processor", ["firmware", "three-sensor"])
+@pytest.mark.parametrize("processor", [LH2_FIRMWARE, THREE_SENSOR], ids=lambda p: p.name)
 def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_path, processor):
     """One code path for both: the mock's deck simulates the FPGA's frames and runs the
     firmware's pulse processor on them; the offline replay of the frames it logged finds
@@ -231,15 +237,15 @@ def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_
     log = usdlog.load(sorted(card.glob("log[0-9][0-9]"))[-1])
     onboard = log["lhCrossingBeam"]
     assert len(log["lhUartFrame"]) > 4 * 2 * 2 * 50 * 5  # every sensor, sweep and station
-    replayed = frames.replay_frames(log, SYSTEM, processor).estimates
+    replayed = frames.replay_frames(log, SYSTEM, processor)
     assert len(onboard) > 20 and np.array_equal(replayed.t_ms, onboard.timestamp_ms)
     logged = np.stack([onboard["x"], onboard["y"], onboard["z"]], axis=-1)
     assert np.array_equal(replayed.position, logged)
 
 
 @needs_dataset
-@pytest.mark.parametrize("folder, processors", [("lh2_crossingBeam_jitter", ("firmware", "relaxed")),
-                                                ("lh1_crossingBeam_jitter", ("firmware",))])
+@pytest.mark.parametrize("folder, processors", [("lh2_crossingBeam_jitter", (LH2_FIRMWARE, RELAXED)),
+                                                ("lh1_crossingBeam_jitter", (LH1_FIRMWARE,))])
 def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_path, folder,
                                                                           processors):
     """Each stationary crossing-beam recording re-staged in the mock (its room, the pose its own
@@ -262,13 +268,13 @@ def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_pa
             position, yaw = stationary_pose(log, system)
             span_s = (log["lhCrossingBeam"].timestamp_ms[-1] - log["lhCrossingBeam"].timestamp_ms[0]) / 1000
             mock_log = record_standing(config, position, yaw, span_s,
-                                       tmp_path / f"card-{processor}-{k}", processor, k + 1)
+                                       tmp_path / f"card-{processor.name}-{k}", processor, k + 1)
             t.append(onboard(mock_log).t_ms)
             p.append(onboard(mock_log).position)
         mock = precision(t, p)
-        real = _pooled(logs, system, "relaxed" if processor == "relaxed" else None)
-        assert abs(mock.per_s - real.per_s) <= 0.2 * real.per_s, (processor, mock, real)
-        if processor != "relaxed":
+        real = _pooled(logs, system, processor if processor.relaxed else None)
+        assert abs(mock.per_s - real.per_s) <= 0.2 * real.per_s, (processor.name, mock, real)
+        if not processor.relaxed:
             assert abs(mock.freq_mean_hz - real.freq_mean_hz) <= 5, (mock, real)
             assert abs(mock.freq_std_hz - real.freq_std_hz) <= 5, (mock, real)
             assert abs(mock.jitter_mm - real.jitter_mm) <= 0.3 * real.jitter_mm, (mock, real)
@@ -322,7 +328,7 @@ def test_the_mocks_card_stalls_leave_the_gaps_of_the_real_logs(tmp_path):
         log = usdlog.load(path)
         position, yaw = stationary_pose(log, LighthouseSystem.from_config(config))
         span_s = (log["fixedFrequency"].timestamp_ms[-1] - log["fixedFrequency"].timestamp_ms[0]) / 1000
-        scene = standing(config, position, yaw, "firmware", k + 1)
+        scene = standing(config, position, yaw, LH2_FIRMWARE, k + 1)
         mock.append(gaps(record(scene, span_s, tmp_path / f"c{k}", card_config)))
         real.append(gaps(log))
         if k == 0:

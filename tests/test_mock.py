@@ -15,6 +15,7 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 
 from conftest import dataset_logs, needs_dataset
+from lhlink.estimate.registry import IDEAL, LH2_FIRMWARE
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.scene import DEFAULT_SCENE, SCENES, load
 from lhlink.mock.server import BASE_PORT, MockServer
@@ -180,7 +181,7 @@ def test_crossing_beam_matches_truth_without_noise(tmp_path):
     scene = load(DEFAULT_SCENE)
     scene.noise.angle_std_rad = 0.0
     scene.noise.occlusion_prob = 0.0
-    scene.pulse_processor = None  # ideal sweeps: every estimate from one instant's angles
+    scene.pulse_processor = IDEAL  # ideal sweeps: every estimate from one instant's angles
     cf = SimCrazyflie(scene, tmp_path)
     cf.set_param("lighthouse.method", 0)
     truth, estimates = [], []
@@ -219,7 +220,7 @@ def _simulated_session(folder, latency_ms: float):
     from lhlink.analysis.core.alignment import sync_events
     from lhlink.mock.motion import Sweep
     scene = load(DEFAULT_SCENE)
-    scene.pulse_processor = None  # ideal sweeps: a known truth to align with, nothing lost
+    scene.pulse_processor = IDEAL  # ideal sweeps: a known truth to align with, nothing lost
     scene.mocap.latency_ms = latency_ms
     scene.clock_drift_ppm, scene.mocap.clock_drift_ppm = 2000.0, -500.0  # drift worth finding
     scene.motion = Sweep([0.0, 0.0, 1.0], [0.7, 0.6, 0.4], start_s=0.0)
@@ -403,14 +404,14 @@ def test_the_packaged_scene_simulates_the_frames_and_says_so(tmp_path):
     from lhlink.mock.decks.lighthouse import MEASURED_ANGLE_STD_RAD
     demo = load(DEMO_SCENE)
     assert DEMO_SCENE == DEFAULT_SCENE
-    assert demo.pulse_processor == "firmware" and demo.card_stalls
+    assert demo.pulse_processor is LH2_FIRMWARE and demo.card_stalls
     assert demo.noise.angle_std_rad == MEASURED_ANGLE_STD_RAD[2] and demo.noise.occlusion_prob == 0
     assert "'firmware' pulse processor" in demo.deck_model()
     assert "measured LH2 sweep noise, 2.3e-05 rad" in demo.deck_model()
     ideal = tmp_path / "ideal.yaml"
     ideal.write_text(f"like: {DEFAULT_SCENE}\nsystem_config: {SCENES / 'default-system-config.yaml'}\n"
                      "pulse_processor: ideal\n")
-    assert load(ideal).pulse_processor is None and "ideal sweeps" in load(ideal).deck_model()
+    assert load(ideal).pulse_processor is IDEAL and "ideal sweeps" in load(ideal).deck_model()
     # the frames are what the deck logs: a few simulated seconds give lhUartFrame events
     (tmp_path / "config.txt").write_text("1\n4096\nlog\n0\non:lhUartFrame\non:lhCrossingBeam\n")
     cf = SimCrazyflie(demo, tmp_path)

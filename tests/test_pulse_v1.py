@@ -7,6 +7,7 @@ import pytest
 
 from conftest import dataset_logs, needs_dataset
 from lhlink.estimate.pulse_v1 import FRAME_LENGTH, PulseProcessorV1, _code, sync_width
+from lhlink.estimate.registry import LH1_FIRMWARE
 from lhlink.mock.decks import fpga_lh1
 from lhlink.protocol import system_config, usdlog
 
@@ -113,7 +114,7 @@ def test_the_mocks_lh1_frames_are_logged_as_the_real_lh1_logs_hold_them(tmp_path
         pytest.skip("no LH1 recording with raw frames (lhUartFrame) in the dataset here")
     real = np.array([_flash_and_sweep_frames(log) for log in logs])
     config = system_config.load(paths[0].parent / "system-config.yaml")
-    scene = standing(config, [0.3, 0.7, 0.76], 2.5, "firmware")
+    scene = standing(config, [0.3, 0.7, 0.76], 2.5, LH1_FIRMWARE)
     mock = _flash_and_sweep_frames(record(scene, 5.0, tmp_path / "card",
                                           dataset_file("config.txt").read_text()))
     assert np.all(abs(real[:, 1] - 1) < 0.2) and abs(mock[1] - 1) < 0.05, (real, mock)

@@ -73,7 +73,7 @@ def samples_from(paths: list[Path], system: LighthouseSystem) -> Samples:
     """Aligned crossing-beam estimates of every log (with its ``mocapNN.npy``) in ``paths``."""
     corrected, truth, first = [], [], None
     for path in paths:
-        result = analyze_file(path, "onboard", system, report_quality=False)
+        result = analyze_file(path, system=system, report_quality=False)
         al = result.alignment
         if al is None:
             continue

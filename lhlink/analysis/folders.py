@@ -18,6 +18,7 @@ from lhlink.protocol.errors import FormatError
 
 from ..errors import LhlinkError
 from ..estimate import quality as estimate_quality
+from ..estimate.registry import ONBOARD, Estimator
 from ..estimate.series import CROSSING_BEAM, EstimateSeries, estimates
 from ..estimate.system import LighthouseSystem
 from .core import quality as quality_core
@@ -71,7 +72,7 @@ def scenario_folders(path: Path) -> list[Path]:
     return found or [path]
 
 
-def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSystem | None = None,
+def analyze_file(path: Path, estimator: Estimator = ONBOARD, system: LighthouseSystem | None = None,
                  quality_gate: float | None = None, report_quality: bool = True) -> FileResult:
     """One log and its mocap file. A log that yields no estimates raises (FormatError or
     LhlinkError); a missing mocap file or sync event only leaves it unaligned, with the reason
@@ -102,7 +103,7 @@ def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSyste
     # a stationary track pins no rotation down: its "accuracy" would measure only noise
     aligns = start is not None and mocap is not None and not is_stationary(mocap.position)
     scores = gated = None
-    if estimator == "onboard" and series.kind == CROSSING_BEAM and system is not None and \
+    if estimator.onboard and series.kind == CROSSING_BEAM and system is not None and \
             (report_quality and aligns or quality_gate is not None):  # for the report or the gate
         found = estimate_quality.onboard_features(log, system)
         if found is not None and len(found.layout_mm) == len(series):
@@ -127,7 +128,7 @@ def analyze_file(path: Path, estimator: str = "onboard", system: LighthouseSyste
     return FileResult(path.name, series, mocap, alignment, duration_s, problems, quality)
 
 
-def analyze_folder(folder: Path, estimator: str = "onboard",
+def analyze_folder(folder: Path, estimator: Estimator = ONBOARD,
                    quality_gate: float | None = None, report_quality: bool = True) -> FolderResult:
     """Table II, Table III and accuracy of one folder's recordings (``quality_gate`` and
     ``report_quality``: see :func:`analyze_file`)."""
@@ -142,7 +143,7 @@ def analyze_folder(folder: Path, estimator: str = "onboard",
         try:
             system = LighthouseSystem.from_config(system_config.load(config_path))
         except FormatError as e:
-            if estimator != "onboard":  # onboard estimates only lose their quality score
+            if not estimator.onboard:  # onboard estimates only lose their quality score
                 result.problems.append(str(e))
     logs = recording.logs(folder)
     if not logs:

@@ -11,23 +11,23 @@ from dataclasses import dataclass
 
 from lhlink.protocol import usdconfig
 from lhlink.protocol.events import FIRMWARE_2021_ONLY, FIXED_FREQUENCY
-from lhlink.protocol.firmware import FIRMWARE_RELEASE, log_variable_names
+from lhlink.protocol.firmware import CROSSING_BEAM, EKF, FIRMWARE_RELEASE, log_variable_names
 from lhlink.protocol.usdconfig import EventBlock, UsdConfig
 
 _STATE = ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z"]
 _IMU = ["gyro.x", "gyro.y", "gyro.z", "acc.x", "acc.y", "acc.z"]
 
 
-def paper_setup(method: str = "crossing-beam") -> UsdConfig:
+def paper_setup(method: str = CROSSING_BEAM) -> UsdConfig:
     """The dataset's recording configuration (its ``config.txt``; for ``"ekf"`` the Lighthouse
     part of ``config_kalman.txt``): 100 Hz state, delta and IMU, the LED sync event, the raw
     angles and FPGA frames, and for the crossing beam its onboard estimates."""
     blocks = [EventBlock(FIXED_FREQUENCY, ["lighthouse.delta", *_STATE, *_IMU], 100, 1),
               EventBlock("activeMarkerModeChanged"), EventBlock("lhAngle")]
-    if method == "crossing-beam":
+    if method == CROSSING_BEAM:
         blocks.append(EventBlock("lhCrossingBeam"))
-    elif method != "ekf":
-        raise ValueError(f"method is 'crossing-beam' or 'ekf', not {method!r}")
+    elif method != EKF:
+        raise ValueError(f"method is {CROSSING_BEAM!r} or {EKF!r}, not {method!r}")
     blocks.append(EventBlock("lhUartFrame"))
     return UsdConfig(buffer_size=2048, file_stem="log", enable_on_startup=False, blocks=blocks)
 

@@ -25,7 +25,6 @@ from ..estimate.ekf_replay import replay_ekf
 from ..estimate.system import LighthouseSystem
 from .core.alignment import AlignmentInput, align, search_offsets, sync_events
 from .core.metrics import is_stationary, precision
-from ..estimate.series import EKF, EstimateSeries
 
 FACTORS = (0.5, 2.0)
 
@@ -73,11 +72,10 @@ def split(recs: list[Recording]) -> tuple[list[Recording], list[Recording]]:
 def score(rec: Recording, params: EkfParams) -> Score:
     log = usdlog.load(rec.log)
     system = LighthouseSystem.from_config(system_config.load(rec.config))
-    est = replay_ekf(log, system, params)
+    series = replay_ekf(log, system, params)
     track = mocap_format.load(rec.mocap)
     if is_stationary(track.position):
-        return Score(rec.name, True, precision([est.t_ms], [est.position]).jitter_mm)
-    series = EstimateSeries(EKF, est.t_ms, est.position, None, log["lhAngle"].timestamp_ms)
+        return Score(rec.name, True, precision([series.t_ms], [series.position]).jitter_mm)
     pair = AlignmentInput(series, track, *sync_events(log))
     return Score(rec.name, False, align(pair, search_offsets(pair)[0]).mean_error_m)
 

@@ -11,8 +11,8 @@ from lhlink.protocol import tum
 
 from ..analysis.folders import (FolderResult, analyze_folder, scenario_folders,
                                swarm_separations, to_json)
-from ..estimate.series import ESTIMATORS
-from .common import CliError, json_text, progress, refuse_overwrite, write_atomic
+from ..estimate import registry
+from .common import CliError, EstimatorOption, json_text, progress, refuse_overwrite, write_atomic
 
 
 def add_parser(sub) -> None:
@@ -23,8 +23,10 @@ def add_parser(sub) -> None:
     p.add_argument("folders", nargs="+", type=Path, metavar="DIR",
                    help="folder with logNN, mocapNN.npy and system-config.yaml, or a dataset "
                         "whose sub-folders (or data/ sub-folders) are such folders")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="onboard",
-                   help="the logged onboard estimates (default) or an offline crossing-beam replay")
+    p.add_argument("--estimator", action=EstimatorOption, among=registry.ESTIMATORS,
+                   default=registry.ONBOARD,
+                   help="the logged onboard estimates (default) or an offline replay (see "
+                        "lhlink replay --help)")
     p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON (with, "
                    "per crossing-beam file, how well delta and the quality score predict errors "
                    "over 5 cm)")

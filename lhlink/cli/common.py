@@ -1,6 +1,7 @@
 """What every subcommand shares: one-line errors and files that are never overwritten unasked."""
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -8,10 +9,51 @@ import tempfile
 from pathlib import Path
 
 from ..device.timeouts import CONNECT_TIMEOUT_S, OPERATION_TIMEOUT_S
+from ..errors import ChoiceError
+from ..estimate import registry
 
 
 class CliError(Exception):
     """A user-facing failure: printed as one line, exit status 2."""
+
+
+class ParseRefusal(CliError):
+    """A command line refused while it is read (a former spelling): ``prog`` names the command."""
+
+    def __init__(self, prog: str, message: str):
+        super().__init__(message)
+        self.prog = prog
+
+
+class EstimatorOption(argparse.Action):
+    """``--estimator NAME``: the registry's entry for NAME among ``among``, resolved as the
+    command line is read; a former spelling is refused in one line naming the new one."""
+
+    def __init__(self, option_strings, dest, among: dict, **kwargs):
+        super().__init__(option_strings, dest, metavar="{" + ",".join(among) + "}", **kwargs)
+        self.among = among
+
+    def __call__(self, parser, namespace, value, option_string=None):
+        try:
+            setattr(namespace, self.dest, registry.estimator(value, self.among))
+        except registry.RenamedError as e:
+            raise ParseRefusal(parser.prog, f"{option_string} {value} is now {option_string} "
+                                            f"{e.new.name}") from None
+        except ChoiceError:
+            raise argparse.ArgumentError(self, f"invalid choice: {value!r} (choose from "
+                                               f"{', '.join(map(repr, self.among))})") from None
+
+
+class Retired(argparse.Action):
+    """An option that is gone: refused in one line, ``now(value)`` saying what replaced it."""
+
+    def __init__(self, option_strings, dest, now, **kwargs):
+        super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
+        self.now = now
+
+    def __call__(self, parser, namespace, value, option_string=None):
+        given = option_string if value in (None, []) else f"{option_string} {value}"
+        raise ParseRefusal(parser.prog, f"{given} is now {self.now(value)}")
 
 
 def refuse_overwrite(path: Path, force: bool) -> None:

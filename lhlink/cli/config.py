@@ -6,7 +6,7 @@ from pathlib import Path
 from lhlink.protocol import usdconfig
 
 from ..analysis.recording_setup import capabilities, check, notes, paper_setup
-from ..protocol.firmware import FIRMWARE_RELEASE
+from ..protocol.firmware import CROSSING_BEAM, FIRMWARE_RELEASE, LIGHTHOUSE_METHODS
 from .common import print_json, write_atomic
 
 
@@ -28,8 +28,8 @@ def add_parser(sub) -> None:
                                        "100 Hz state and IMU, LED sync events, raw angles and "
                                        "frames, and the crossing beam's estimates.")
     w.add_argument("file", type=Path, metavar="FILE")
-    w.add_argument("--method", choices=["crossing-beam", "ekf"], default="crossing-beam",
-                   help="the onboard estimator the recording will use (default crossing-beam)")
+    w.add_argument("--method", choices=sorted(LIGHTHOUSE_METHODS), default=CROSSING_BEAM,
+                   help=f"the onboard estimator the recording will use (default {CROSSING_BEAM})")
     w.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     w.set_defaults(run=run_write)
 

@@ -12,7 +12,7 @@ from ..errors import LhlinkError
 from .. import __version__
 from . import (analyze, calibrate, config, decode, demo, download, geometry, mock, replay,
                session, status, tune, usd)
-from .common import CliError
+from .common import CliError, ParseRefusal
 
 SUBCOMMANDS = (demo, status, geometry, usd, download, session, config, decode, replay, analyze,
                calibrate, tune, mock)
@@ -30,7 +30,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except ParseRefusal as e:
+        print(f"{e.prog}: {e}", file=sys.stderr)
+        return 2
     # cflib logs its tracebacks itself; lhlink reports failures in one line instead
     logging.getLogger("cflib").addHandler(logging.NullHandler())
     logging.getLogger("cflib").propagate = False

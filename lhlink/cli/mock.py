@@ -9,16 +9,12 @@ import sys
 import time
 from pathlib import Path
 
-from ..estimate.frames import PROCESSORS
+from ..estimate import registry
 from ..mock.decks import CATALOG
 from ..mock.radio import air, install
 from ..mock.scene import DEFAULT_SCENE, checked_decks, load
 from ..mock.server import BASE_PORT, LinkSettings, MockServer
 from ..mock.swarm import SPACING_M, Swarm
-
-DECK_MODELS = (*PROCESSORS, "ideal")
-"""What --pulse-processor takes: a pulse processor on simulated frames, or ideal sweeps."""
-
 
 def add_parser(sub) -> None:
     p = sub.add_parser("mock", help="run a simulated Crazyflie on udp://127.0.0.1:PORT (and radio)",
@@ -50,7 +46,8 @@ def add_parser(sub) -> None:
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
                    help="probability of losing a memory-read reply")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
-    p.add_argument("--pulse-processor", choices=DECK_MODELS, metavar="|".join(DECK_MODELS),
+    names = registry.PULSE_PROCESSOR_NAMES
+    p.add_argument("--pulse-processor", choices=names, metavar="|".join(names),
                    help="simulate the deck's FPGA frames (logged as lhUartFrame when the card "
                         "asks) and run this pulse processor on them (firmware: the dataset "
                         "firmware's, with its crossing-beam trigger; a scene's default; the only "
@@ -116,7 +113,8 @@ def run(args) -> int:
     if args.seed is not None:
         scene.seed = args.seed
     if args.pulse_processor is not None:
-        scene.pulse_processor = None if args.pulse_processor == "ideal" else args.pulse_processor
+        scene.pulse_processor = registry.pulse_processor(args.pulse_processor,
+                                                         scene.system.system_type)
     if args.decks is not None:
         names = [] if args.decks == "none" else [d.strip() for d in args.decks.split(",") if d.strip()]
         try:

@@ -9,13 +9,14 @@ import numpy as np
 from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.errors import FormatError
 
+from ..analysis.core.rates import frames_versus_onboard
+from ..estimate import registry
 from ..estimate.crossing_beam_replay import check_system_type, compare, replay
 from ..estimate.ekf_replay import compare_to_onboard, replay_ekf
-from ..analysis.core.rates import frames_versus_onboard
-from ..estimate.frames import PROCESSORS, replay_frames
-from ..estimate.series import CROSSING_BEAM, EKF, EstimateSeries
+from ..estimate.frames import replay_frames
+from ..estimate.series import EKF
 from ..estimate.system import LighthouseSystem
-from .common import CliError, print_json, refuse_overwrite, write_atomic
+from .common import CliError, EstimatorOption, Retired, print_json, refuse_overwrite, write_atomic
 
 
 def add_parser(sub) -> None:
@@ -25,15 +26,13 @@ def add_parser(sub) -> None:
     p.add_argument("log", type=Path, help="binary uSD log (logNN)")
     p.add_argument("--config", type=Path, required=True, metavar="SYSTEM_CONFIG",
                    help="cfclient system-config.yaml of the recording")
-    p.add_argument("--estimator", choices=["crossing-beam", "ekf"], default="crossing-beam",
-                   help="estimator to replay (default: crossing-beam)")
-    p.add_argument("--from-frames", choices=PROCESSORS, metavar="|".join(PROCESSORS),
-                   help="LH2 crossing beam from the deck's raw lhUartFrame events instead, with "
-                        "the dataset firmware's pulse processor, a less conservative one, or that "
-                        "one with three-sensor estimates (one diagonal of the deck)")
-    p.add_argument("--compensate-motion", action="store_true",
-                   help="with --from-frames: move each estimate back by the shift the deck's "
-                        "motion between its four sweeps gave it (offline: uses the next estimate)")
+    p.add_argument("--estimator", action=EstimatorOption, among=registry.REPLAYS,
+                   default=registry.CROSSING_BEAM_REPLAY,
+                   help=f"estimator to replay (default: {registry.CROSSING_BEAM_REPLAY.name}): "
+                        + "; ".join(f"{e.name}: {e.help}" for e in registry.REPLAYS.values()))
+    p.add_argument("--from-frames", action=Retired, now=_from_frames_now)
+    p.add_argument("--compensate-motion", action=Retired, nargs=0,
+                   now=lambda _: f"--estimator {registry.FRAMES_COMPENSATED.name}")
     p.add_argument("--float64", action="store_true",
                    help="compute in float64 instead of the firmware's float32")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON")
@@ -41,6 +40,15 @@ def add_parser(sub) -> None:
                    help="write the replayed estimates (.npz or .csv by suffix)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     p.set_defaults(run=run)
+
+
+def _from_frames_now(processor: str) -> str:
+    """What replaced ``--from-frames PROCESSOR``: the estimator from frames through it."""
+    found = [e.name for e in registry.REPLAYS.values() if e.pulse_processor is not None
+             and not e.compensate_motion and e.pulse_processor.name == processor]
+    names = found or [e.name for e in registry.REPLAYS.values() if e.pulse_processor is not None]
+    return f"--estimator {' or '.join(names)} (with --compensate-motion: --estimator " \
+           f"{registry.FRAMES_COMPENSATED.name})"
 
 
 def load_inputs(log_path: Path, config_path: Path):
@@ -58,11 +66,9 @@ def run(args) -> int:
         refuse_overwrite(args.out, args.force)
     log, system = load_inputs(args.log, args.config)
     dtype = np.float64 if args.float64 else np.float32
-    if args.from_frames:
+    if args.estimator.pulse_processor is not None:
         return _run_frames(args, log, system, dtype)
-    if args.compensate_motion:
-        raise CliError("--compensate-motion needs --from-frames (the frames give the sweeps' times)")
-    if args.estimator == "ekf":
+    if args.estimator.kind == EKF:
         return _run_ekf(args, log, system, dtype)
     result = replay(log, system, dtype)
     report = compare(result, log)
@@ -76,35 +82,30 @@ def run(args) -> int:
     else:
         _print_report(args.log, report)
     if args.out:
-        e = result.estimates
-        series = EstimateSeries(CROSSING_BEAM, e.t_ms, e.position, e.delta, np.zeros(0))
-        write_atomic(args.out, series.dumps(args.out.suffix), force=True)
+        write_atomic(args.out, result.estimates.dumps(args.out.suffix), force=True)
     return 0
 
 
 def _run_frames(args, log, system, dtype) -> int:
-    if args.estimator != "crossing-beam":
-        raise CliError("--from-frames replays the crossing beam (not with --estimator ekf)")
+    chosen = args.estimator
     check_system_type(log, system)
-    result = replay_frames(log, system, args.from_frames, dtype, args.compensate_motion)
+    result = replay_frames(log, system, chosen.pulse_processor, dtype, chosen.compensate_motion)
     report = frames_versus_onboard(result, log)
-    report["motion_compensated"] = args.compensate_motion
+    report["motion_compensated"] = chosen.compensate_motion
     if args.json:
         print_json(report)
     else:
         print(f"{args.log}: crossing beam from {report['frames']} raw frames, pulse processor "
-              f"{report['processor']}{', motion compensated' if args.compensate_motion else ''}: "
+              f"{report['processor']}{', motion compensated' if chosen.compensate_motion else ''}: "
               f"{report['groups_used']} of {report['groups']} frame groups used")
-        for name in ("from_frames", "onboard"):
+        for name in ("from_frames", registry.ONBOARD.name):
             if name in report:
                 r = report[name]
                 print(f"  {name.replace('_', ' '):<12}{r['count']:>6} estimates, "
                       f"{r['per_s']:6.1f} per second; 1/dt {r['freq_mean_hz']:.1f} ± "
                       f"{r['freq_std_hz']:.1f} Hz; jitter {r['jitter_mm']:.3f} mm")
     if args.out:
-        e = result.estimates
-        series = EstimateSeries(CROSSING_BEAM, e.t_ms, e.position, e.delta, np.zeros(0))
-        write_atomic(args.out, series.dumps(args.out.suffix), force=True)
+        write_atomic(args.out, result.dumps(args.out.suffix), force=True)
     return 0
 
 
@@ -115,13 +116,12 @@ def _run_ekf(args, log, system, dtype) -> int:
     if args.json:
         print_json(report)
     else:
-        r = report["ekf"]
+        r = report[EKF]
         print(f"{args.log}: offline EKF, {r['n']} estimates at 100 Hz; against the logged "
               f"stateEstimate ({r['onboard_kind']}): median {r['median_diff_to_onboard_m']:.2e} m, "
               f"max {r['max_diff_to_onboard_m']:.2e} m")
     if args.out:
-        series = EstimateSeries(EKF, est.t_ms, est.position, None, np.zeros(0))
-        write_atomic(args.out, series.dumps(args.out.suffix), force=True)
+        write_atomic(args.out, est.dumps(args.out.suffix), force=True)
     return 0
 
 

@@ -12,7 +12,7 @@ from ..device.session import PATTERNS, SessionOptions, check_writable, load_flig
 from ..device.swarm import run_swarm
 from ..protocol import swarm as swarm_file
 from ..protocol.swarm import Member
-from ..protocol.firmware import LIGHTHOUSE_METHODS
+from ..protocol.firmware import CROSSING_BEAM, LIGHTHOUSE_METHODS
 from .common import CliError, add_link_options, byte_progress, open_device, say
 
 
@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--duration", type=float, metavar="S",
                    help="seconds to record (default 10, or the whole pattern when flying)")
-    p.add_argument("--method", choices=sorted(LIGHTHOUSE_METHODS), default="crossing-beam")
+    p.add_argument("--method", choices=sorted(LIGHTHOUSE_METHODS), default=CROSSING_BEAM)
     p.add_argument("--fly", metavar="PATTERN|FILE.py",
                    help="fly while recording: the pattern sweep or random (high-level commander), "
                         "or the fly(cf) function of a Python file (any cflib flight, such as a "

@@ -1,4 +1,4 @@
-"""``lhlink tune DIR... --estimator ekf``: the EKF's noise parameters, searched on recorded data."""
+"""``lhlink tune DIR...``: the EKF's noise parameters, searched on recorded data."""
 from __future__ import annotations
 
 from pathlib import Path

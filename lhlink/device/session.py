@@ -27,8 +27,8 @@ import numpy as np
 from lhlink.protocol import system_config
 from lhlink.protocol import recording
 from lhlink.protocol.crtp import Mem
-from lhlink.protocol.firmware import (ACTIVE_MARKER_OFF, ACTIVE_MARKER_ON, DECK_PARAMS,
-                                     LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS)
+from lhlink.protocol.firmware import (ACTIVE_MARKER_OFF, ACTIVE_MARKER_ON, CROSSING_BEAM,
+                                     DECK_PARAMS, LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS)
 
 from . import base_stations, download, usd
 from ..errors import LhlinkError
@@ -47,7 +47,7 @@ LIGHTHOUSE_SETTLE_MS = 3000
 class SessionOptions:
     out: Path
     duration_s: float | None = None  # record (or fly) this long; None: fly the pattern once
-    method: str = "crossing-beam"
+    method: str = CROSSING_BEAM  # lighthouse.method by name (LIGHTHOUSE_METHODS)
     fly: Union[str, Callable, None] = None  # None, "sweep", "random" or a function fly(cf)
     velocity_m_s: float = 0.25
     mocap: str = "auto"  # "auto": the mock's simulated motion capture, when it has one
@@ -230,7 +230,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
                 (out / mocap_name).write_bytes(bytes(chunks))
                 record["files"][mocap_name] = {"bytes": len(chunks)}
     config_path = out / recording.SYSTEM_CONFIG
-    if not config_path.exists():  # what the Crazyflie estimated with: lets replay-cb analyse it
+    if not config_path.exists():  # what the Crazyflie estimated with: the replays need it
         try:
             config_path.write_text(system_config.dumps(base_stations.read(device)))
         except DeviceError as e:

@@ -23,6 +23,7 @@ from ..errors import EstimatorInputError
 from . import crossing_beam
 from .calibration import correct
 from .constants import LH1, LH2, N_SENSORS, N_SWEEPS
+from .series import CROSSING_BEAM, EstimateSeries, angle_times
 from .system import LighthouseSystem
 
 CYCLE_GAP_US = 1000
@@ -32,17 +33,10 @@ UART_FRAMES_TO_TELL = 100
 
 
 @dataclass
-class Estimates:
-    t_ms: np.ndarray
-    position: np.ndarray  # (n, 3) m, Lighthouse frame
-    delta: np.ndarray  # (n,) m, mean closest-approach distance of the rays
-
-
-@dataclass
 class Replay:
     corrected: np.ndarray  # per lhAngle event, the replayed correctedAngle
-    estimates: Estimates  # free-running: one per complete processing cycle
-    oracle: Estimates | None  # one per logged lhCrossingBeam event
+    estimates: EstimateSeries  # free-running: one per complete processing cycle
+    oracle: EstimateSeries | None  # one per logged lhCrossingBeam event
 
 
 def angle_events(log: UsdLog):
@@ -267,7 +261,7 @@ N_SLOTS = N_SENSORS * 2 * N_SWEEPS
 
 
 def free_running(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
-                 dtype=np.float32) -> Estimates:
+                 dtype=np.float32) -> EstimateSeries:
     """An estimate for every processing cycle with all sensors' sweeps from two stations."""
     a = log["lhAngle"]
     cycle = processing_cycles(a.timestamp_raw)
@@ -287,11 +281,13 @@ def free_running(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
             rows = np.flatnonzero(use)[ok]
             results.append((rows, pos[ok], delta[ok]))
     if not results:
-        return Estimates(np.zeros(0), np.zeros((0, 3), dtype), np.zeros(0, dtype))
+        return EstimateSeries(CROSSING_BEAM, np.zeros(0), np.zeros((0, 3), dtype),
+                              np.zeros(0, dtype), angle_times(log))
     rows = np.concatenate([r[0] for r in results])
     order = np.argsort(rows, kind="stable")
-    return Estimates(t_end[rows[order]], np.concatenate([r[1] for r in results])[order],
-                     np.concatenate([r[2] for r in results])[order])
+    return EstimateSeries(CROSSING_BEAM, t_end[rows[order]],
+                          np.concatenate([r[1] for r in results])[order],
+                          np.concatenate([r[2] for r in results])[order], angle_times(log))
 
 
 def oracle_state(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
@@ -317,14 +313,15 @@ def oracle_state(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
 
 
 def oracle(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
-           dtype=np.float32) -> Estimates | None:
+           dtype=np.float32) -> EstimateSeries | None:
     """At each logged ``lhCrossingBeam`` event, the estimate from the latest corrected angles."""
     found = oracle_state(log, corrected, system, dtype)
     if found is None:
         return None
     state, pair = found
     pos, delta, _ = crossing_beam.estimate(state, system, pair, dtype)
-    return Estimates(log["lhCrossingBeam"].timestamp_ms, pos, delta)
+    return EstimateSeries(CROSSING_BEAM, log["lhCrossingBeam"].timestamp_ms, pos, delta,
+                          angle_times(log))
 
 
 def replay(log: UsdLog, system: LighthouseSystem, dtype=np.float32) -> Replay:

@@ -16,7 +16,6 @@ accelerometer (0.5 s windows with a standard deviation above 8 mg).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,6 +29,7 @@ from .ekf import Ekf, EkfParams, OutlierFilter
 from .rays import ray_directions
 from .measurement import plane_tilt, rotor_rotation
 from .crossing_beam_replay import _latest, angle_events, correct_angles, processing_cycles
+from .series import EKF, EstimateSeries, onboard
 from .system import LighthouseSystem
 
 FLYING_ACC_STD_G = 0.008
@@ -37,22 +37,15 @@ FLYING_WINDOW_SAMPLES = 50
 SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
 
 
-@dataclass
-class EkfEstimates:
-    t_ms: np.ndarray
-    position: np.ndarray  # (n, 3) at every prediction (100 Hz)
-
-
-def compare_to_onboard(est: EkfEstimates, log: UsdLog) -> dict:
+def compare_to_onboard(est: EstimateSeries, log: UsdLog) -> dict:
     """How far the replayed EKF is from the estimates the Crazyflie logged (interpolated at the
     replay's times): the report of ``lhlink replay --estimator ekf``."""
-    from .series import onboard
     logged = onboard(log)
     at = np.stack([np.interp(est.t_ms, logged.t_ms, logged.position[:, k]) for k in range(3)], -1)
     diff = np.linalg.norm(est.position - at, axis=1)
-    return {"ekf": {"n": int(len(est.t_ms)), "onboard_kind": logged.kind,
-                    "median_diff_to_onboard_m": float(np.median(diff)),
-                    "max_diff_to_onboard_m": float(diff.max())}}
+    return {EKF: {"n": int(len(est.t_ms)), "onboard_kind": logged.kind,
+                  "median_diff_to_onboard_m": float(np.median(diff)),
+                  "max_diff_to_onboard_m": float(diff.max())}}
 
 
 def imu_samples(log: UsdLog):
@@ -84,7 +77,8 @@ state a first pass over the log's first seconds reaches, not from the reset stat
 
 def replay_ekf(log: UsdLog, system: LighthouseSystem, params: EkfParams | None = None,
                dtype=np.float32, yaw_updates: bool = True,
-               warm_start_s: float = WARM_START_S) -> EkfEstimates:
+               warm_start_s: float = WARM_START_S) -> EstimateSeries:
+    """The filter's position at every prediction (100 Hz), in float64."""
     params = params or EkfParams()
     inputs = _Inputs(log, system, dtype, yaw_updates)
     ekf = Ekf(params, dtype)
@@ -102,6 +96,7 @@ class _Inputs:
     def __init__(self, log: UsdLog, system: LighthouseSystem, dtype, yaw_updates: bool):
         t_imu, self.gyro_dps, self.acc_g = imu_samples(log)
         a = angle_events(log)
+        self.angle_t_ms = a.timestamp_ms
         self.system = system
         self.flying = flying_flags(self.acc_g)
         self.models = ekf_models(system)
@@ -114,7 +109,7 @@ class _Inputs:
         self.rays = _station_rays(log, system, self.cycle, dtype) if yaw_updates else {}
 
 
-def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None) -> EkfEstimates:
+def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None) -> EstimateSeries:
     system = inp.system
     gates = {s: OutlierFilter() for s in system.stations}
     std = params.sweep_std_lh1 if system.system_type == LH1 else params.sweep_std_lh2
@@ -163,7 +158,8 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
             ekf.update_sweep(SENSOR_BODY[inp.sensor[i]], origin, rot, model, tilt, inp.raw[i], std,
                              gates[sid], float(tick))
         ekf.finalize()
-    return EkfEstimates(np.asarray(out_t, np.float64), np.asarray(out_p, np.float64))
+    return EstimateSeries(EKF, np.asarray(out_t, np.float64), np.asarray(out_p, np.float64), None,
+                          inp.angle_t_ms)
 
 
 def ekf_models(system: LighthouseSystem):

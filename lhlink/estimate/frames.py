@@ -43,7 +43,7 @@ two diagonals, whose midpoint is the centre the four sensors' mean gives.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -52,12 +52,12 @@ from lhlink.protocol.usdlog import UsdLog
 from ..errors import EstimatorInputError
 from . import crossing_beam
 from .calibration import correct
-from .constants import LH2, N_SENSORS
-from .crossing_beam_replay import Estimates
+from .constants import N_SENSORS
 from .motion import motion_shift
+from .registry import PulseProcessorSpec
+from .series import CROSSING_BEAM, EstimateSeries, FrameCounts, angle_times
 from .system import LighthouseSystem
 
-PROCESSORS = ("firmware", "relaxed", "three-sensor")
 MASK = (1 << 24) - 1  # the FPGA timestamps' width
 TICKS_PER_US = 24
 TICKS_PER_S = TICKS_PER_US * 1_000_000
@@ -107,18 +107,6 @@ class _Block:
     ts0: int  # when the rotor was at zero
     second: bool | None = None  # relaxed: which sweep, from the offsets
     tracked: bool = False  # relaxed: ts0 predicted from the channel's rotor, no offset decoded
-
-
-@dataclass
-class FrameReplay:
-    """Estimates from frames, and how the frames fared (for the report)."""
-
-    estimates: Estimates
-    processor: str
-    frames: int
-    groups: int
-    groups_used: int
-    sweep_pairs: dict = field(default_factory=dict)  # channel -> angle sets made
 
 
 def frames_of(log: UsdLog) -> list[Frame]:
@@ -206,15 +194,17 @@ def _augment(slots: list[Frame]) -> list[Frame]:
 class PulseProcessor:
     """The pulse processor and the crossing-beam trigger, frame by frame: ``feed`` a frame,
     read the triggered estimates' raw angles and sweep times from ``out``; the mock's
-    Lighthouse deck runs one on the frames it simulates."""
+    Lighthouse deck runs one on the frames it simulates. ``spec`` (an LH2 entry of
+    :mod:`.registry`) says whose rules: the firmware's, or the relaxed ones and with how few
+    sensors."""
 
-    def __init__(self, system: LighthouseSystem, relaxed: bool, min_sensors: int = N_SENSORS,
-                 on_angles=None):
+    def __init__(self, system: LighthouseSystem, spec: PulseProcessorSpec, on_angles=None):
         self.on_angles = on_angles  # on_angles(channel, t_us, raw (sensor, sweep)): a station done
         self.system = system
-        self.relaxed = relaxed
-        self.min_sensors = min_sensors
-        self.n_channels = len(CYCLE_PERIODS) if relaxed else FIRMWARE_STATIONS
+        self.spec = spec
+        self.relaxed = spec.relaxed
+        self.min_sensors = spec.min_sensors
+        self.n_channels = len(CYCLE_PERIODS) if self.relaxed else FIRMWARE_STATIONS
         self.slots: list[Frame] = []
         self.latest_ts = 0
         self.previous: dict[int, _Block] = {}  # per channel, the block waiting for its partner
@@ -229,14 +219,6 @@ class PulseProcessor:
         # latest two sweeps crossed the deck; out: (t_us, stations, raw (sensor, station, sweep),
         # sweep_s (station, sweep): each sweep's time in s from the trigger's, negative)
         self.out: list[tuple[int, tuple[int, int], np.ndarray, np.ndarray]] = []
-
-    @classmethod
-    def named(cls, processor: str, system: LighthouseSystem, on_angles=None) -> "PulseProcessor":
-        """The processor a name of :data:`PROCESSORS` stands for."""
-        if processor not in PROCESSORS:
-            raise ValueError(f"unknown pulse processor {processor!r} (one of {', '.join(PROCESSORS)})")
-        return cls(system, processor != "firmware",
-                   N_SENSORS - 1 if processor == "three-sensor" else N_SENSORS, on_angles)
 
     def feed(self, f: Frame) -> None:
         self._clear_stale(f.t_us)
@@ -408,36 +390,38 @@ class PulseProcessor:
             self.angles.pop(1, None)
 
 
-def replay_frames(log: UsdLog, system: LighthouseSystem, processor: str = "firmware",
-                  dtype=np.float32, compensate_motion: bool = False) -> FrameReplay:
-    """Crossing-beam estimates from the log's raw frames with the named pulse processor;
-    ``compensate_motion``: each moved back by the shift the deck's motion between its sweeps
-    gave it (:mod:`.motion`: offline, it needs the next estimate)."""
-    if system.system_type != LH2:
-        raise EstimatorInputError("estimates from frames are for LH2 (beam-word offsets); "
-                                  "the config is LH1")
+def replay_frames(log: UsdLog, system: LighthouseSystem, processor: PulseProcessorSpec,
+                  dtype=np.float32, compensate_motion: bool = False) -> EstimateSeries:
+    """Crossing-beam estimates from the log's raw frames through ``processor``, with ``frames``
+    saying how they fared; ``compensate_motion``: each moved back by the shift the deck's
+    motion between its sweeps gave it (:mod:`.motion`: offline, it needs the next estimate)."""
+    if system.system_type not in processor.system_types:
+        systems = "/".join(f"LH{t}" for t in processor.system_types)
+        raise EstimatorInputError(f"estimates from frames are for {systems} (beam-word offsets); "
+                                  f"the config is LH{system.system_type}")
     frames = frames_of(log)
     p = fed(frames, system, processor)
     estimates = estimate_triggered(p.out, system, processor, dtype, compensate_motion)
-    return FrameReplay(estimates, processor, len(frames), p.groups, p.groups_used, dict(p.pairs))
+    return replace(estimates, angle_t_ms=angle_times(log),
+                   frames=FrameCounts(processor, len(frames), p.groups, p.groups_used, dict(p.pairs)))
 
 
-def fed(frames: list[Frame], system: LighthouseSystem, processor: str) -> PulseProcessor:
-    """The named pulse processor after every frame; its ``out`` holds what it triggered."""
-    p = PulseProcessor.named(processor, system)
+def fed(frames: list[Frame], system: LighthouseSystem, processor: PulseProcessorSpec) -> PulseProcessor:
+    """``processor`` after every frame; its ``out`` holds what it triggered."""
+    p = PulseProcessor(system, processor)
     for f in frames:
         p.feed(f)  # the last workspace is never processed: no frame came after it onboard either
     return p
 
 
-def estimate_triggered(out, system: LighthouseSystem, processor: str = "firmware",
-                       dtype=np.float32, compensate_motion: bool = False) -> Estimates:
+def estimate_triggered(out, system: LighthouseSystem, processor: PulseProcessorSpec,
+                       dtype=np.float32, compensate_motion: bool = False) -> EstimateSeries:
     """Calibrate and cross the rays of triggered estimates (a processor's ``out``), all at once;
-    ``three-sensor`` ones may use a diagonal, corrected by the last four-sensor estimate among
-    them; ``compensate_motion``: see :func:`replay_frames`."""
-    three_sensor = processor == "three-sensor"
+    a processor taking three-sensor blocks may use a diagonal, corrected by the last
+    four-sensor estimate among them; ``compensate_motion``: see :func:`replay_frames`."""
     if not out:
-        return Estimates(np.zeros(0), np.zeros((0, 3), dtype), np.zeros(0, dtype))
+        return EstimateSeries(CROSSING_BEAM, np.zeros(0), np.zeros((0, 3), dtype),
+                              np.zeros(0, dtype))
     t = np.array([o[0] for o in out], np.float64) / 1000.0
     raw = np.stack([o[2] for o in out])  # (n, sensor, 2 stations, 2 sweeps)
     corrected = np.full_like(raw, np.nan)
@@ -445,7 +429,7 @@ def estimate_triggered(out, system: LighthouseSystem, processor: str = "firmware
         there = np.isfinite(raw[:, :, k]).all(axis=-1)  # a sensor a three-sensor block lacks
         calib = np.broadcast_to(system.calibrations[k], (int(there.sum()),) + system.calibrations.shape[1:])
         corrected[:, :, k][there] = correct(raw[:, :, k][there], calib, system.system_type, dtype)
-    if three_sensor:
+    if processor.diagonals:
         position, delta, ok = _three_sensor_position(corrected, system, dtype, t)
     else:
         position, delta, ok = crossing_beam.estimate(corrected, system, (0, 1), dtype)
@@ -454,7 +438,7 @@ def estimate_triggered(out, system: LighthouseSystem, processor: str = "firmware
         sweep_s = np.stack([o[3] for o in out])[ok]
         shift = motion_shift(position, t[ok] / 1000, sweep_s, system, (0, 1))
         position = (position - np.nan_to_num(shift)).astype(dtype)
-    return Estimates(t[ok], position, delta[ok])
+    return EstimateSeries(CROSSING_BEAM, t[ok], position, delta[ok])
 
 
 DIAGONALS = ((0, 3), (1, 2))

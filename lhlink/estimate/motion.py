@@ -13,7 +13,7 @@ estimate is an error. The velocity is the estimates' own, from their
 neighbours, so a shift is known one estimate late.
 
 Used twice: as the quality score's motion term (:mod:`.quality`), and to
-compensate the frame replay's estimates (``replay-frames-compensated``).
+compensate the frame replay's estimates (``frames-compensated``).
 """
 from __future__ import annotations
 

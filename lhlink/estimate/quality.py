@@ -41,6 +41,7 @@ from lhlink.protocol.usdlog import UsdLog
 from . import crossing_beam, crossing_beam_replay, frames
 from .constants import LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .motion import motion_shift
+from .registry import LH2_FIRMWARE
 from .system import LighthouseSystem
 
 _PAIRS = [(a, b) for a in range(N_SENSORS) for b in range(a + 1, N_SENSORS)]
@@ -119,7 +120,7 @@ def onboard_sweep_times(log: UsdLog, system: LighthouseSystem, t_ms: np.ndarray)
     MATCH_MS: the card's queue dropped frames). None without frames or for LH1."""
     if system.system_type != LH2 or "lhUartFrame" not in log or not len(t_ms):
         return None
-    p = frames.fed(frames.frames_of(log), system, "firmware")
+    p = frames.fed(frames.frames_of(log), system, LH2_FIRMWARE)
     if not p.out:
         return None
     replay_ms = np.array([o[0] for o in p.out], np.float64) / 1000

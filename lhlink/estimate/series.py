@@ -3,30 +3,32 @@
 An :class:`EstimateSeries` carries what the analysis needs: times on the
 Crazyflie's clock, positions in the Lighthouse frame, the crossing beam's
 delta, and the ``lhAngle`` times (the EKF is judged only where Lighthouse data
-came in). :func:`estimates` picks the estimator by name, as the commands do.
+came in). Every replay returns one (:mod:`.crossing_beam_replay`,
+:mod:`.frames`, :mod:`.ekf_replay`); :func:`estimates` runs the one an
+:class:`~.registry.Estimator` entry describes, as the commands do.
 """
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
+from .registry import CROSSING_BEAM, EKF, ONBOARD, Estimator, PulseProcessorSpec
 from .system import LighthouseSystem
 
-CROSSING_BEAM, EKF = "crossing-beam", "ekf"
-FRAME_ESTIMATORS = {"replay-frames": ("firmware", False), "replay-frames-relaxed": ("relaxed", False),
-                    "replay-frames-three-sensor": ("three-sensor", False),
-                    "replay-frames-compensated": ("relaxed", True)}
-ESTIMATORS = ("onboard", "replay-cb", "replay-ekf", *FRAME_ESTIMATORS)
-"""The logged onboard estimates, or an offline replay of the crossing beam or the EKF from the
-logged sweep angles, or of the crossing beam from the deck's raw frames (LH2) with the
-firmware's pulse processor or a less conservative one (:mod:`.frames`), the last also with
-each estimate moved back by the shift the deck's motion between its sweeps gave it
-(:mod:`.motion`)."""
+@dataclass(frozen=True)
+class FrameCounts:
+    """How a replay from the deck's raw frames fared, for its report."""
+
+    processor: PulseProcessorSpec
+    frames: int  # lhUartFrame events read
+    groups: int  # groups of frames close in time the pulse processor formed
+    groups_used: int  # ... and found at least one block of sensors in
+    sweep_pairs: dict = field(default_factory=dict)  # channel -> angle sets made
 
 
 @dataclass
@@ -35,7 +37,9 @@ class EstimateSeries:
     t_ms: np.ndarray  # Crazyflie clock
     position: np.ndarray  # (n, 3) m, Lighthouse frame
     delta: np.ndarray | None  # crossing beam only: mean distance of the rays, m
-    angle_t_ms: np.ndarray  # lhAngle timestamps: the EKF's "no Lighthouse data" gaps
+    # lhAngle timestamps: the EKF's "no Lighthouse data" gaps
+    angle_t_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    frames: FrameCounts | None = None  # a replay from frames: how its frames fared
 
     def __len__(self) -> int:
         return len(self.t_ms)
@@ -58,7 +62,8 @@ class EstimateSeries:
         raise ValueError(f"estimates are written as .npz or .csv, not {suffix!r}")
 
 
-def _angle_times(log: UsdLog) -> np.ndarray:
+def angle_times(log: UsdLog) -> np.ndarray:
+    """The log's ``lhAngle`` timestamps (none without them)."""
     return log["lhAngle"].timestamp_ms if "lhAngle" in log else np.zeros(0)
 
 
@@ -68,41 +73,36 @@ def onboard(log: UsdLog) -> EstimateSeries:
         cb = log["lhCrossingBeam"]
         pos = np.stack([cb["x"], cb["y"], cb["z"]], axis=-1).astype(np.float64)
         return EstimateSeries(CROSSING_BEAM, cb.timestamp_ms, pos,
-                              np.asarray(cb["delta"], np.float64), _angle_times(log))
+                              np.asarray(cb["delta"], np.float64), angle_times(log))
     if "fixedFrequency" in log and "stateEstimate.x" in log["fixedFrequency"].fields:
         ff = log["fixedFrequency"]
         pos = np.stack([ff[f"stateEstimate.{a}"] for a in "xyz"], axis=-1).astype(np.float64)
-        return EstimateSeries(EKF, ff.timestamp_ms, pos, None, _angle_times(log))
+        return EstimateSeries(EKF, ff.timestamp_ms, pos, None, angle_times(log))
     raise EstimatorInputError("the log has neither lhCrossingBeam events nor stateEstimate in "
                               "fixedFrequency")
 
 
-def estimates(log: UsdLog, estimator: str = "onboard", system: LighthouseSystem | None = None,
+def estimates(log: UsdLog, estimator: Estimator = ONBOARD, system: LighthouseSystem | None = None,
               dtype=np.float32) -> EstimateSeries:
-    """The estimates ``estimator`` (one of :data:`ESTIMATORS`) gives for a log.
+    """The estimates ``estimator`` gives for a log, in float64 (a replay computes in ``dtype``).
 
     The replays need the recording's stations (``system``) and refuse a
     config whose system type contradicts the log.
     """
     from . import crossing_beam_replay, ekf_replay, frames
-    if estimator == "onboard":
+    if estimator.onboard:
         return onboard(log)
-    if estimator not in ESTIMATORS:
-        raise ValueError(f"unknown estimator {estimator!r} (one of {', '.join(ESTIMATORS)})")
     if system is None:
-        raise EstimatorInputError(f"{estimator} needs the folder's system-config.yaml")
-    if estimator in FRAME_ESTIMATORS:
+        raise EstimatorInputError(f"{estimator.name} needs the folder's system-config.yaml")
+    if estimator.pulse_processor is not None:
         crossing_beam_replay.check_system_type(log, system)
-        processor, compensate = FRAME_ESTIMATORS[estimator]
-        e = frames.replay_frames(log, system, processor, dtype, compensate).estimates
-        return EstimateSeries(CROSSING_BEAM, np.asarray(e.t_ms, np.float64),
-                              np.asarray(e.position, np.float64), np.asarray(e.delta, np.float64),
-                              _angle_times(log))
-    if estimator == "replay-cb":
-        e = crossing_beam_replay.replay(log, system, dtype).estimates
-        return EstimateSeries(CROSSING_BEAM, np.asarray(e.t_ms, np.float64),
-                              np.asarray(e.position, np.float64), np.asarray(e.delta, np.float64),
-                              _angle_times(log))
-    crossing_beam_replay.check_system_type(log, system)
-    e = ekf_replay.replay_ekf(log, system, dtype=dtype)
-    return EstimateSeries(EKF, e.t_ms, e.position, None, _angle_times(log))
+        found = frames.replay_frames(log, system, estimator.pulse_processor, dtype,
+                                     estimator.compensate_motion)
+    elif estimator.kind == CROSSING_BEAM:
+        found = crossing_beam_replay.replay(log, system, dtype).estimates
+    else:
+        crossing_beam_replay.check_system_type(log, system)
+        found = ekf_replay.replay_ekf(log, system, dtype=dtype)
+    delta = None if found.delta is None else np.asarray(found.delta, np.float64)
+    return replace(found, t_ms=np.asarray(found.t_ms, np.float64),
+                   position=np.asarray(found.position, np.float64), delta=delta)

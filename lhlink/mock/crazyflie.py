@@ -24,7 +24,7 @@ from lhlink.protocol.crtp import Localization, Packet, Port
 from lhlink.protocol.firmware import ACTIVE_MARKER_OFF, FIRMWARE_RELEASE
 from lhlink.protocol.lighthouse_mem import Calibration, Geometry
 
-from ..estimate.constants import GRAVITY, LH1
+from ..estimate.constants import GRAVITY
 from ..estimate.ekf import Ekf, EkfParams, OutlierFilter
 from ..estimate.ekf_replay import SENSOR_BODY, ekf_models
 from .decks import CATALOG
@@ -34,7 +34,7 @@ from .flight.stabilizer import RATE_HZ, STOPPED, Stabilizer
 from .memories import (DeckMemory, EepromMemory, LighthouseMemory, MocapMemory, OneWireMemory,
                        TesterMemory, TrajectoryMemory, UsdMemory)
 from .motion import ScriptedBody
-from .scene import MocapRecorder, Scene, SceneError
+from .scene import MocapRecorder, Scene
 from .services import high_level, link, supervisor as supervisor_port
 from .services.log import LogService
 from .services.mem import MemoryService
@@ -107,10 +107,9 @@ class SimCrazyflie:
         self.lighthouse = LighthouseDeck(self.scene.system, self.lighthouse_memory, self.scene.noise,
                                          self.rng, self._emit, self._on_estimate)
         self.lighthouse.logs = self.usd.logs
-        self.lighthouse.pulse_processor = self.scene.pulse_processor
-        if self.scene.system.system_type == LH1 and self.scene.pulse_processor not in (None, "firmware"):
-            raise SceneError(f"pulse processor {self.scene.pulse_processor!r}: LH2 only (an LH1 "
-                             "deck runs the firmware's)")
+        # the scene's processor by name for its room (the firmware's differs between LH1 and LH2)
+        self.lighthouse.pulse_processor = self.scene.pulse_processor.for_system(
+            self.scene.system.system_type)
         if self.storage.get(LH_STORAGE + "systemType") is not None:
             self.lighthouse.system_type = self.storage.get(LH_STORAGE + "systemType")[0]
         elif self.scene.preload_geometry:

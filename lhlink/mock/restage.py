@@ -8,12 +8,14 @@ from pathlib import Path
 from lhlink.protocol import usdlog
 from lhlink.protocol.system_config import SystemConfig
 
+from ..estimate.registry import LH2_FIRMWARE, PulseProcessorSpec
 from .crazyflie import SimCrazyflie
 from .scene import SCENES, Scene, standing
 
 
 def record_standing(system: SystemConfig, position, yaw_deg: float, seconds: float, card: Path,
-                    pulse_processor: str | None = "firmware", seed: int = 1) -> usdlog.UsdLog:
+                    pulse_processor: PulseProcessorSpec = LH2_FIRMWARE,
+                    seed: int = 1) -> usdlog.UsdLog:
     """``seconds`` of crossing-beam logging by a Crazyflie standing at ``position``, turned
     ``yaw_deg``, in the room ``system``, onto a fresh ``card`` folder (the packaged config.txt)."""
     return record(standing(system, position, yaw_deg, pulse_processor, seed), seconds, card)

@@ -31,7 +31,9 @@ from lhlink.protocol.mocap import Mocap
 from lhlink.protocol.system_config import SystemConfig
 
 from ..errors import LhlinkError
+from ..estimate import registry
 from ..estimate.constants import LH1, LH2
+from ..estimate.registry import LH2_FIRMWARE, PulseProcessorSpec
 from .decks import CATALOG, PAPER_DECKS
 from .decks.lighthouse import Noise
 from .motion import FlownBody, Stationary, Sweep
@@ -73,8 +75,8 @@ class Scene:
     seed: int = 1
     decks: tuple = PAPER_DECKS  # top to bottom: the paper's three unless the scene says otherwise
     motion_spec: dict = field(default_factory=dict)  # the scene file's motion (what rebuilds it)
-    pulse_processor: str | None = "firmware"  # simulate the FPGA's frames, run this processor
-    # (None: ideal sweeps)
+    # simulate the FPGA's frames and run this processor on them (registry.IDEAL: ideal sweeps)
+    pulse_processor: PulseProcessorSpec = LH2_FIRMWARE
     card_stalls: bool = True  # the uSD card stalls as the dataset's did (decks.usd.CardStalls)
 
     def deck_model(self) -> str:
@@ -82,10 +84,10 @@ class Scene:
         precision or accuracy measured on the mock is only as real as these."""
         system = self.system.system_type
         name = {LH1: "LH1", LH2: "LH2"}.get(system, f"system {system}")
-        if self.pulse_processor and system == LH2:
-            deck = (f"{name} deck at the FPGA's frames, through the '{self.pulse_processor}' pulse "
-                    "processor")
-        elif self.pulse_processor and system == LH1:
+        if self.pulse_processor.frames and system == LH2:
+            deck = (f"{name} deck at the FPGA's frames, through the '{self.pulse_processor.name}' "
+                    "pulse processor")
+        elif self.pulse_processor.frames and system == LH1:
             deck = f"{name} deck at the FPGA's frames, through the firmware's LH1 pulse processor"
         else:
             deck = f"{name} deck with ideal sweeps (every sweep a sensor sees becomes an angle)"
@@ -113,16 +115,17 @@ class Scene:
 
 
 def standing(system: SystemConfig, position, yaw_deg: float = 0.0,
-             pulse_processor: str | None = "firmware", seed: int = 1) -> Scene:
+             pulse_processor: PulseProcessorSpec = LH2_FIRMWARE, seed: int = 1) -> Scene:
     """A Crazyflie standing still at ``position``, turned ``yaw_deg``, in the room ``system``
     (the measured sweep noise of that system, the packaged scene's IMU and motion capture): a
     stationary recording re-staged, as
-    :func:`lhlink.estimate.pose.stationary_pose` finds it in a real log."""
+    :func:`lhlink.estimate.pose.stationary_pose` finds it in a real log. The pulse processor
+    is the one of ``pulse_processor``'s name for the room's system."""
     base = load(DEFAULT_SCENE)
     spec = {"kind": "stationary", "position": [float(v) for v in position], "yaw_deg": float(yaw_deg)}
     return replace(base, system=system, motion=_motion(spec), motion_spec=spec, seed=seed,
                    noise=Noise.measured(system.system_type),
-                   pulse_processor=_pulse_processor(pulse_processor))
+                   pulse_processor=pulse_processor.for_system(system.system_type))
 
 
 def hand_held(system: SystemConfig, center, amplitude, seed: int = 1) -> Scene:
@@ -139,15 +142,6 @@ def _card_stalls(value) -> bool:
     if value not in ("measured", "none"):
         raise ValueError(f"card_stalls {value!r}: measured (as the dataset's cards) or none")
     return value == "measured"
-
-
-def _pulse_processor(name):
-    """A scene's ``pulse_processor``: one of the frame processors, or ``ideal`` (None): every
-    sweep a sensor sees becomes an angle."""
-    from ..estimate.frames import PROCESSORS
-    if name is not None and name != "ideal" and name not in PROCESSORS:
-        raise ValueError(f"pulse_processor {name!r}: one of {', '.join(PROCESSORS)} or ideal")
-    return None if name == "ideal" else name
 
 
 def load_settings(path: Path) -> dict:
@@ -185,7 +179,8 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
                      acc_std_g=float(data.get("imu", {}).get("acc_std_g", 0.002)),
                      battery_v=float(data.get("battery_v", 4.1)), seed=int(data.get("seed", 1)),
                      decks=checked_decks(data.get("decks", list(PAPER_DECKS))),
-                     pulse_processor=_pulse_processor(data.get("pulse_processor", "firmware")),
+                     pulse_processor=registry.pulse_processor(
+                         data.get("pulse_processor", registry.FIRMWARE), system.system_type),
                      card_stalls=_card_stalls(data.get("card_stalls", "measured")))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None

@@ -29,6 +29,7 @@ from ...estimate.frames import (CYCLE_PERIODS, DIAGONAL_MEMORY_MS, MASK, TICKS_P
                                 PulseProcessor, estimate_triggered)
 from ...estimate.live import LiveCrossingBeam
 from ...estimate.pulse_v1 import PulseProcessorV1, Sweep
+from ...estimate.registry import IDEAL, PulseProcessorSpec
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
 from . import fpga, fpga_lh1
@@ -102,10 +103,9 @@ class LighthouseDeck:
         self._onboard = None
         self._live = None
         self.others = lambda: []  # the positions of the room's other bodies (a swarm), now
-        # pulse_processor: None feeds ideal sweep angles to the pipeline; a name of
-        # lhlink.estimate.frames.PROCESSORS simulates the FPGA's frames and runs that processor
-        # (LH1: 'firmware', lhlink.estimate.pulse_v1)
-        self.pulse_processor: str | None = None
+        # pulse_processor: IDEAL feeds ideal sweep angles to the pipeline; a processor of frames
+        # simulates the FPGA's frames and runs it (LH1: lhlink.estimate.pulse_v1)
+        self.pulse_processor: PulseProcessorSpec = IDEAL
         self._processor = None
         self._frames: list = []  # (t_us, n, frame, logged) due to reach the pulse processor
         self._uart: deque = deque()  # (frame, logged) on the UART, frame.t_us when it is through
@@ -151,7 +151,7 @@ class LighthouseDeck:
     def fire(self, t_s: float, cf_us, body) -> None:
         """The next due station frame: raw angles at the body's true pose, then the onboard pipeline."""
         station = min(self._next, key=self._next.get)
-        frame_level = self.pulse_processor is not None
+        frame_level = self.pulse_processor.frames
         lh1 = self.truth.system_type == LH1
         zero_s, part = self._zero[station], self._sweep[station]  # the frame level's sweep
         if frame_level:
@@ -268,8 +268,8 @@ class LighthouseDeck:
             self._v1 = self._v1 or PulseProcessorV1()
         elif self._processor is None or self._processor.system is not self.onboard():
             previous = self._processor
-            self._processor = PulseProcessor.named(
-                self.pulse_processor, self.onboard(),
+            self._processor = PulseProcessor(
+                self.onboard(), self.pulse_processor,
                 on_angles=lambda ch, t_us, raw: self.feed(t_us, ch, raw, live=False))
             if previous is not None:
                 self._processor.latest_ts = previous.latest_ts
@@ -314,7 +314,7 @@ class LighthouseDeck:
     def _estimate_from(self, t_us: int, pair, raw: np.ndarray) -> None:
         """The triggered estimate, computed as the offline replay does (with the recent ones:
         a three-sensor estimate is corrected by the last four-sensor one)."""
-        if self.pulse_processor == "three-sensor":  # only it looks back; the others need one
+        if self.pulse_processor.diagonals:  # only it looks back; the others need one
             self._recent = [e for e in self._recent if t_us - e[0] <= DIAGONAL_MEMORY_MS * 1000]
             self._recent.append((t_us, pair, raw))
         else:
