@@ -41,6 +41,13 @@ CASES = [
     (["session", "udp://127.0.0.1:1", "--out", "{d}/log00/out"], "--out {d}/log00/out: cannot write"),
     (["analyze", "{d}/nothing"], "nothing: not a folder"),
     (["analyze", "{d}/latin1.yaml"], "latin1.yaml: not a folder"),
+    # former spellings of the estimators (lhlink.estimate.registry), refused naming the new ones
+    (["analyze", "{d}", "--estimator", "replay-frames-relaxed"],
+     "lhlink analyze: --estimator replay-frames-relaxed is now --estimator frames-relaxed"),
+    (["replay", "{d}/log00", "--config", "{d}/no-geos.yaml", "--from-frames", "three-sensor"],
+     "lhlink replay: --from-frames three-sensor is now --estimator frames-three-sensor"),
+    (["replay", "{d}/log00", "--config", "{d}/no-geos.yaml", "--compensate-motion"],
+     "lhlink replay: --compensate-motion is now --estimator frames-compensated"),
 ]
 if Path("/proc/self").is_dir():  # a folder that exists and takes no files, even for root
     CASES.append((["session", "udp://127.0.0.1:1", "--out", "/proc"], "--out /proc: cannot write"))
