@@ -54,6 +54,13 @@ CASES = [
     (["analyze", "{d}/nothing"], "nothing: not a folder"),
     (["analyze", "{d}/latin1.yaml"], "latin1.yaml: not a folder"),
     (["analyze", "{d}/nothing", "--report", "{d}/latin1.yaml"], "latin1.yaml exists; pass --force"),
+    # former spellings of the estimators (lhlink.estimate.registry), refused naming the new ones
+    (["analyze", "{d}", "--estimator", "replay-frames-relaxed"],
+     "lhlink analyze: --estimator replay-frames-relaxed is now --estimator frames-relaxed"),
+    (["replay", "{d}/log00", "--config", "{d}/no-geos.yaml", "--from-frames", "three-sensor"],
+     "lhlink replay: --from-frames three-sensor is now --estimator frames-three-sensor"),
+    (["replay", "{d}/log00", "--config", "{d}/no-geos.yaml", "--compensate-motion"],
+     "lhlink replay: --compensate-motion is now --estimator frames-compensated"),
 ]
 # a log whose events lack a field the command reads: the file and the field, not a KeyError
 CASES += [(["replay", f"{{d}}/no-{e}.{n}", "--config", "{d}/system-config.yaml"],

@@ -123,7 +123,7 @@ def test_a_standing_crazyflie_is_exported_with_its_yaw(method, tmp_path):
     if method == "crossing-beam":  # the log has the IMU and the angles: the EKF replays from it
         again = tmp_path / "again"
         again.mkdir()
-        _export(folder, again, "--estimator", "replay-ekf")
+        _export(folder, again, "--estimator", "ekf")
         _, _, q = read_as_evo(again / "tum" / "standing_log00_estimate_raw.tum")
         yaw = Rotation.from_quat(np.roll(q, -1, axis=1)).as_euler("ZYX", degrees=True)[:, 0]
         # the filter's yaw, from its four-sensor yaw updates, a little short of the truth
@@ -136,7 +136,7 @@ def test_replayed_ekf_export_carries_the_filters_attitude_into_the_mocap_frame(t
     if key not in present(ACCURACY):
         pytest.skip(f"no {key} in this dataset")
     folder = folder_of_files(tmp_path, [key])
-    code, files = _export(folder, tmp_path, "--estimator", "replay-ekf")
+    code, files = _export(folder, tmp_path, "--estimator", "ekf")
     assert code == 0
     stem = f"{folder.name}_log01"
     t, _, q = _check_aligned_pair(tmp_path, stem, files["log01"])

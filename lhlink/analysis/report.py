@@ -25,6 +25,7 @@ from lhlink.protocol import recording
 from . import figures
 from .core import quality as quality_core
 from .core.alignment import DELTA_MAX_M, EKF_GAP_HOLD_S, EKF_GAP_S, OFFSET_RANGE_MS
+from ..estimate.registry import ONBOARD, Estimator
 from .folders import FileResult, FolderResult
 
 STYLE = """
@@ -38,19 +39,6 @@ figure { margin: 1em 0 2em; }
 img { max-width: 100%; }
 .note { color: #555; }
 """
-
-ESTIMATOR_WORDS = {"onboard": "the estimates the Crazyflie logged (lhCrossingBeam events, or "
-                              "the EKF's stateEstimate in fixedFrequency)",
-                   "replay-cb": "the crossing beam replayed offline from the logged sweep angles",
-                   "replay-ekf": "the EKF replayed offline from the logged IMU samples and sweep "
-                                 "angles"}
-
-
-def _estimator_words(estimator: str) -> str:
-    if estimator in ESTIMATOR_WORDS:
-        return ESTIMATOR_WORDS[estimator]
-    return f"the crossing beam replayed offline from the deck's raw frames ({estimator})"
-
 
 @dataclass
 class _Page:
@@ -205,7 +193,7 @@ def _swarms(page: _Page, swarms: dict) -> None:
                    "" if pairs else "no pair of aligned flights")
 
 
-def _method(page: _Page, results: list[FolderResult], estimator: str,
+def _method(page: _Page, results: list[FolderResult], estimator: Estimator,
             quality_gate: float | None) -> None:
     page.add('<h2 id="method">How each figure was obtained</h2>')
     page.ids.add("method")
@@ -213,7 +201,7 @@ def _method(page: _Page, results: list[FolderResult], estimator: str,
     gate = (f" Estimates whose quality score is above {quality_gate:g} mm were dropped before "
             "every figure (the --quality-gate)." if quality_gate is not None else "")
     items = [
-        f"Estimates: {_estimator_words(estimator)} (estimator {estimator!r}).{gate}",
+        f"Estimates: {estimator.help} (estimator {estimator.name!r}).{gate}",
         "Table II: the files analysed per folder; duration: each file's motion-capture span (its "
         "LED window, or its estimates' span, where there is no motion capture), summed.",
         "Table III: every estimate of each whole log, the folder's files pooled. Frequency: mean "
@@ -269,7 +257,7 @@ def _method(page: _Page, results: list[FolderResult], estimator: str,
                "capture's (intrinsic z-y-x Euler angles).")
 
 
-def html_report(results: list[FolderResult], estimator: str = "onboard",
+def html_report(results: list[FolderResult], estimator: Estimator = ONBOARD,
                 quality_gate: float | None = None, swarms: dict | None = None,
                 notes: list[str] = (), command: str | None = None,
                 version: str | None = None) -> str:
@@ -296,7 +284,7 @@ def html_report(results: list[FolderResult], estimator: str = "onboard",
                        for ident, kind, title in page.contents)
     head = (f"<h1>Lighthouse positioning: accuracy and precision</h1>"
             f"<p>{len(results)} folder{'s' * (len(results) != 1)}, {files} "
-            f"log{'s' * (files != 1)}, estimator {_e(estimator)}"
+            f"log{'s' * (files != 1)}, estimator {_e(estimator.name)}"
             + (f"; made {_e(made)}" if made else "") + "</p>"
             f'<nav id="contents"><h2>Contents</h2><ul>{contents}'
             '<li><a href="#method">How each figure was obtained</a></li></ul></nav>')

@@ -24,6 +24,7 @@ from lhlink.protocol import recording, system_config, tum, usdlog
 from lhlink.protocol.errors import FormatError
 
 from ..estimate.attitude import Attitude, attitude
+from ..estimate.registry import ONBOARD, Estimator
 from ..estimate.system import LighthouseSystem
 from .folders import FileResult, FolderResult
 
@@ -50,14 +51,14 @@ def clock_map(file: FileResult) -> tuple[float, float]:
     return float(file.mocap.t_ms[0] / 1000 + a0 - b * t_cf[0]), float(b)
 
 
-def files_of(folder: FolderResult, file: FileResult, estimator: str, att: Attitude) -> list[TumFile]:
+def files_of(folder: FolderResult, file: FileResult, estimator: Estimator, att: Attitude) -> list[TumFile]:
     """The TUM files of one analysed log (``att``: its estimates' attitude)."""
     stem, where = f"{folder.name}_{file.name}", f"{folder.name}/{file.name}"
     s, a = file.series, file.alignment
     q = att.quaternion_xyzw
     out = []
     keep, raw = _finite(s.t_ms / 1000, s.position, q)
-    header = [f"lhlink analyze --export-tum: {where}, the {estimator} estimates ({s.kind}) as given",
+    header = [f"lhlink analyze --export-tum: {where}, the {estimator.name} estimates ({s.kind}) as given",
               f"columns: {COLUMNS}",
               "clock: the Crazyflie's (s since it started); frame: the Lighthouse system's",
               f"attitude: {att.source}"]
@@ -99,7 +100,7 @@ def files_of(folder: FolderResult, file: FileResult, estimator: str, att: Attitu
               f"{acc.max_m:.6f}"]
     out.append(TumFile(f"{stem}_estimate.tum", tum.dumps(
         tum.Trajectory(t, a.estimate[v], moved),
-        [f"lhlink analyze --export-tum: {where}, the {estimator} estimates ({s.kind}) aligned",
+        [f"lhlink analyze --export-tum: {where}, the {estimator.name} estimates ({s.kind}) aligned",
          *common, f"attitude: {att.source}"])))
     out.append(TumFile(f"{stem}_groundtruth.tum", tum.dumps(
         tum.Trajectory(t, a.truth[v]),
@@ -117,7 +118,7 @@ def _system(folder: FolderResult) -> LighthouseSystem | None:
         return None  # the analysis named it already; the attitude says it has none
 
 
-def tum_files(results: list[FolderResult], estimator: str = "onboard") -> list[TumFile]:
+def tum_files(results: list[FolderResult], estimator: Estimator = ONBOARD) -> list[TumFile]:
     """Every analysed log's TUM files. Reads each log again for its attitude (the crossing
     beam's needs its sweep angles and the folder's stations)."""
     out = []

@@ -10,8 +10,9 @@ from lhlink.protocol import swarm as swarm_file
 
 from ..analysis.folders import (FolderResult, analyze_folder, left_out, scenario_folders,
                                swarm_separations, to_json)
-from ..estimate.series import ESTIMATORS
-from .common import CliError, json_text, progress, refuse_overwrite, write_atomic
+from ..estimate import registry
+from ..estimate.registry import Estimator
+from .common import CliError, EstimatorOption, json_text, progress, refuse_overwrite, write_atomic
 
 
 def add_parser(sub) -> None:
@@ -22,8 +23,10 @@ def add_parser(sub) -> None:
     p.add_argument("folders", nargs="+", type=Path, metavar="DIR",
                    help="folder with logNN, mocapNN.npy and system-config.yaml, or a dataset "
                         "whose sub-folders (or data/ sub-folders) are such folders")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="onboard",
-                   help="the logged onboard estimates (default) or an offline crossing-beam replay")
+    p.add_argument("--estimator", action=EstimatorOption, among=registry.ESTIMATORS,
+                   default=registry.ONBOARD,
+                   help="the logged onboard estimates (default) or an offline replay (see "
+                        "lhlink replay --help)")
     p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON (with, "
                    "per crossing-beam file, how well delta and the quality score predict errors "
                    "over 5 cm)")
@@ -158,7 +161,7 @@ def _print_separations(folder: str, pairs: list) -> None:
 def _write_report(results: list[FolderResult], args, swarms: dict, notes: list[str]) -> None:
     from .. import __version__
     from ..analysis.report import html_report
-    command = ["lhlink", "analyze", *map(str, args.folders), "--estimator", args.estimator]
+    command = ["lhlink", "analyze", *map(str, args.folders), "--estimator", args.estimator.name]
     if args.quality_gate is not None:
         command += ["--quality-gate", f"{args.quality_gate:g}"]
     page = html_report(results, args.estimator, args.quality_gate, swarms, notes,
@@ -181,7 +184,7 @@ def _write_plots(results: list[FolderResult], folder: Path, force: bool) -> None
         make(path)
 
 
-def _export_tum(results: list[FolderResult], folder: Path, estimator: str, force: bool) -> None:
+def _export_tum(results: list[FolderResult], folder: Path, estimator: Estimator, force: bool) -> None:
     from ..analysis.tum_export import tum_files
     files = tum_files(results, estimator)
     for f in files:

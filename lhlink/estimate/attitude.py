@@ -19,6 +19,7 @@ from lhlink.protocol.usdlog import UsdLog
 
 from . import crossing_beam, crossing_beam_replay
 from .constants import SENSOR_POSITIONS_M
+from .registry import Estimator
 from .series import CROSSING_BEAM, EKF, LOGGED_QUATERNIONS, EstimateSeries
 from .system import LighthouseSystem
 
@@ -73,19 +74,19 @@ def _matched(series_t_ms: np.ndarray, event_t_ms: np.ndarray, values: np.ndarray
     return out
 
 
-def attitude(series: EstimateSeries, estimator: str, log: UsdLog,
+def attitude(series: EstimateSeries, estimator: Estimator, log: UsdLog,
              system: LighthouseSystem | None) -> Attitude:
     """The attitude of each of ``series``' estimates (made by ``estimator`` from ``log``)."""
     if series.quaternion_xyzw is not None:
-        if estimator != "onboard":
-            return Attitude(series.quaternion_xyzw, f"the {estimator} replay's EKF quaternion")
+        if not estimator.onboard:
+            return Attitude(series.quaternion_xyzw, f"the {estimator.name} replay's EKF quaternion")
         fields = log["fixedFrequency"].fields
         names = next(n for n in LOGGED_QUATERNIONS if all(f in fields for f in n))
         return Attitude(series.quaternion_xyzw, f"the Crazyflie's logged {', '.join(names)}")
     if series.kind == EKF:
         return Attitude(None, "identity: the log holds no attitude (neither stateEstimate.q* "
                               "nor kalman.q0-q3 in fixedFrequency)")
-    if series.kind == CROSSING_BEAM and estimator == "onboard":
+    if series.kind == CROSSING_BEAM and estimator.onboard:
         yaw = crossing_beam_yaw(log, system) if system is not None else None
         if yaw is None:
             why = "no system-config.yaml" if system is None else "the log lacks lhAngle events"
@@ -96,4 +97,4 @@ def attitude(series: EstimateSeries, estimator: str, log: UsdLog,
                         "yaw from the crossing beam's four sensor crossing points, roll and "
                         "pitch 0 (the deck taken as level)"
                         + (f"; identity for {missing} estimates without all four" if missing else ""))
-    return Attitude(None, f"identity: the {estimator} replay gives positions only")
+    return Attitude(None, f"identity: the {estimator.name} replay gives positions only")
