@@ -76,7 +76,8 @@ from .device.link import connect as _connect  # noqa: E402
 from .errors import LhlinkError  # noqa: E402
 from .estimate import registry as _registry  # noqa: E402
 from .estimate.registry import ESTIMATORS, REPLAYS, Estimator  # noqa: E402
-from .estimate.series import EstimateSeries, estimates, onboard  # noqa: E402
+from .estimate.replays import estimates  # noqa: E402
+from .estimate.series import EstimateSeries, onboard  # noqa: E402
 from .estimate.system import LighthouseSystem  # noqa: E402
 from .mock.scene import DEFAULT_SCENE, Scene  # noqa: E402
 from .mock.scene import load as _load_scene  # noqa: E402

@@ -21,7 +21,8 @@ from lhlink.protocol.errors import FormatError
 from ..errors import LhlinkError
 from ..estimate import quality as estimate_quality
 from ..estimate.registry import ONBOARD, Estimator
-from ..estimate.series import CROSSING_BEAM, EstimateSeries, estimates
+from ..estimate.replays import estimates
+from ..estimate.series import CROSSING_BEAM, EstimateSeries
 from ..estimate.system import LighthouseSystem
 from .core import quality as quality_core
 from .core.alignment import Alignment, AlignmentInput, align, search_offsets, sync_events

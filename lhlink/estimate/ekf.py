@@ -17,11 +17,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .arm_math import arm_sin_scalar
-from .constants import GRAVITY
+from .calibration import scalar_model
+from .constants import GRAVITY, SENSOR_POSITIONS_M
+from .measurement import plane_tilt, rotor_rotation
+from .system import LighthouseSystem
 
 X, Y, Z, PX, PY, PZ, D0, D1, D2 = range(9)
 MAX_COVARIANCE = 100.0
 MIN_COVARIANCE = 1e-6
+SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
+"""The deck's sensors in the body frame, as the filter's scalar path uses them."""
 MAX_POSITION_M = 100.0  # kalman_supervisor.c's kalman.maxPos
 MAX_VELOCITY_MPS = 10.0  # kalman_supervisor.c's kalman.maxVel
 EPS = 1e-6
@@ -298,3 +303,18 @@ def _rotation(q: np.ndarray, f) -> np.ndarray:
     return np.array([[w * w + x * x - y * y - z * z, 2 * x * y - 2 * w * z, 2 * x * z + 2 * w * y],
                      [2 * x * y + 2 * w * z, w * w - x * x + y * y - z * z, 2 * y * z - 2 * w * x],
                      [2 * x * z - 2 * w * y, 2 * y * z + 2 * w * x, w * w - x * x - y * y + z * z]], f)
+
+
+def ekf_models(system: LighthouseSystem):
+    """Per station and sweep: rotor origin, rotation, calibration model of one point, plane tilt.
+
+    The filter updates one sweep at a time, so all of it is in Python floats.
+    """
+    out = {}
+    for sid in system.stations:
+        for sw in (0, 1):
+            tilt = float(plane_tilt(system.system_type, sw, np.float64))
+            rot = tuple(tuple(float(v) for v in row) for row in rotor_rotation(system, sid, sw))
+            model = scalar_model(system.system_type, system.calibrations[sid, sw], tilt)
+            out[sid, sw] = (tuple(float(v) for v in system.origins[sid]), rot, model, tilt)
+    return out

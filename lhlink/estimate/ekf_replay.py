@@ -23,18 +23,16 @@ from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
-from .calibration import lh2_to_lh1, scalar_model
+from .calibration import lh2_to_lh1
 from .constants import GRAVITY, LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
-from .ekf import Ekf, EkfParams, OutlierFilter
+from .ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models
 from .rays import ray_directions
-from .measurement import plane_tilt, rotor_rotation
 from .crossing_beam_replay import _latest, angle_events, correct_angles, processing_cycles
 from .series import EKF, EstimateSeries, onboard
 from .system import LighthouseSystem
 
 FLYING_ACC_STD_G = 0.008
 FLYING_WINDOW_SAMPLES = 50
-SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
 
 
 def compare_to_onboard(est: EstimateSeries, log: UsdLog) -> dict:
@@ -161,21 +159,6 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
         ekf.finalize_supervised()
     return EstimateSeries(EKF, np.asarray(out_t, np.float64), np.asarray(out_p, np.float64), None,
                           inp.angle_t_ms, np.asarray(out_q, np.float64).reshape(-1, 4))
-
-
-def ekf_models(system: LighthouseSystem):
-    """Per station and sweep: rotor origin, rotation, calibration model of one point, plane tilt.
-
-    The filter updates one sweep at a time, so all of it is in Python floats.
-    """
-    out = {}
-    for sid in system.stations:
-        for sw in (0, 1):
-            tilt = float(plane_tilt(system.system_type, sw, np.float64))
-            rot = tuple(tuple(float(v) for v in row) for row in rotor_rotation(system, sid, sw))
-            model = scalar_model(system.system_type, system.calibrations[sid, sw], tilt)
-            out[sid, sw] = (tuple(float(v) for v in system.origins[sid]), rot, model, tilt)
-    return out
 
 
 def _station_rays(log: UsdLog, system: LighthouseSystem, cycle: np.ndarray, dtype) -> dict:

@@ -4,21 +4,20 @@ An :class:`EstimateSeries` carries what the analysis needs: times on the
 Crazyflie's clock, positions in the Lighthouse frame, the crossing beam's
 delta, and the ``lhAngle`` times (the EKF is judged only where Lighthouse data
 came in). Every replay returns one (:mod:`.crossing_beam_replay`,
-:mod:`.frames`, :mod:`.ekf_replay`); :func:`estimates` runs the one an
-:class:`~.registry.Estimator` entry describes, as the commands do.
+:mod:`.frames`, :mod:`.ekf_replay`); :func:`lhlink.estimate.replays.estimates` runs the
+one an :class:`~.registry.Estimator` entry describes, as the commands do.
 """
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
-from .registry import CROSSING_BEAM, EKF, ONBOARD, Estimator, PulseProcessorSpec
-from .system import LighthouseSystem
+from .registry import CROSSING_BEAM, EKF, PulseProcessorSpec
 
 @dataclass(frozen=True)
 class FrameCounts:
@@ -100,29 +99,3 @@ def logged_quaternion(log: UsdLog) -> np.ndarray | None:
             norm = np.linalg.norm(q, axis=1, keepdims=True)
             return np.divide(q, norm, out=np.full_like(q, np.nan), where=norm > 0)
     return None
-
-
-def estimates(log: UsdLog, estimator: Estimator = ONBOARD, system: LighthouseSystem | None = None,
-              dtype=np.float32) -> EstimateSeries:
-    """The estimates ``estimator`` gives for a log, in float64 (a replay computes in ``dtype``).
-
-    The replays need the recording's stations (``system``) and refuse a
-    config whose system type contradicts the log.
-    """
-    from . import crossing_beam_replay, ekf_replay, frames
-    if estimator.onboard:
-        return onboard(log)
-    if system is None:
-        raise EstimatorInputError(f"{estimator.name} needs the folder's system-config.yaml")
-    if estimator.pulse_processor is not None:
-        crossing_beam_replay.check_system_type(log, system)
-        found = frames.replay_frames(log, system, estimator.pulse_processor, dtype,
-                                     estimator.compensate_motion)
-    elif estimator.kind == CROSSING_BEAM:
-        found = crossing_beam_replay.replay(log, system, dtype).estimates
-    else:
-        crossing_beam_replay.check_system_type(log, system)
-        found = ekf_replay.replay_ekf(log, system, dtype=dtype)
-    delta = None if found.delta is None else np.asarray(found.delta, np.float64)
-    return replace(found, t_ms=np.asarray(found.t_ms, np.float64),
-                   position=np.asarray(found.position, np.float64), delta=delta)

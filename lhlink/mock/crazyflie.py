@@ -27,8 +27,7 @@ from lhlink.protocol.firmware import ACTIVE_MARKER_OFF, FIRMWARE_RELEASE
 from lhlink.protocol.lighthouse_mem import Calibration, Geometry
 
 from ..estimate.constants import GRAVITY
-from ..estimate.ekf import Ekf, EkfParams, OutlierFilter
-from ..estimate.ekf_replay import SENSOR_BODY, ekf_models
+from ..estimate.ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models
 from .decks import CATALOG
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
