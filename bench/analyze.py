@@ -10,7 +10,7 @@ reports its precision only). Target: at least 10x.
 """
 import numpy as np
 
-from _common import best_time, dataset_root
+from _common import best_time, dataset_root, results
 
 from lhlink.analysis.core.alignment import AlignmentInput, sync_events
 from lhlink.analysis.folders import analyze_folder
@@ -79,13 +79,13 @@ def main() -> None:
     base = published_run(folders)
     t_base = best_time(lambda: published_run(folders), repeat=2)
     # what the published method computes (lhlink analyze without --json): no quality report
-    results = [analyze_folder(folder, report_quality=False) for folder in folders]
+    analysed = [analyze_folder(folder, report_quality=False) for folder in folders]
     t_ours = best_time(lambda: [analyze_folder(folder, report_quality=False) for folder in folders],
                        repeat=3)
     t_json = best_time(lambda: [analyze_folder(folder) for folder in folders], repeat=3)
-    ours = {f"{r.name}/{f.name}": f.alignment for r in results for f in r.files if f.alignment}
+    ours = {f"{r.name}/{f.name}": f.alignment for r in analysed for f in r.files if f.alignment}
     worse = [n for n in base if ours[n].mean_error_m > base[n][0] + 1e-12]
-    print(f"{len(folders)} folders, {sum(len(r.files) for r in results)} logs, "
+    print(f"{len(folders)} folders, {sum(len(r.files) for r in analysed)} logs, "
           f"{len(ours)} moving logs aligned")
     print(f"published method (5 ms brute force)   {t_base:7.2f} s")
     print(f"lhlink analyze                        {t_ours:7.2f} s   ({t_base / t_ours:.1f}x, target 10x)")
@@ -94,4 +94,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with results("analyze"):
+        main()

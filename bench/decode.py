@@ -3,7 +3,7 @@
 Both run in this process on the same bytes (read once); the figure is the
 ratio of the best of several runs each. Target: at least 20x.
 """
-from _common import best_time, dataset_root
+from _common import best_time, dataset_root, results
 
 from lhlink.protocol.usdlog import loads
 import usdlog_oracle
@@ -22,4 +22,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with results("decode"):
+        main()

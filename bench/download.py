@@ -27,16 +27,15 @@ import threading
 import time
 from pathlib import Path
 
+from _common import results
+
+from lhlink.device.download import download_log
+from lhlink.device.link import connect
+from lhlink.protocol import usdlog
+from lhlink.protocol.crtp import Mem
+from test_device import big_log
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE.parent / "tests"))
-
-from lhlink.device.download import download_log  # noqa: E402
-from lhlink.device.link import connect  # noqa: E402
-from lhlink.protocol import usdlog  # noqa: E402
-from lhlink.protocol.crtp import Mem  # noqa: E402
-from test_device import big_log  # noqa: E402
-
 RATE, LATENCY_MS, SIZE = 1000, 2.0, 1_000_000
 CEILING = RATE * Mem.MAX_READ
 RADIO, RADIO_SIZE, CFLIB_RADIO_BYTES = "80/2M/E7E7E7E7E7", 300_000, 20_000
@@ -104,9 +103,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         os.environ.setdefault("XDG_CACHE_HOME", tmp)
         if "--radio-only" not in sys.argv:
-            udp_case(Path(tmp))
+            with results("download-udp"):
+                udp_case(Path(tmp))
         if "--udp-only" not in sys.argv:
-            radio_case(Path(tmp))
+            with results("download-radio"):
+                radio_case(Path(tmp))
 
 
 LOSS_TARGETS = {0.05: 0.85, 0.20: 0.70, 0.50: 0.40}

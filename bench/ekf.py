@@ -3,7 +3,7 @@
 Times ``replay_ekf`` (warm-start pass included) best of three; decoding is
 not included. Target: at least 20x faster than real time.
 """
-from _common import best_time, largest_log
+from _common import best_time, largest_log, results
 
 from lhlink.estimate.ekf_replay import replay_ekf
 
@@ -20,4 +20,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with results("ekf"):
+        main()

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import dataset_root
+from _common import dataset_root, results
 
 from lhlink.analysis.core.metrics import precision
 from lhlink.estimate.crossing_beam_replay import lone_sweeps
@@ -82,4 +82,5 @@ def compare(folder: Path, processors) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with results("mock-fidelity"):
+        main()

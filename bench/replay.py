@@ -4,7 +4,7 @@ The replay (calibration correction of every raw angle, free-running and
 oracle estimates) is timed alone, best of several runs; decoding is not
 included. Target: at least 1000x faster than real time.
 """
-from _common import best_time, largest_log
+from _common import best_time, largest_log, results
 
 from lhlink.estimate.crossing_beam_replay import replay
 
@@ -20,4 +20,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with results("replay"):
+        main()

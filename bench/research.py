@@ -27,13 +27,13 @@ C. Geometry refined from motion capture: fitted on each system's hand-held
    replayed through the offline EKF with either geometry, are a second test
    held out from the fit.
 
-Run: ``python3 bench/research.py`` (``LHLINK_DATASET`` as for the tests).
+Run: ``python3 bench/research.py [--write-results]`` (``LHLINK_DATASET`` as for the tests).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from _common import dataset_root
+from _common import dataset_root, results
 
 from lhlink.analysis.core import quality as quality_core
 from lhlink.analysis.calibrate import refine_folders
@@ -190,4 +190,5 @@ def main() -> None:
 
 if __name__ == "__main__":
     np.seterr(all="ignore")
-    main()
+    with results("research"):
+        main()

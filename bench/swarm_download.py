@@ -19,17 +19,16 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
+from _common import results
+
+from lhlink.device.download import download_log
+from lhlink.device.link import connect
+from lhlink.mock.radio import air
+from lhlink.mock.radio.install import install
+from lhlink.protocol.crtp import Mem
+from test_device import big_log
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE.parent / "tests"))
-
-from lhlink.device.download import download_log  # noqa: E402
-from lhlink.device.link import connect  # noqa: E402
-from lhlink.mock.radio import air  # noqa: E402
-from lhlink.mock.radio.install import install  # noqa: E402
-from lhlink.protocol.crtp import Mem  # noqa: E402
-from test_device import big_log  # noqa: E402
-
 SIZE, DRONES = 100_000, 4
 FIRST = air.RadioAddress.parse("20/2M/E7E7E7E701")
 
@@ -84,4 +83,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with results("swarm-download"):
+        main()
