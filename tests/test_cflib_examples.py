@@ -1,7 +1,7 @@
 """cflib's own example scripts, unmodified, against the mock: each completes doing what it says.
 
 The scripts come from a clone of ``bitcraze/crazyflie-lib-python`` named by
-``$CFLIB_REPO`` (README, "cflib's examples and system tests"); without it
+``$CFLIB_REPO`` (docs/testing.md, "cflib's examples and system tests"); without it
 these tests are skipped. Each runs in its own process with ``CFLIB_URI``
 pointing at a mock served here, so the scripts' real-time sleeps are theirs:
 once on ``udp://``, once on ``radio://`` through a virtual Crazyradio that

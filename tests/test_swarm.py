@@ -159,7 +159,7 @@ def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm
     result = json.loads((tmp_path / "swarm.json").read_text())
     means = {name: folder["files"]["log00"]["mean_m"] for name, folder in result["folders"].items()}
     assert sorted(means) == ["cf0", "cf1", "cf2", "cf3"]
-    # a single Crazyflie in the same scene (lhlink demo's flight, README) is accurate to 4.4 mm (ideal sweeps: 3 mm)
+    # a single Crazyflie in the same scene (lhlink demo's flight, docs/results.md) is accurate to a few mm
     assert all(mean < 0.01 for mean in means.values()), means
     pairs = result["swarms"][str(tmp_path / "flight")]
     assert len(pairs) == 6 and "Swarm" in text
