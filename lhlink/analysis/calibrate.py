@@ -17,10 +17,8 @@ transform takes, and it is left at zero. The estimates are recomputed from the
 corrected sweep angles the Crazyflie held (lhAngle events), so any recording
 with crossing-beam estimates and motion capture serves; the rays must meet as
 well as land on the track (a pose that only moved the midpoints fits better
-and is wrong). Only the pose is refined, not the calibration parameters: on
-the shared LH2 recordings, refining each sweep's phase, tilt, curve and gib
-as well changed the held-out flight's error by under 0.1 mm
-and the fitted files' by as little; the data do not support them.
+and is wrong). Only the pose is refined, not the sweeps' calibration parameters: the
+recordings do not support them (``docs/decisions.md``).
 """
 from __future__ import annotations
 

@@ -27,15 +27,10 @@ sweep is told from the offsets (the first sweep sits near a third of the
 period, the second near two thirds) rather than from arrival order, a
 block whose sensors moved relative to each other by more than motion can (a
 frame of the other station taken in) is dropped, and a sweep whose beam word
-decoded at no sensor (no channel, no offset: 3-4 % of a moving deck's sweeps
-in the shared logs) is placed by its station's rotor: the channel whose last decoded
-revolution, projected at its measured period, puts the sensors where that
-sweep last had them, counted from the rotor zero of the same revolution's
-other sweep when that one decoded. Tried and left out, since they raised the
-jitter on the shared LH2 stationary files: counting every offset-less block
-from the projected rotor, unchecked (0.25 -> 0.60 mm, no more estimates), and
-estimating whenever either station completes (twice the estimates, twice the
-jitter).
+decoded at no sensor (no channel, no offset) is placed by its station's rotor: the
+channel whose last decoded revolution, projected at its measured period, puts the sensors
+where that sweep last had them, counted from the rotor zero of the same revolution's other
+sweep when that one decoded. What was tried and left out, and why: ``docs/decisions.md``.
 
 ``three-sensor``: ``relaxed`` with blocks of three sensors too (the FPGA loses
 one of two hits that come close together): a position from one of the deck's

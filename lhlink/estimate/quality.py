@@ -23,12 +23,10 @@ crossing points must too. These features are all onboard-computable:
   them, as the firmware does; NaN where the log lacks ``lhUartFrame``.
 
 The score is ``layout_mm + motion_mm`` (``motion_mm`` counted 0 where not
-known), both millimetres of position error, with no fitted parameter. On the
-shared hand-held LH2 files (the only recordings here with errors over 5 cm)
-the errors over 5 cm are mostly the hand's motion: ROC AUC 0.95 and 0.87
-(layout alone 0.77 and 0.82, delta 0.56 and 0.46), and rejecting the worst
-10 % cuts them by 68 % and 31 % (layout alone 14 % and 31 %). The velocity
-needs the next estimate: onboard the score is one estimate late.
+known), both millimetres of position error, with no fitted parameter: large errors of a
+moving deck are mostly its motion between the sweeps, which delta cannot see (why this score:
+``docs/decisions.md``; how well it predicts: ``bench/research.py``, ``docs/results.md``). The
+velocity needs the next estimate: onboard the score is one estimate late.
 """
 from __future__ import annotations
 

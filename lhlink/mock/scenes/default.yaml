@@ -5,9 +5,9 @@
 # the dataset's did, each setting left at the scene default:
 # - pulse_processor: firmware. The deck's FPGA frames through the 2021
 #   firmware's pulse processor (lhlink.estimate.frames; for LH1 pulse_v1),
-#   so about 20 estimates/s (bench/mock_fidelity.py: re-staged LH2 stationary
-#   20.1/s against the real 18.8/s). 'ideal' gives every sweep a sensor sees
-#   (50/s), 'relaxed' lhlink's less conservative processor.
+#   losing what the real deck loses (docs/results.md, bench/mock_fidelity.py).
+#   'ideal' gives every sweep a sensor sees, 'relaxed' lhlink's less
+#   conservative processor.
 # - noise: measured. The sweep noise that reproduces the dataset's stationary
 #   jitter (Table III), fitted on its crossing-beam jitter recordings
 #   (Noise.measured: LH2 2.3e-5 rad, LH1 1.2e-4 rad and 0.0023 of a station's
