@@ -14,11 +14,13 @@ import argparse
 import contextlib
 import io
 import tempfile
+import time
 from pathlib import Path
 
 from _common import results
 
 from lhlink.cli import demo
+from lhlink.errors import LhlinkError
 from lhlink.mock.scene import SCENES
 
 
@@ -29,6 +31,8 @@ def analysis(scene: Path, out: Path) -> str:
     try:
         with contextlib.redirect_stdout(printed):
             code = demo.run(argparse.Namespace(out=out, force=False, radio=False))
+    except LhlinkError as e:
+        raise SystemExit(f"lhlink demo with {scene.name}: {e}") from None
     finally:
         demo.DEMO_SCENE = packaged
     text = printed.getvalue()
@@ -45,8 +49,10 @@ def main() -> None:
                          "pulse_processor: ideal\n")
         for title, scene in (("packaged scene (frames, 2021 pulse processor)", demo.DEMO_SCENE),
                              ("ideal sweeps", ideal)):
-            print(f"== lhlink demo, {title}")
-            print(analysis(scene, Path(tmp) / scene.stem))
+            start = time.monotonic()
+            tables = analysis(scene, Path(tmp) / scene.stem)
+            print(f"== lhlink demo, {title}: {time.monotonic() - start:.0f} s")
+            print(tables)
             print()
 
 
