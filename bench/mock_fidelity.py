@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import dataset_root
+from _common import dataset_root, results
 
 from lhlink.analysis.core.metrics import precision
 from lhlink.estimate import registry
@@ -88,4 +88,5 @@ def _deck(processor) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    with results("mock-fidelity"):
+        main()
