@@ -52,7 +52,7 @@ def run(args) -> int:
     mock = _radio_mock(air.RadioAddress.parse("80/2M/E7E7E7E7E7")) if args.radio else _udp_mock()
     print(f"== the mock: {load_scene(DEMO_SCENE).deck_model()}", flush=True)
     with mock as uri:
-        link = ["--timeout", "30", "--op-timeout", "10"]
+        link = ["--timeout", "60", "--op-timeout", "30"]  # patient: the mock shares this process
         steps = [
             ("uploading the mock's base-station geometry",
              ["geometry", "upload", uri, str(SCENES / "default-system-config.yaml"), *link]),
