@@ -300,7 +300,7 @@ def oracle_state(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
     is_angle = log.record_event == names.index("lhAngle")
     at_beam = log.record_event == names.index("lhCrossingBeam")
     n_before = np.cumsum(is_angle)[at_beam]  # angle events written before each estimate
-    pair = tuple(system.stations[:2])
+    pair = (system.stations[0], system.stations[1])
     slot, on = _slots(log, pair)
     idx = np.arange(len(slot))
     state = np.full((len(n_before), N_SLOTS), np.nan, dtype)
@@ -422,7 +422,7 @@ def compare(result: Replay, log: UsdLog, system: LighthouseSystem) -> dict:
     out = {}
     if "correctedAngle" in a.fields:
         out["corrected_angle"] = angle_agreement(log, system, result.corrected)
-    beam = {"onboard_count": len(log["lhCrossingBeam"]) if "lhCrossingBeam" in log.events else 0,
+    beam: dict = {"onboard_count": len(log["lhCrossingBeam"]) if "lhCrossingBeam" in log.events else 0,
             "replayed_count": int(len(result.estimates.t_ms))}
     if result.oracle is not None:
         cb = log["lhCrossingBeam"]

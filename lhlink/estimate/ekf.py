@@ -89,7 +89,7 @@ class OutlierFilter:
 @dataclass
 class Ekf:
     params: EkfParams = field(default_factory=EkfParams)
-    dtype: type = np.float32
+    dtype: type[np.floating] = np.float32
 
     def __post_init__(self):
         self.reset()
@@ -141,11 +141,11 @@ class Ekf:
             if self.P[d].max() > MAX_COVARIANCE:  # only the diagonal grew: bound only if needed
                 self._bound()
 
-    def predict(self, acc_mps2, gyro_rad_s, dt: float, flying: bool) -> None:
+    def predict(self, acc_mps2, gyro_rad_s, dt_s: float, flying: bool) -> None:
         f = self.dtype
         acc = np.asarray(acc_mps2, f)
         gx, gy, gz = np.asarray(gyro_rad_s, f)
-        dt = f(dt)
+        dt = f(dt_s)
         R, S = self.R, self.S
         A = np.eye(9, dtype=f)
         A[0:3, 3:6] = R * dt

@@ -120,7 +120,7 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
     k_imu = k_ang = 0
     last_noise = last_predict = start
     pending = []  # IMU samples since the last prediction
-    frame = set()  # stations seen in the current processing cycle
+    frame: set[int] = set()  # stations seen in the current processing cycle
     current_cycle = -1
     # walk the ticks that have something to do: predictions, sweeps
     ticks = np.unique(np.concatenate([np.arange(start, end + 1, params.predict_interval_ms),

@@ -249,9 +249,10 @@ class PulseProcessor:
             slots = _augment(slots)
             if len(slots) < N_SENSORS or len(slots) % N_SENSORS:
                 return []
-            blocks = [_firmware_block(slots[k:k + N_SENSORS]) for k in range(0, len(slots), N_SENSORS)]
-            if any(b is None for b in blocks):
+            found = [_firmware_block(slots[k:k + N_SENSORS]) for k in range(0, len(slots), N_SENSORS)]
+            if any(b is None for b in found):
                 return []  # one bad block rejects the whole workspace
+            blocks = [b for b in found if b is not None]
         if blocks:
             self.groups_used += 1
         return blocks
@@ -261,7 +262,7 @@ class PulseProcessor:
         if not starts or any(_abs_diff_larger(t, starts[0], RELAXED_AGREE_TICKS) for t in starts):
             return None  # no rotor phase, or offsets that disagree (a misdecoded beam word)
         channel, ts0 = slots[0].channel, starts[0]
-        if channel >= len(CYCLE_PERIODS):
+        if channel is None or channel >= len(CYCLE_PERIODS):
             return None
         period = CYCLE_PERIODS[channel]
         offsets = np.full(N_SENSORS, np.nan)

@@ -34,12 +34,12 @@ def motion_shift(position: np.ndarray, t_s: np.ndarray, sweep_s: np.ndarray,
     if n < 2:
         return np.zeros((n, 3))
     velocity = np.gradient(position, t_s, axis=0)
-    jac = np.zeros((n, N_SENSORS, 2, 2, 3))
+    per_sweep = np.zeros((n, N_SENSORS, 2, 2, 3))
     for k, station in enumerate(pair):
         for sweep in (0, 1):
-            jac[:, :, k, sweep] = predict(position[:, None, :], SENSOR_POSITIONS_M[None], system,
+            per_sweep[:, :, k, sweep] = predict(position[:, None, :], SENSOR_POSITIONS_M[None], system,
                                           station, sweep, dtype=np.float64)[1]
-    jac = jac.reshape(n, -1, 3)
+    jac = per_sweep.reshape(n, -1, 3)
     times = sweep_s.reshape(n, -1)
     known = np.isfinite(times).all(axis=1)
     mean_age = -float(times[known].mean()) if known.any() else 0.0

@@ -89,7 +89,7 @@ def pulse_processor(name: str, system_type: int, build: str = DATASET_BUILD) -> 
         if p.applies_to(system_type, build):
             return p
     if any(system_type in p.system_types for p in named):
-        builds = sorted({p.build for p in named if system_type in p.system_types})
+        builds = sorted({p.build or "any" for p in named if system_type in p.system_types})
         raise ChoiceError(f"pulse processor {name!r}: none for firmware {build} (for "
                           f"{', '.join(builds)})")
     systems = sorted({s for p in named for s in p.system_types})

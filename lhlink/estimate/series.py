@@ -47,13 +47,13 @@ class EstimateSeries:
     def dumps(self, suffix: str) -> bytes:
         """The estimates as ``.npz`` arrays or ``.csv`` rows: ``t_ms, x, y, z`` and, for the
         crossing beam, ``delta``."""
-        columns = {"t_ms": self.t_ms, "x": self.position[:, 0], "y": self.position[:, 1],
+        columns: dict[str, np.ndarray] = {"t_ms": self.t_ms, "x": self.position[:, 0], "y": self.position[:, 1],
                    "z": self.position[:, 2]}
         if self.delta is not None:
             columns["delta"] = self.delta
         if suffix == ".npz":
             buffer = io.BytesIO()
-            np.savez(buffer, **columns)
+            np.savez(buffer, **columns)  # type: ignore[arg-type]  # numpy's stub: allow_pickle
             return buffer.getvalue()
         if suffix == ".csv":
             lines = [",".join(columns)]

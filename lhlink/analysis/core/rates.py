@@ -22,6 +22,7 @@ def frames_versus_onboard(result: EstimateSeries, log: UsdLog) -> dict:
                 "freq_std_hz": pr.freq_std_hz, "jitter_mm": pr.jitter_mm}
 
     counts = result.frames
+    assert counts is not None, "a replay from frames carries its frame counts"
     report = {"processor": counts.processor.name, "frames": counts.frames,
               "groups": counts.groups, "groups_used": counts.groups_used,
               "angle_sets": {str(ch): n for ch, n in sorted(counts.sweep_pairs.items())},
