@@ -12,13 +12,16 @@ text, ``load(path)`` / ``dump(obj, path)`` for files.
 - `tum`: TUM trajectories, as evo reads them;
 - `crtp`: CRTP packets, ports and commands, and a capture file of them;
 - `events`, `firmware`, `recording`: the firmware's event triggers, its parameter
-  values and table of contents, and how a recording folder names its files.
+  values and table of contents, and how a recording folder names its files;
+- `output`: how every file is written (atomically, never through a symlink, never over a
+  file unasked): the ``dump`` verbs here and every writer in lhlink use it.
 
 Byte layouts are collected in ``SPEC.md`` beside this file.
 """
 from .errors import (ConfigFormatError, FormatError, LighthouseMemError, LogFieldError,
-                     LogFormatError, SystemConfigError)
+                     LogFormatError, OutputError, SystemConfigError)
 
 __all__ = ["FormatError", "LogFormatError", "LogFieldError", "ConfigFormatError",
-           "SystemConfigError", "LighthouseMemError", "usdlog", "usdconfig", "lighthouse_mem",
-           "system_config", "mocap", "tum", "crtp", "events", "firmware", "recording"]
+           "SystemConfigError", "LighthouseMemError", "OutputError", "usdlog", "usdconfig",
+           "lighthouse_mem", "system_config", "mocap", "tum", "crtp", "events", "firmware",
+           "recording", "output"]

@@ -13,6 +13,7 @@ import os
 import struct
 from dataclasses import dataclass
 
+from . import output
 from .errors import FormatError
 
 MAX_PAYLOAD = 30
@@ -180,14 +181,13 @@ class Captured:
     packet: Packet
 
 
-def dump(packets: list[Captured], path: str | os.PathLike) -> None:
+def dump(packets: list[Captured], path: str | os.PathLike, force: bool = False) -> None:
     """A capture file: the magic, then per packet its time, direction, length and bytes."""
     out = bytearray(CAPTURE_MAGIC)
     for c in packets:
         raw = dumps(c.packet)
         out += _CAPTURE_RECORD.pack(c.t_s, c.direction, len(raw)) + raw
-    with open(path, "wb") as f:
-        f.write(out)
+    output.write(path, bytes(out), force)
 
 
 def load(path: str | os.PathLike) -> list[Captured]:

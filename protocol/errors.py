@@ -2,7 +2,8 @@
 
 Every malformed input raises a subclass of :class:`FormatError` whose message
 names what is wrong and where (a byte offset, a line, a key), so the CLI can
-print one line and exit without a traceback.
+print one line and exit without a traceback. An output file that is not
+written as asked (it exists, or is a symlink) raises :class:`OutputError`.
 """
 
 
@@ -47,3 +48,12 @@ class SystemConfigError(FormatError):
 
 class LighthouseMemError(FormatError):
     """A Lighthouse memory record has the wrong size or an address is out of range."""
+
+
+class OutputError(OSError):
+    """An output file is not written as asked: it exists (and overwriting was not asked), or
+    the name is a symlink or a folder (see ``output``); ``path`` is the file."""
+
+    def __init__(self, message: str, path=None):
+        super().__init__(message)
+        self.path = path

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import output
 from .errors import LighthouseMemError
 
 MAX_STATIONS = 16
@@ -148,6 +149,5 @@ def load(path: str | os.PathLike) -> Geometry | Calibration:
         return loads(f.read())
 
 
-def dump(record: Geometry | Calibration, path: str | os.PathLike) -> None:
-    with open(path, "wb") as f:
-        f.write(dumps(record))
+def dump(record: Geometry | Calibration, path: str | os.PathLike, force: bool = False) -> None:
+    output.write(path, dumps(record), force)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import output
 from .errors import FormatError
 
 TIME_AND_CENTROID = 4
@@ -58,9 +59,8 @@ def dumps(mocap: Mocap) -> bytes:
     return buffer.getvalue()
 
 
-def dump(mocap: Mocap, path: str | os.PathLike) -> None:
-    with open(path, "wb") as f:
-        f.write(dumps(mocap))
+def dump(mocap: Mocap, path: str | os.PathLike, force: bool = False) -> None:
+    output.write(path, dumps(mocap), force)
 
 
 def _read_npy(source, where) -> np.ndarray:

@@ -8,11 +8,14 @@ tuning, the session and the mock cannot disagree about it.
 """
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
 LOG_STEM = "log"
 SYSTEM_CONFIG = "system-config.yaml"
+PARTIAL = ".part"
+"""A broken download of ``FILE`` keeps ``FILE.part`` (and ``FILE.part.json``) for a resume."""
 _LOG = re.compile(r"^(?P<stem>.+?)(?P<number>\d\d)$")
 _MOCAP = re.compile(r"^mocap\d\d\.npy$")
 
@@ -52,9 +55,11 @@ def mocaps(folder: str | Path) -> list[Path]:
 
 
 def next_free_number(folder: str | Path, stem: str = LOG_STEM) -> int:
-    """The first number with neither a log nor a mocap file in ``folder``, as the deck picks."""
+    """The first number with no log, mocap file or broken download of the log in ``folder``
+    (anything of the name taken, a dangling symlink too), as the deck picks."""
     folder = Path(folder)
     n = 0
-    while (folder / log_name(n, stem)).exists() or (folder / mocap_name(n)).exists():
+    while any(os.path.lexists(folder / name) for name in (
+            log_name(n, stem), mocap_name(n), log_name(n, stem) + PARTIAL)):
         n += 1
     return n

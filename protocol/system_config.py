@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
+from . import output
 from .errors import SystemConfigError
 from .lighthouse_mem import (MAX_STATIONS, SWEEP_FIELDS, Calibration, Geometry,
                              SweepCalibration)
@@ -92,9 +93,8 @@ def dumps(config: SystemConfig) -> str:
     return yaml.safe_dump(data)
 
 
-def dump(config: SystemConfig, path: str | os.PathLike) -> None:
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(dumps(config))
+def dump(config: SystemConfig, path: str | os.PathLike, force: bool = False) -> None:
+    output.write(path, dumps(config), force)
 
 
 def _stations(data: dict, key: str) -> dict[int, object]:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import output
 from .errors import FormatError
 
 
@@ -48,6 +49,5 @@ def load(path: str | os.PathLike) -> Trajectory:
         return loads(f.read())
 
 
-def dump(trajectory: Trajectory, path: str | os.PathLike) -> None:
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(dumps(trajectory))
+def dump(trajectory: Trajectory, path: str | os.PathLike, force: bool = False) -> None:
+    output.write(path, dumps(trajectory), force)

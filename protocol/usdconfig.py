@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 
+from . import output
 from .errors import ConfigFormatError
 
 from .events import FIXED_FREQUENCY, TRIGGERS
@@ -78,9 +79,8 @@ def load(path: str | os.PathLike) -> UsdConfig:
         raise ConfigFormatError(e.reason, e.line, str(path)) from None
 
 
-def dump(config: UsdConfig, path: str | os.PathLike) -> None:
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(dumps(config))
+def dump(config: UsdConfig, path: str | os.PathLike, force: bool = False) -> None:
+    output.write(path, dumps(config), force)
 
 
 def loads(text: str) -> UsdConfig:
@@ -145,6 +145,9 @@ def validate(config: UsdConfig, known_events=KNOWN_EVENTS,
         problems.append(Problem(2, "buffer size must be positive"))
     if not config.file_stem:
         problems.append(Problem(3, "empty file name"))
+    elif not output.is_safe_name(config.file_stem):
+        problems.append(Problem(3, f"file name {config.file_stem[:40]!r} is not a plain file "
+                                   "name (letters, digits and _.- only, not starting with a dot)"))
     events = [b for b in config.blocks if b.event != FIXED_FREQUENCY]
     if len(events) > MAX_EVENTS:
         problems.append(Problem(events[MAX_EVENTS].line,

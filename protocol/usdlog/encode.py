@@ -8,6 +8,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from .. import output
 from .log import UsdLog
 from .schema import EventType, encode_header
 
@@ -39,10 +40,10 @@ def dumps(log: UsdLog, *, with_crc: bool = True) -> bytes:
     return data + struct.pack("<I", zlib.crc32(data)) if with_crc else data
 
 
-def dump(log: UsdLog, path: str | os.PathLike, *, with_crc: bool = True) -> None:
-    """Write a log file (see :func:`dumps`)."""
-    with open(path, "wb") as f:
-        f.write(dumps(log, with_crc=with_crc))
+def dump(log: UsdLog, path: str | os.PathLike, *, with_crc: bool = True,
+         force: bool = False) -> None:
+    """Write a log file (see :func:`dumps`), as :mod:`..output` writes every file."""
+    output.write(path, dumps(log, with_crc=with_crc), force)
 
 
 def encode_record(event_type: EventType, version: int, timestamp_raw: int,
