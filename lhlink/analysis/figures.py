@@ -1,12 +1,13 @@
-"""The paper's figures as PNG files: Fig. 6's accuracy box plot, and per-file aligned tracks.
+"""The paper's figures as PNG images: Fig. 6's accuracy box plot, and per-file aligned tracks.
 
 Drawn on matplotlib ``Figure`` objects with the Agg canvas, never through
 pyplot: importing or calling this changes no global plotting state (a
-notebook's backend stays what it was).
+notebook's backend stays what it was). Each returns the PNG's bytes; the
+caller writes them (as ``lhlink.protocol.output`` writes every file).
 """
 from __future__ import annotations
 
-from pathlib import Path
+import io
 
 import numpy as np
 
@@ -21,7 +22,13 @@ def _figure(**kwargs):
     return fig
 
 
-def accuracy_boxplot(results: list[FolderResult], path: Path) -> Path | None:
+def _png(fig, dpi: int) -> bytes:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    return buffer.getvalue()
+
+
+def accuracy_boxplot(results: list[FolderResult]) -> bytes | None:
     """Fig. 6: the Euclidean error of every aligned point, one box per folder."""
     data = [(r.name, np.concatenate([f.alignment.error_m for f in r.files if f.alignment]))
             for r in results if any(f.alignment for f in r.files)]
@@ -35,11 +42,10 @@ def accuracy_boxplot(results: list[FolderResult], path: Path) -> Path | None:
     ax.set_title("Accuracy after spatiotemporal alignment")
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return path
+    return _png(fig, 120)
 
 
-def aligned_track(folder: FolderResult, file: FileResult, path: Path) -> Path | None:
+def aligned_track(folder: FolderResult, file: FileResult) -> bytes | None:
     """x, y, z of the aligned estimates over the mocap track, and the error over time."""
     a = file.alignment
     if a is None:
@@ -59,5 +65,4 @@ def aligned_track(folder: FolderResult, file: FileResult, path: Path) -> Path | 
     fig.suptitle(f"{folder.name}/{file.name}: mean {a.mean_error_m * 100:.2f} cm, offsets "
                  f"{a.offsets_ms[0]:+.2f} / {a.offsets_ms[1]:+.2f} ms")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    return _png(fig, 110)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import math
 import re
 from dataclasses import dataclass, field
@@ -102,12 +101,6 @@ def _cell(value) -> str:
     return f"<td>{_e(value)}</td>"
 
 
-def _png(draw, *args) -> bytes | None:
-    """One of :mod:`.figures`' figures as PNG bytes, drawn into memory."""
-    buffer = io.BytesIO()
-    return buffer.getvalue() if draw(*args, buffer) is not None else None
-
-
 def _aligned(results: list[FolderResult]) -> list[tuple[FolderResult, FileResult]]:
     return [(r, f) for r in results for f in r.files if f.alignment is not None]
 
@@ -151,12 +144,12 @@ def _tables(page: _Page, results: list[FolderResult]) -> None:
 def _figures(page: _Page, results: list[FolderResult]) -> None:
     page.add("<h2>Figures</h2>")
     page.image("fig-6", "Fig. 6: Euclidean error of every aligned point, one box per folder",
-               _png(figures.accuracy_boxplot, results))
+               figures.accuracy_boxplot(results))
     for r, f in _aligned(results):
         page.add(f"<h3>{_e(r.name)}/{_e(f.name)}</h3>")
         page.image(f"track-{r.name}-{f.name}",
                    f"{r.name}/{f.name}: aligned track (x, y, z) over the motion capture, and the "
-                   "error over time", _png(figures.aligned_track, r, f))
+                   "error over time", figures.aligned_track(r, f))
         if f.quality:
             _quality(page, r, f)
     unaligned = [f"{r.name}/{f.name}" for r in results for f in r.files if f.alignment is None]

@@ -6,13 +6,14 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
+from lhlink.protocol import output
 from lhlink.protocol import swarm as swarm_file
 
 from ..analysis.folders import (FolderResult, analyze_folder, left_out, scenario_folders,
                                swarm_separations, to_json)
 from ..estimate import registry
 from ..estimate.registry import Estimator
-from .common import CliError, EstimatorOption, json_text, progress, refuse_overwrite, write_atomic
+from .common import CliError, EstimatorOption, json_text, progress
 
 
 def add_parser(sub) -> None:
@@ -49,7 +50,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     for path in (args.json, args.report):
         if path:
-            refuse_overwrite(path, args.force)
+            output.check(path, args.force)
     if args.quality_gate is not None and not args.quality_gate > 0:
         raise CliError(f"--quality-gate {args.quality_gate}: millimetres above 0")
     folders = [f for given in args.folders for f in scenario_folders(given)]
@@ -77,7 +78,7 @@ def run(args) -> int:
         if swarms:
             document["swarms"] = {given: [{"log": log, **asdict(pair)} for log, pair in pairs]
                                   for given, pairs in swarms.items()}
-        write_atomic(args.json, json_text(document).encode(), force=True)
+        output.write(args.json, json_text(document), args.force)
     if args.report:
         _write_report(results, args, swarms, notes)
     if args.plots:
@@ -166,28 +167,29 @@ def _write_report(results: list[FolderResult], args, swarms: dict, notes: list[s
         command += ["--quality-gate", f"{args.quality_gate:g}"]
     page = html_report(results, args.estimator, args.quality_gate, swarms, notes,
                        " ".join(command), f"lhlink {__version__}")
-    write_atomic(args.report, page.encode(), force=True)
+    output.write(args.report, page, args.force)
 
 
 def _write_plots(results: list[FolderResult], folder: Path, force: bool) -> None:
     from ..analysis import figures
-    folder.mkdir(parents=True, exist_ok=True)
-    jobs = [(folder / "accuracy_boxplot.png", lambda p: figures.accuracy_boxplot(results, p))]
+    jobs = [(folder / "accuracy_boxplot.png", lambda: figures.accuracy_boxplot(results))]
     for r in results:
         for f in r.files:
             if f.alignment is not None:
                 jobs.append((folder / f"{r.name}_{f.name}_aligned.png",
-                             lambda p, r=r, f=f: figures.aligned_track(r, f, p)))
+                             lambda r=r, f=f: figures.aligned_track(r, f)))
     for path, _ in jobs:
-        refuse_overwrite(path, force)
-    for path, make in progress(jobs, "plotting", unit="figure"):
-        make(path)
+        output.check(path, force)
+    for path, draw in progress(jobs, "plotting", unit="figure"):
+        png = draw()
+        if png is not None:
+            output.write(path, png, force)
 
 
 def _export_tum(results: list[FolderResult], folder: Path, estimator: Estimator, force: bool) -> None:
     from ..analysis.tum_export import tum_files
     files = tum_files(results, estimator)
     for f in files:
-        refuse_overwrite(folder / f.name, force)
+        output.check(folder / f.name, force)
     for f in files:
-        write_atomic(folder / f.name, f.text.encode(), force=True)
+        output.write(folder / f.name, f.text, force)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lhlink.protocol import system_config
+from lhlink.protocol import output, system_config
 
 from ..analysis.calibrate import refine_folders
-from .common import print_json, refuse_overwrite, write_atomic
+from .common import print_json
 
 
 def add_parser(sub) -> None:
@@ -26,10 +26,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    refuse_overwrite(args.output, args.force)
+    output.check(args.output, args.force)
     config = system_config.load(args.config)
     result = refine_folders(args.folders, config)
-    write_atomic(args.output, system_config.dumps(result.config).encode(), force=True)
+    system_config.dump(result.config, args.output, args.force)
     summary = {"output": str(args.output), "station": result.station,
                "moved_mm": result.moved_mm, "turned_deg": result.turned_deg,
                "samples": result.samples,

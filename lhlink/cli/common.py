@@ -1,12 +1,10 @@
-"""What every subcommand shares: one-line errors and files that are never overwritten unasked."""
+"""What every subcommand shares: one-line errors, JSON, progress bars and link options (files
+are written by ``lhlink.protocol.output``: never over a file unasked, never through a symlink)."""
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
-from pathlib import Path
 
 from ..device.timeouts import CONNECT_TIMEOUT_S, OPERATION_TIMEOUT_S
 from ..errors import ChoiceError
@@ -54,32 +52,6 @@ class Retired(argparse.Action):
     def __call__(self, parser, namespace, value, option_string=None):
         given = option_string if value in (None, []) else f"{option_string} {value}"
         raise ParseRefusal(parser.prog, f"{given} is now {self.now(value)}")
-
-
-def refuse_overwrite(path: Path, force: bool) -> None:
-    if path.exists() and not force:
-        raise CliError(f"{path} exists; pass --force to overwrite it")
-
-
-def write_atomic(path: Path, data: bytes, force: bool = False) -> None:
-    """Write through a temporary file in the same folder, then rename over ``path``."""
-    refuse_overwrite(path, force)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o666 & ~_umask())  # as an ordinary new file, not mkstemp's 0600
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def json_text(obj) -> str:

@@ -7,7 +7,7 @@ from lhlink.protocol import usdconfig
 
 from ..analysis.recording_setup import capabilities, check, notes, paper_setup
 from ..protocol.firmware import CROSSING_BEAM, FIRMWARE_RELEASE, LIGHTHOUSE_METHODS
-from .common import print_json, write_atomic
+from .common import print_json
 
 
 def add_parser(sub) -> None:
@@ -56,6 +56,6 @@ def run_check(args) -> int:
 
 
 def run_write(args) -> int:
-    write_atomic(args.file, usdconfig.dumps(paper_setup(args.method)).encode(), force=args.force)
+    usdconfig.dump(paper_setup(args.method), args.file, args.force)
     print(f"{args.file}: the paper's {args.method} recording set-up")
     return 0

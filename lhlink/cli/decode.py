@@ -3,10 +3,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lhlink.protocol import usdlog
+from lhlink.protocol import output, usdlog
 from lhlink.protocol.errors import FormatError
 
-from .common import CliError, print_json, refuse_overwrite, write_atomic
+from .common import CliError, print_json
 
 
 def add_parser(sub) -> None:
@@ -14,7 +14,9 @@ def add_parser(sub) -> None:
                        description="Decode a uSD-card deck log and summarise its events.")
     p.add_argument("log", type=Path, help="binary log file (logNN)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--csv", type=Path, metavar="DIR", help="write one CSV per event into DIR")
+    p.add_argument("--csv", type=Path, metavar="DIR",
+                   help="write one CSV per event into DIR, named after the event (a name that is "
+                        "not a plain file name is cleaned and tagged with a hash of it)")
     p.add_argument("--npz", type=Path, metavar="FILE", help="write arrays named event/field")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.set_defaults(run=run)
@@ -49,15 +51,16 @@ def _print_summary(path: Path, info: dict) -> None:
 
 
 def _write_csv(log: usdlog.UsdLog, folder: Path, force: bool) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
+    """``EVENT.csv`` per event; the names come from the log's header, so only as made safe."""
     tables = usdlog.csv_tables(log)
-    targets = {name: folder / f"{name}.csv" for name in tables}
+    stems = output.safe_names(tables)
+    targets = {name: folder / f"{stems[name]}.csv" for name in tables}
     for path in targets.values():
-        refuse_overwrite(path, force)
+        output.check(path, force)
     for name, text in tables.items():
-        write_atomic(targets[name], text.encode(), force=True)
+        output.write(targets[name], text, force)
 
 
 def _write_npz(log: usdlog.UsdLog, path: Path, force: bool) -> None:
-    refuse_overwrite(path, force)
-    write_atomic(path, usdlog.npz_bytes(log), force=True)
+    output.check(path, force)
+    output.write(path, usdlog.npz_bytes(log), force)

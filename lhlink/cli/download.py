@@ -14,13 +14,16 @@ def add_parser(sub) -> None:
                                    "A broken download leaves FILE.part for --resume.")
     p.add_argument("uri")
     p.add_argument("-o", "--output", type=Path, required=True, metavar="FILE")
-    p.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite FILE, and start over a broken download's FILE.part, if they "
+                        "exist (a symlink is never written through)")
     p.add_argument("--resume", action="store_true", help="continue from FILE.part")
     add_link_options(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
+    download.check_destination(args.output, args.force, args.resume)  # before connecting
     with open_device(args) as device:
         result = download.download_log(device, args.output, force=args.force, resume=args.resume,
                                        progress=byte_progress("downloading"), say=say)

@@ -3,11 +3,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lhlink.protocol import system_config
+from lhlink.protocol import output, system_config
 
 from ..device import base_stations
-from .common import (CliError, add_link_options, open_device, print_json, refuse_overwrite, say,
-                     write_atomic)
+from .common import CliError, add_link_options, open_device, print_json, say
 
 
 def add_parser(sub) -> None:
@@ -57,9 +56,9 @@ def run_upload(args) -> int:
 
 
 def run_download(args) -> int:
-    refuse_overwrite(args.output, args.force)
+    output.check(args.output, args.force)
     with open_device(args) as device:
         config = base_stations.read(device)
-    write_atomic(args.output, system_config.dumps(config).encode(), force=True)
+    system_config.dump(config, args.output, args.force)
     print(f"{args.output}: LH{config.system_type}, stations {config.stations}")
     return 0

@@ -5,7 +5,7 @@ import argparse
 import logging
 import sys
 
-from lhlink.protocol.errors import FormatError
+from lhlink.protocol.errors import FormatError, OutputError
 
 from ..errors import LhlinkError
 
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("cflib").propagate = False
     try:
         return args.run(args) or 0
-    except (CliError, FormatError, LhlinkError) as e:
+    except (CliError, FormatError, LhlinkError, OutputError) as e:
         print(f"lhlink {args.command}: {e}", file=sys.stderr)
         return 2
     except OSError as e:

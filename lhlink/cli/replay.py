@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lhlink.protocol import system_config, usdlog
+from lhlink.protocol import output, system_config, usdlog
 from lhlink.protocol.errors import FormatError
 
 from ..analysis.core.rates import frames_versus_onboard
@@ -16,7 +16,7 @@ from ..estimate.ekf_replay import compare_to_onboard, replay_ekf
 from ..estimate.frames import replay_frames
 from ..estimate.series import EKF
 from ..estimate.system import LighthouseSystem
-from .common import CliError, EstimatorOption, Retired, print_json, refuse_overwrite, write_atomic
+from .common import CliError, EstimatorOption, Retired, print_json
 
 
 def add_parser(sub) -> None:
@@ -63,7 +63,7 @@ def run(args) -> int:
     if args.out and args.out.suffix not in (".npz", ".csv"):
         raise CliError(f"--out {args.out}: the suffix must be .npz or .csv")
     if args.out:
-        refuse_overwrite(args.out, args.force)
+        output.check(args.out, args.force)
     log, system = load_inputs(args.log, args.config)
     try:
         return _run(args, log, system)
@@ -89,7 +89,7 @@ def _run(args, log, system) -> int:
     else:
         _print_report(args.log, report)
     if args.out:
-        write_atomic(args.out, result.estimates.dumps(args.out.suffix), force=True)
+        output.write(args.out, result.estimates.dumps(args.out.suffix), args.force)
     return 0
 
 
@@ -112,7 +112,7 @@ def _run_frames(args, log, system, dtype) -> int:
                       f"{r['per_s']:6.1f} per second; 1/dt {r['freq_mean_hz']:.1f} ± "
                       f"{r['freq_std_hz']:.1f} Hz; jitter {r['jitter_mm']:.3f} mm")
     if args.out:
-        write_atomic(args.out, result.dumps(args.out.suffix), force=True)
+        output.write(args.out, result.dumps(args.out.suffix), args.force)
     return 0
 
 
@@ -128,7 +128,7 @@ def _run_ekf(args, log, system, dtype) -> int:
               f"stateEstimate ({r['onboard_kind']}): median {r['median_diff_to_onboard_m']:.2e} m, "
               f"max {r['max_diff_to_onboard_m']:.2e} m")
     if args.out:
-        write_atomic(args.out, est.dumps(args.out.suffix), force=True)
+        output.write(args.out, est.dumps(args.out.suffix), args.force)
     return 0
 
 

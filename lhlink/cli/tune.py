@@ -3,8 +3,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from lhlink.protocol import output
+
 from ..analysis.tuning import recordings, split, tune
-from .common import CliError, json_text, refuse_overwrite, say, write_atomic
+from .common import CliError, json_text, say
 
 
 def add_parser(sub) -> None:
@@ -32,7 +34,7 @@ def _fmt(summary) -> str:
 
 def run(args) -> int:
     if args.json:
-        refuse_overwrite(args.json, args.force)
+        output.check(args.json, args.force)
     recs = recordings(args.folders)
     if not recs:
         raise CliError("no logNN with a mocapNN.npy in the given folders")
@@ -47,5 +49,5 @@ def run(args) -> int:
     print(f"held out  defaults: {_fmt(result.held_out['defaults'])}\n"
           f"          tuned:    {_fmt(result.held_out['best'])}")
     if args.json:
-        write_atomic(args.json, json_text(result.__dict__).encode(), force=True)
+        output.write(args.json, json_text(result.__dict__), args.force)
     return 0

@@ -6,7 +6,10 @@ This keeps a window of requests in flight through cflib's packet interface,
 reissues the ones whose reply was lost, decodes the result and checks its
 CRC before anything is kept, and writes the file atomically. A broken
 download leaves ``FILE.part`` (the contiguous bytes so far, with a small
-``FILE.part.json`` saying what they belong to) for ``--resume``.
+``FILE.part.json`` saying what they belong to) for ``--resume``. All three
+are written as ``lhlink.protocol.output`` writes every file: never through a
+symlink, and an existing ``FILE`` or partial pair only when asked (``force``;
+``resume`` for the pair).
 """
 from __future__ import annotations
 
@@ -19,9 +22,9 @@ from pathlib import Path
 
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 
-from lhlink.protocol import usdlog
+from lhlink.protocol import output, recording, usdlog
 from lhlink.protocol.crtp import Mem
-from lhlink.protocol.errors import FormatError
+from lhlink.protocol.errors import FormatError, OutputError
 
 from .link import Device, DeviceError
 
@@ -172,18 +175,34 @@ def read_memory(device: Device, mem, start: int = 0, on_progress=None, sink=None
 
 
 def _partial(path: Path) -> tuple[Path, Path]:
-    return path.with_name(path.name + ".part"), path.with_name(path.name + ".part.json")
+    part = path.with_name(path.name + recording.PARTIAL)
+    return part, part.with_name(part.name + ".json")
+
+
+def check_destination(path: Path, force: bool = False, resume: bool = False) -> None:
+    """Refuse ``path`` before anything is read: a symlink at it or its partial pair always, the
+    file without ``force``, a broken download's pair without ``force`` or ``resume``."""
+    output.check(path, force)
+    for partial in _partial(Path(path)):
+        try:
+            output.check(partial, force or resume)
+        except OutputError:
+            if partial.is_symlink() or partial.is_dir():
+                raise
+            raise DeviceError(f"{partial} exists, left by a broken download: pass --resume to "
+                              "continue it or --force to start over") from None
 
 
 def download_log(device: Device, path: Path, force: bool = False, resume: bool = False,
                  progress=None, say=lambda text: None,
                  cancel: threading.Event | None = None) -> Result:
-    """Download the last closed uSD log into ``path``, verified, never overwriting unasked.
+    """Download the last closed uSD log into ``path``, verified, never overwriting unasked, never
+    through a symlink (:func:`check_destination`).
 
     ``cancel`` stops it at once (:class:`DownloadCancelled`), keeping ``FILE.part``."""
     path = Path(path)
-    if path.exists() and not force:
-        raise DeviceError(f"{path} exists; pass --force to overwrite it")
+    part, meta_path = _partial(path)
+    check_destination(path, force, resume)
     device.require(params=["usd.logging"], memories=[Mem.TYPE_USD])
     if int(device.get("usd.logging")):
         say("logging was still on: stopping it so the file is closed and readable")
@@ -192,22 +211,30 @@ def download_log(device: Device, path: Path, force: bool = False, resume: bool =
     mem = device.memory(Mem.TYPE_USD)
     if mem is None or mem.size == 0:
         raise DeviceError(f"{device.uri}: no closed log on the card since boot (memory 0x16 is empty)")
-    part, meta_path = _partial(path)
-    start = 0
+    out = None
     if resume and part.exists() and meta_path.exists():
         meta = json.loads(meta_path.read_text())
         if meta.get("size") == mem.size and meta.get("uri") == device.uri:
-            start = part.stat().st_size - part.stat().st_size % Mem.MAX_READ
-            with open(part, "r+b") as f:
-                f.truncate(start)
+            out = output.reopen(part)
+            out.truncate(out.seek(0, 2) // Mem.MAX_READ * Mem.MAX_READ)
+            out.seek(0, 2)
         else:
             say(f"{part} belongs to another file; starting over")
     elif resume:
         say(f"nothing to resume at {part}; starting from the beginning")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    meta_path.write_text(json.dumps({"uri": device.uri, "size": mem.size}))
+    start = out.tell() if out else 0
+    if out is None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        output.check(part, force or resume)  # again: a file may have come meanwhile
+        part.unlink(missing_ok=True)  # a regular file (or nothing): the one to start over
+        out = output.create(part)
+    try:
+        output.write(meta_path, json.dumps({"uri": device.uri, "size": mem.size}), force=True)
+    except BaseException:
+        out.close()
+        raise
     t0 = time.monotonic()
-    with open(part, "ab" if start else "wb") as out:
+    with out:
         def sink(offset, data):
             out.write(data)
             out.flush()
@@ -225,7 +252,9 @@ def download_log(device: Device, path: Path, force: bool = False, resume: bool =
         raise DeviceError(f"downloaded log does not decode ({e}); kept in {part}") from None
     if not log.crc_ok:
         raise DeviceError(f"downloaded log fails its CRC check; kept in {part}")
-    part.replace(path)  # verified: the partial file becomes the file, atomically
-
+    try:
+        output.place(part, path, force)  # verified: the partial file becomes the file, atomically
+    except OutputError as e:
+        raise DeviceError(f"{e}; the verified download is kept in {part}") from None
     meta_path.unlink()
     return Result(path, len(data), seconds, start)

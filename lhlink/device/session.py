@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import os
 import runpy
 import tempfile
 import threading
@@ -24,9 +25,10 @@ from typing import Callable, Union
 
 import numpy as np
 
-from lhlink.protocol import system_config
+from lhlink.protocol import output, system_config
 from lhlink.protocol import recording
 from lhlink.protocol.crtp import Mem
+from lhlink.protocol.errors import OutputError
 from lhlink.protocol.firmware import (ACTIVE_MARKER_OFF, ACTIVE_MARKER_ON, CROSSING_BEAM,
                                      DECK_PARAMS, LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS)
 
@@ -213,7 +215,7 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
                                        cancel=abort)
     except download.DownloadCancelled:
         record.update(interrupted=True, left_on_card=name)
-        (out / "session.json").write_text(_append_session(out / "session.json", record))
+        _write_session(out, record)
         return record
     record["files"][name] = {"bytes": result.size, "crc": _crc_of(result.path), "crc_ok": True}
     if options.mocap == "auto":
@@ -227,17 +229,20 @@ def run_session(device: Device, options: SessionOptions, stop: threading.Event |
                 say("motion capture not fetched (stopped)")
             else:
                 mocap_name = recording.mocap_name(number)
-                (out / mocap_name).write_bytes(bytes(chunks))
-                record["files"][mocap_name] = {"bytes": len(chunks)}
+                try:
+                    output.write(out / mocap_name, bytes(chunks))
+                    record["files"][mocap_name] = {"bytes": len(chunks)}
+                except OutputError as e:  # the log is saved: say so and keep its record
+                    say(f"motion capture not saved: {e}")
     config_path = out / recording.SYSTEM_CONFIG
-    if not config_path.exists():  # what the Crazyflie estimated with: the replays need it
+    if not os.path.lexists(config_path):  # what the Crazyflie estimated with: the replays need it
         try:
-            config_path.write_text(system_config.dumps(base_stations.read(device)))
+            system_config.dump(base_stations.read(device), config_path)
         except DeviceError as e:
             say(f"could not save the Crazyflie's geometry: {e}")
     if stop.is_set():
         record["interrupted"] = True
-    (out / "session.json").write_text(_append_session(out / "session.json", record))
+    _write_session(out, record)
     return record
 
 
@@ -378,6 +383,13 @@ def _crc_of(path: Path) -> str:
 
 def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _write_session(out: Path, record: dict) -> None:
+    """The folder's own session.json, rewritten whole with each session (never through a
+    symlink)."""
+    path = out / "session.json"
+    output.write(path, _append_session(path, record), force=True)
 
 
 def _append_session(path: Path, values: dict) -> str:

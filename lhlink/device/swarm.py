@@ -22,6 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
+from lhlink.protocol import output
 from lhlink.protocol import swarm as swarm_file
 from lhlink.protocol.swarm import Member
 
@@ -56,8 +57,8 @@ def run_swarm(members: list[Member], connect: Callable[[str], object], options: 
     swarm_file.check(members)
     stop = stop or threading.Event()
     out = Path(options.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / swarm_file.FILE_NAME).write_text(swarm_file.dumps(members))
+    # the folder's own description of its members, rewritten by each swarm session
+    output.write(out / swarm_file.FILE_NAME, swarm_file.dumps(members), force=True)
     barrier = threading.Barrier(len(members))
     records: dict[str, dict] = {}
     failures: dict[str, str] = {}
