@@ -15,13 +15,14 @@ motion capture, the card) and the Crazyflie's storage.
 from __future__ import annotations
 
 import math
+import os
 import struct
 from pathlib import Path
 
 import numpy as np
 
 from lhlink.protocol import mocap as mocap_format
-from lhlink.protocol import recording
+from lhlink.protocol import output, recording
 from lhlink.protocol.crtp import Localization, Packet, Port
 from lhlink.protocol.firmware import ACTIVE_MARKER_OFF, FIRMWARE_RELEASE
 from lhlink.protocol.lighthouse_mem import Calibration, Geometry
@@ -539,10 +540,14 @@ class SimCrazyflie:
         name = logs[-1]
         self.mocap_recordings[name] = track
         path = self.usd.card / recording.mocap_name(recording.number_of(name))
-        if path.exists() and path not in self._mocap_written:
+        if os.path.lexists(path) and path not in self._mocap_written:
             self.console(f"mocap: {path.name} exists on the card; not replaced\n")
             return
-        path.write_bytes(self.mocap_memory.data)
+        try:
+            output.write(path, self.mocap_memory.data, force=path in self._mocap_written)
+        except OSError as e:
+            self.console(f"mocap: {path.name} not saved: {e.strerror or e}\n")
+            return
         self._mocap_written.add(path)
 
     def _set_method(self, value) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lhlink.protocol import usdlog
+from lhlink.protocol import output, usdlog
 from lhlink.protocol.system_config import SystemConfig
 
 from ..estimate.registry import LH2_FIRMWARE, PulseProcessorSpec
@@ -27,7 +27,7 @@ def record(scene: Scene, seconds: float, card: Path, config: str | None = None) 
     events, without the raw frames, in a 4096-byte ring)."""
     card = Path(card)
     card.mkdir(parents=True)
-    (card / "config.txt").write_text(config or (SCENES / "config.txt").read_text())
+    output.write(card / "config.txt", config or (SCENES / "config.txt").read_text())
     cf = SimCrazyflie(scene, card)
     cf.set_param("lighthouse.method", 0)
     cf.usd.set_logging(1, cf.cf_us(cf.t))

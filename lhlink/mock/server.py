@@ -28,8 +28,8 @@ import heapq
 import ipaddress
 import itertools
 import math
+import os
 import selectors
-import shutil
 import socket
 import tempfile
 import threading
@@ -41,6 +41,7 @@ from typing import Callable
 
 import numpy as np
 
+from lhlink.protocol import output
 from lhlink.protocol.crtp import LINK_TAKEN, Mem, Packet, Port
 from lhlink.protocol.errors import FormatError
 
@@ -131,8 +132,8 @@ class MockServer:
             state = Path(card).with_name(Path(card).name + ".state")
         self.card = Path(card)
         self.card.mkdir(parents=True, exist_ok=True)
-        if not (self.card / "config.txt").exists():
-            shutil.copy(DEFAULT_CARD_CONFIG, self.card / "config.txt")  # a fresh card, ready to log
+        if not os.path.lexists(self.card / "config.txt"):  # a fresh card, ready to log
+            output.write(self.card / "config.txt", DEFAULT_CARD_CONFIG.read_bytes())
         self.clock = clock
         self.health = health or Health()
         self.cf = SimCrazyflie(self.scene, self.card, state, self.health)

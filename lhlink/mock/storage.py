@@ -10,9 +10,9 @@ fresh Crazyflie would.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
+
+from lhlink.protocol import output
 
 
 class Storage:
@@ -33,25 +33,27 @@ class Storage:
         return self._data.get(key)
 
     def store(self, key: str, value: bytes) -> bool:
+        """Keep ``value``; False (and nothing changed) when the folder does not take it."""
+        before = dict(self._data)
         self._data[key] = bytes(value)
-        self._save()
-        return True
+        return self._save(before)
 
     def delete(self, key: str) -> bool:
+        before = dict(self._data)
         found = self._data.pop(key, None) is not None
-        if found:
-            self._save()
-        return found
+        return found and self._save(before)
 
     def keys(self, prefix: str = "") -> list[str]:
         return sorted(k for k in self._data if k.startswith(prefix))
 
-    def _save(self) -> None:
+    def _save(self, before: dict[str, bytes]) -> bool:
         path = self._path
         if path is None:
-            return
-        self.folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".storage.", dir=self.folder)
-        with os.fdopen(fd, "w") as f:
-            json.dump({k: v.hex() for k, v in sorted(self._data.items())}, f, indent=1)
-        os.replace(tmp, path)
+            return True
+        try:
+            output.write(path, json.dumps({k: v.hex() for k, v in sorted(self._data.items())},
+                                          indent=1), force=True)  # its own file, whole each time
+        except OSError:  # a full disk, a symlink put there: the EEPROM write fails
+            self._data = before
+            return False
+        return True

@@ -32,6 +32,8 @@ import threading
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from lhlink.protocol import output
+
 DATARATES = {"250K": 0, "1M": 1, "2M": 2}
 DEFAULT_RTT_MS = 2.0
 """One attempt's round trip: a Crazyradio PA on USB full speed moves one bulk OUT and one bulk
@@ -120,15 +122,16 @@ def air_folder() -> Path:
 
 def announce(radio: RadioAddress, port: int, conditions: AirConditions) -> Path:
     """Tell every dongle that a Crazyflie listens at ``radio``; returns the file to remove after."""
-    folder = air_folder()
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"radio-{os.getpid()}-{port}.json"
+    path = air_folder() / f"radio-{os.getpid()}-{port}.json"
     record = {"channel": radio.channel, "datarate": radio.datarate, "address": radio.address.hex(),
               "port": port, "pid": os.getpid(), "conditions": asdict(conditions)}
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record))
-    tmp.replace(path)  # a dongle never reads half a file
-    return path
+    return listed(path, record)
+
+
+def listed(path: Path, record: dict) -> Path:
+    """Put ``record`` in the air folder as ``path``: whole (a dongle never reads half a file),
+    replacing one a process of the same number left, never through a symlink."""
+    return output.write(path, json.dumps(record), force=True)
 
 
 def withdraw(path: Path) -> None:

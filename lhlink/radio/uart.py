@@ -81,11 +81,8 @@ class VirtualUart:
         return self.master
 
     def announce(self) -> None:
-        folder = air.air_folder()
-        folder.mkdir(parents=True, exist_ok=True)
-        self._listed = folder / f"serial-{os.getpid()}-{self.name}.json"
-        self._listed.write_text(json.dumps({"name": self.name, "device": self.device,
-                                            "pid": os.getpid()}))
+        self._listed = air.listed(air.air_folder() / f"serial-{os.getpid()}-{self.name}.json",
+                                  {"name": self.name, "device": self.device, "pid": os.getpid()})
 
     def close(self) -> None:
         if self._listed:

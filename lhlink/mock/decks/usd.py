@@ -8,9 +8,10 @@ scene asks for them): an event that does not fit is dropped, as onboard.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-from lhlink.protocol import usdconfig
+from lhlink.protocol import output, usdconfig
 from lhlink.protocol.events import TRIGGERS
 from lhlink.protocol.errors import ConfigFormatError
 from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
@@ -104,7 +105,9 @@ class UsdDeck:
             return None
         for problem in usdconfig.validate(config):
             self.console(f"uSD: config.txt {problem}\n")
-        return config if config.version == usdconfig.VERSION else None
+        # a stem that is no plain name (``../x``) would put the logs off the card: not logging
+        usable = config.version == usdconfig.VERSION and output.is_safe_name(config.file_stem)
+        return config if usable else None
 
     def set_logging(self, value: int, now_us: int) -> None:
         if value and not self.logging and self.can_log:
@@ -115,7 +118,7 @@ class UsdDeck:
     def _next_name(self) -> str:
         stem = self.config.file_stem
         n = 0
-        while (self.card / f"{stem}{n:02d}").exists():
+        while os.path.lexists(self.card / f"{stem}{n:02d}"):  # a dangling symlink is taken too
             n += 1
         return f"{stem}{n:02d}"
 
@@ -147,7 +150,11 @@ class UsdDeck:
             types.append(et)
             self._types[block.event] = (et, [v for _, v in extra])
         self.name = self._next_name()
-        self.file = open(self.card / self.name, "xb")  # the first free name: never an overwrite
+        try:
+            self.file = output.create(self.card / self.name)  # never an overwrite, nor a link
+        except OSError as e:
+            self.console(f"uSD: cannot create {self.name}: {e.strerror or e}\n")
+            return
         self.opened.append(self.name)
         self._written = bytearray()
         self._writer = LogWriter(VERSION, types, sink=self._to_card)
