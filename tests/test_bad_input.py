@@ -1,5 +1,6 @@
 """Bad input to commands: exit status 2, one line on stderr naming what and where, no file
-touched (issue 16's cases that gave tracebacks or were accepted without a word); and hostile
+touched (issue 16's cases that gave tracebacks or were accepted without a word; issue 27's
+outputs at a symlink, refused with --force too, before any work or connection); and hostile
 datagrams to the mock: dropped alone, told once, and the mock answers on (issue 27)."""
 from __future__ import annotations
 
@@ -29,6 +30,12 @@ def files(tmp_path):
     sample = (FIXTURES / "sample_log").read_bytes()
     for event, name in MISSING_FIELDS:
         (tmp_path / f"no-{event}.{name}").write_bytes(without_field(sample, event, name))
+    links = tmp_path / "links"  # outputs' names taken by symlinks: to a file, or dangling
+    links.mkdir()
+    (tmp_path / "victim").write_text("mine")
+    for name in ("to-victim", "fixedFrequency.csv", "log00.part", "replayed.npz"):
+        (links / name).symlink_to(tmp_path / "victim")
+    (links / "dangling").symlink_to(tmp_path / "escaped")
     return tmp_path
 
 
@@ -61,6 +68,24 @@ CASES = [
      "lhlink replay: --from-frames three-sensor is now --estimator frames-three-sensor"),
     (["replay", "{d}/log00", "--config", "{d}/no-geos.yaml", "--compensate-motion"],
      "lhlink replay: --compensate-motion is now --estimator frames-compensated"),
+    (["decode", "{d}/log00", "--csv", "{d}/links"], "links/fixedFrequency.csv is a symlink"),
+    (["decode", "{d}/log00", "--csv", "{d}/links", "--force"], "fixedFrequency.csv is a symlink"),
+    (["decode", "{d}/log00", "--npz", "{d}/links/dangling", "--force"], "dangling is a symlink"),
+    (["download", "udp://127.0.0.1:1", "-o", "{d}/log00"], "log00 exists; pass --force"),
+    (["download", "udp://127.0.0.1:1", "-o", "{d}/links/log00", "--force"],
+     "links/log00.part is a symlink; not writing through it"),
+    (["download", "udp://127.0.0.1:1", "-o", "{d}/links/dangling"], "dangling is a symlink"),
+    (["geometry", "download", "udp://127.0.0.1:1", "-o", "{d}/links/to-victim", "--force"],
+     "to-victim is a symlink"),
+    (["config", "write", "{d}/links/dangling"], "dangling is a symlink"),
+    (["config", "write", "{d}/links/to-victim", "--force"], "to-victim is a symlink"),
+    (["analyze", "{d}", "--json", "{d}/links/dangling", "--force"], "dangling is a symlink"),
+    (["analyze", "{d}", "--report", "{d}/links/to-victim", "--force"], "to-victim is a symlink"),
+    (["replay", "{d}/log00", "--config", "{d}/no-geos.yaml", "--out", "{d}/links/replayed.npz"],
+     "replayed.npz is a symlink"),
+    (["calibrate", "{d}", "--config", "{d}/no-geos.yaml", "-o", "{d}/links/dangling", "--force"],
+     "dangling is a symlink"),
+    (["tune", "{d}", "--json", "{d}/links/to-victim", "--force"], "to-victim is a symlink"),
 ]
 # a log whose events lack a field the command reads: the file and the field, not a KeyError
 CASES += [(["replay", f"{{d}}/no-{e}.{n}", "--config", "{d}/system-config.yaml"],
