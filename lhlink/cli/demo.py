@@ -15,6 +15,8 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
+from lhlink.protocol import output
+
 from ..radio import air
 from ..radio.install import install, uninstall
 from ..mock.scene import SCENES
@@ -92,8 +94,7 @@ def _prepare(out: Path, force: bool) -> None:
                     shutil.rmtree(path)
         elif not force:
             raise CliError(f"{out} is not empty; pass --force to add to it, or choose --out")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / UNFINISHED).touch()
+    output.write(out / UNFINISHED, b"", force=True)  # never through a symlink
 
 
 @contextmanager
