@@ -29,7 +29,7 @@ def dataset_root() -> Path:
     """The folder of scenario folders: ``$LHLINK_DATASET`` (a clone's root or its ``data/``)
     or ``../shared/dataset``, as the tests find it."""
     global _dataset
-    from conftest import dataset_root as find
+    from support import dataset_root as find
     path = find()
     if path is None:
         sys.exit("no dataset at $LHLINK_DATASET or ../shared/dataset: set LHLINK_DATASET")

@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from lhlink.radio.air import AirConditions, RadioAddress  # noqa: E402
 from lhlink.mock.server import LinkSettings, MockServer  # noqa: E402
-from test_device import big_log  # noqa: E402
+from support import big_log  # noqa: E402
 
 size, rate, latency, loss = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
 radio = RadioAddress.parse(sys.argv[5]) if len(sys.argv) > 5 else None

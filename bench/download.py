@@ -33,7 +33,7 @@ from lhlink.device.download import download_log
 from lhlink.device.link import connect
 from lhlink.protocol import usdlog
 from lhlink.protocol.crtp import Mem
-from test_device import big_log
+from support import big_log
 
 HERE = Path(__file__).resolve().parent
 RATE, LATENCY_MS, SIZE = 1000, 2.0, 1_000_000

@@ -26,7 +26,7 @@ from lhlink.device.link import connect
 from lhlink.radio import air
 from lhlink.radio.install import install
 from lhlink.protocol.crtp import Mem
-from test_device import big_log
+from support import big_log
 
 HERE = Path(__file__).resolve().parent
 SIZE, DRONES = 100_000, 4

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import (DATASET, FIXTURES, folder_of_files, needs_dataset, present, smallest_log,
-                      without_field)
+from support import (DATASET, FIXTURES, SCENE_CONFIG, folder_of_files, present, smallest_log,
+                     without_field)
 from lhlink.analysis.core import alignment
 from lhlink.analysis.folders import analyze_folder
 from lhlink.analysis.core.metrics import accuracy, precision
@@ -22,7 +22,6 @@ from lhlink.cli.main import main
 from lhlink.protocol import mocap, tum, usdlog
 from lhlink.protocol.mocap import Mocap
 from references import ACCURACY, POOLED, PRECISION, folder_of, pool
-from test_device import SCENE_CONFIG
 
 LOG_PRECISION = [k for k in PRECISION if not k.endswith(".npy")]
 
@@ -37,7 +36,7 @@ def test_pooling_the_per_file_references_gives_the_readme_table3():
         assert round(mocaps.jitter_mm, 3) == mocap_jitter
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("key", present(PRECISION) or ["-"])
 def test_file_precision_matches_the_reference(key):
     if key == "-":
@@ -55,7 +54,7 @@ def test_file_precision_matches_the_reference(key):
     assert got.jitter_mm == pytest.approx(ref.jitter_mm, abs=6e-5)
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("folder", sorted(POOLED))
 def test_table3_pools_the_files_present(folder, tmp_path):
     keys = [k for k in present(LOG_PRECISION) if folder_of(k) == folder]
@@ -78,7 +77,7 @@ def _problem(key: str) -> alignment.AlignmentInput:
     return alignment.AlignmentInput(onboard(decoded), track, *sync_events(decoded))
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("key", present(ACCURACY) or ["-"])
 def test_accuracy_matches_the_reference(key, tmp_path):
     if key == "-":
@@ -92,7 +91,7 @@ def test_accuracy_matches_the_reference(key, tmp_path):
     assert abs(f.accuracy.n - ref.points) <= 0.01 * ref.points
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("key", present(ACCURACY) or ["-"])
 def test_published_grid_reproduces_the_reference_and_the_search_is_never_worse(key):
     if key == "-":
@@ -183,7 +182,7 @@ def test_jitter_skips_nan_differences_and_pools_files():
     assert result.freq_mean_hz == pytest.approx((100 + 100 + 50 + 50) / 4)
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_cli_handles_missing_inputs_and_writes_outputs(tmp_path, capsys):
     key = "lh2_crossingBeam_flight/log01"
     if key not in present(ACCURACY):
@@ -212,7 +211,7 @@ def test_cli_handles_missing_inputs_and_writes_outputs(tmp_path, capsys):
     assert (tmp_path / "plots" / "accuracy_boxplot.png").read_bytes()[:4] == b"\x89PNG"
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_log_without_sync_events_is_reported(tmp_path):
     path = smallest_log()
     log = usdlog.load(path)
@@ -230,7 +229,7 @@ def test_log_without_sync_events_is_reported(tmp_path):
     assert r.files and r.files[0].alignment is None and r.precision.samples > 0
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("key", [k for k in present(ACCURACY) if "crossingBeam" in k] or ["-"])
 def test_replayed_crossing_beam_is_as_accurate_as_onboard(key, tmp_path):
     if key == "-":
@@ -265,7 +264,7 @@ def test_flow_deck_mocap_keeps_every_marker():
         mocap.loads(buffer.getvalue())
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("folder", sorted({p.parent.name for p in DATASET.glob("flowv2*/mocap*.npy")}
                                           if DATASET else []) or ["-"])
 def test_flow_deck_folders_are_analysed_like_the_others(folder):

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import DATASET, ROOT, needs_dataset, present
+from support import DATASET, ROOT, present
 from references import ACCURACY
 
 README = (ROOT / "README.md").read_text()
@@ -31,7 +31,7 @@ def test_the_package_docstring_shows_the_readme_example():
     assert _example(README) in lhlink.__doc__
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_the_readme_example_runs_from_a_log_to_the_accuracy(monkeypatch, capsys):
     key = "lh2_crossingBeam_flight/log01"
     if key not in present(ACCURACY):

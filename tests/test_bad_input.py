@@ -10,12 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from conftest import FIXTURES, without_field
+from support import FIXTURES, SCENE_CONFIG, big_log, without_field
 from lhlink.cli.main import main
 from lhlink.mock.health import Health
 from lhlink.mock.server import MockServer
 from lhlink.protocol import system_config
-from test_device import SCENE_CONFIG, big_log
 
 LATIN1 = "geos:\n  0: {origin: [0, 0, 2.0]}  # caf\xe9\n".encode("latin-1")
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import dataset_logs, needs_dataset
+from support import SCENE_CONFIG, dataset_logs
 from lhlink.analysis.calibrate import Samples, refine
 from lhlink.cli.main import main
 from lhlink.estimate import registry
@@ -16,7 +16,6 @@ from lhlink.estimate.measurement import predict
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.lighthouse_mem import Geometry
-from test_device import SCENE_CONFIG
 
 
 def _track(n: int = 400) -> np.ndarray:
@@ -90,7 +89,7 @@ def test_calibrate_refuses_to_overwrite_and_needs_moving_recordings(tmp_path, ca
     assert len(err.splitlines()) == 1 and "moving recordings" in err
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("flights, estimator", [("lh2_crossingBeam_flight", "crossing-beam"),
                                                 ("lh2_kalman_flight", "ekf"),
                                                 ("lh2_crossingBeam_flight", "frames-compensated"),

@@ -17,14 +17,14 @@ import threading
 
 import pytest
 
-from cflib_clone import CFLIB_REPO, needs_cflib_clone
+from support import CFLIB_REPO
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.radio.air import AIR_ENV, RadioAddress
 from lhlink.radio.install import environment
 from lhlink.mock.server import MockServer
 from lhlink.mock.swarm import Swarm
 
-pytestmark = needs_cflib_clone
+pytestmark = pytest.mark.cflib
 
 
 class Flight:

@@ -19,10 +19,10 @@ from contextlib import contextmanager
 
 import pytest
 
-from cflib_clone import CFLIB_REPO, needs_cflib_clone
+from support import CFLIB_REPO
 from lhlink.mock.server import MockServer
 
-pytestmark = needs_cflib_clone
+pytestmark = pytest.mark.cflib
 
 RIG_SIZE = 10
 POINT_THE_RIG = """

@@ -5,18 +5,11 @@ import json
 
 import pytest
 
-from conftest import dataset_file, needs_dataset
-from lhlink.cli.main import main
+from support import dataset_file, run
 from lhlink.protocol import usdconfig
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("name, method", [("config.txt", "crossing-beam"),
                                           ("config_kalman.txt", "ekf")])
 def test_the_dataset_configs_check_clean(capsys, name, method):
@@ -31,7 +24,7 @@ def test_the_dataset_configs_check_clean(capsys, name, method):
     assert any("lhAngle" in n["message"] for n in report["notes"])
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("name, method", [("config.txt", "crossing-beam")])
 def test_written_set_up_is_the_datasets(tmp_path, capsys, name, method):
     path = tmp_path / "config.txt"

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from conftest import FIXTURES
+from support import FIXTURES
 from lhlink.cli.main import main
 from lhlink.protocol.usdlog import load
 

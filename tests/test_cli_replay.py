@@ -7,18 +7,17 @@ import re
 import numpy as np
 import pytest
 
-from conftest import DATASET, FIXTURES, needs_dataset, present
+from support import DATASET, FIXTURES, kinds_of_angles_log, make_config, present
 from lhlink.cli.main import main
 from lhlink.estimate.constants import LH1
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config
 from references import PRECISION
-from test_estimate import kinds_of_angles_log, make_config
 
 KEY = "lh2_crossingBeam_jitter/log00"
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_json_report_and_exports(tmp_path, capsys):
     if KEY not in present(PRECISION):
         pytest.skip(f"no {KEY} in this dataset")
@@ -44,7 +43,7 @@ def test_json_report_and_exports(tmp_path, capsys):
     assert np.isclose(float(rows[1].split(",")[1]), arrays["x"][0])
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_wrong_system_type_is_one_line(capsys):
     code = main(["replay", str(DATASET / "lh2_crossingBeam_flight" / "log01"), "--config",
                  str(DATASET / "lh1_crossingBeam_flight" / "system-config.yaml")])

@@ -11,13 +11,10 @@ import threading
 import numpy as np
 import pytest
 
-from lhlink.cli.main import main
-from lhlink.mock.scene import SCENES
 from lhlink.mock.server import LinkSettings, MockServer
 from lhlink.protocol import system_config, usdlog
-from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
+from support import SCENE_CONFIG, big_log, mock_server, run
 
-SCENE_CONFIG = SCENES / "default-system-config.yaml"
 # link timeouts for sessions run as processes: a loaded machine fetches the TOC slowly, and these
 # tests are about what an interrupt or a lost link does, not about how fast a connection is
 PATIENT = ("--timeout", "60", "--op-timeout", "30")
@@ -26,16 +23,8 @@ PATIENT = ("--timeout", "60", "--op-timeout", "30")
 @pytest.fixture
 def mock(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    with MockServer(port=0, card=tmp_path / "card", speed=4.0) as server:
+    with mock_server(tmp_path, speed=4.0) as server:
         yield server
-
-
-def run(capsys, *argv) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    if err:  # to the process's stderr as well: a failing test's report then shows every command's
-        print(f"lhlink {' '.join(map(str, argv))}: {err}", file=sys.__stderr__)
-    return code, out, err
 
 
 def test_status_json(mock, capsys):
@@ -129,15 +118,6 @@ def test_a_connection_waits_while_the_crazyflie_answers_and_gives_up_on_silence(
     clock[0], heard[0] = 0.0, 0.0
     assert not link._wait_while_heard(Download(heard, silent_from=50), heard, 1.0)
     assert 50 <= clock[0] <= 51
-
-
-def big_log(size: int) -> bytes:
-    """A synthetic log of about ``size`` bytes, as the mock's last closed file."""
-    et = EventType(FIXED_FREQUENCY_ID, "fixedFrequency", (Field("stateEstimate.x", "f"),))
-    writer = LogWriter(2, (et,))
-    for k in range(size // et.record_size(2)):
-        writer.add("fixedFrequency", 1000 * k, [k * 1e-3])
-    return writer.finish()
 
 
 def test_download_with_lost_replies_is_verified(tmp_path, capsys, monkeypatch):

@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import DATASET, folder_of_files, needs_dataset, present
+from support import DATASET, folder_of_files, present
 from lhlink.analysis.core.metrics import precision
 from lhlink.estimate.series import onboard
 from lhlink.cli.main import main
@@ -52,7 +52,7 @@ def test_scalar_update_pulls_the_state_toward_the_measurement():
     assert np.allclose(ekf.P, ekf.P.T)
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("key", [k for k in present(ACCURACY) if "kalman" in k] or ["-"])
 def test_flight_accuracy_is_the_onboard_filters(key, tmp_path):
     if key == "-":
@@ -64,7 +64,7 @@ def test_flight_accuracy_is_the_onboard_filters(key, tmp_path):
     assert ours.mean_m <= 1.2 * theirs.mean_m and abs(ours.n - theirs.n) <= 0.02 * theirs.n
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("folder", ["lh1_kalman_jitter", "lh2_kalman_jitter"])
 def test_stationary_jitter_is_the_onboard_filters(folder):
     # the referenced file with the onboard filter's lowest jitter: where a replay's own
@@ -81,7 +81,7 @@ def test_stationary_jitter_is_the_onboard_filters(folder):
     assert theirs / 1.5 <= ours <= theirs * 1.5
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_log_without_imu_is_refused(capsys):
     folder = DATASET / "lh1_crossingBeam_jitter"
     if not folder.is_dir():
@@ -107,7 +107,7 @@ def test_mock_method_1_runs_the_ekf_live(tmp_path):
     assert errors[0] > 0 and np.mean(errors[20:]) < 5e-3  # within 5 mm after 2 s
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_tuning_improves_held_out_jitter(monkeypatch):
     from lhlink.analysis import tuning
     # one parameter, one candidate: the mechanics, quickly (``lhlink tune`` runs the full search)
@@ -142,7 +142,7 @@ def test_a_diverged_angle_gives_nan_not_an_exception():
     assert all(np.isnan(arm_sin_scalar(x, cos)) for x in (np.nan, np.inf, -np.inf) for cos in (False, True))
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_the_ekf_replay_of_a_diverging_log_stays_finite_through_the_supervisor(capsys):
     """The LH1 hand-held crossing-beam log's sweeps drive the replayed filter out of bounds;
     without the supervisor its state overflowed to NaN and the replay stopped with a traceback."""

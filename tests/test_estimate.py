@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import DATASET, dataset_logs, log_id, needs_dataset
+from support import DATASET, dataset_logs, kinds_of_angles_log, log_id, make_system
 from lhlink.errors import EstimatorInputError
 from lhlink.estimate import calibration, crossing_beam, measurement, rays
 from lhlink.estimate.arm_math import arm_cos_f32, arm_sin_f32
@@ -12,30 +12,6 @@ from lhlink.estimate.constants import LH1, LH2, SENSOR_POSITIONS_M
 from lhlink.estimate.crossing_beam_replay import compare, lone_sweeps, recorded_cycles, replay
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config, usdlog
-from lhlink.protocol.lighthouse_mem import Calibration, Geometry, SweepCalibration
-
-
-def make_system(system_type: int, calibrated: bool = True, seed: int = 3) -> LighthouseSystem:
-    """Two stations looking down at the origin from 2-3 m, with LH-like calibrations."""
-    return LighthouseSystem.from_config(make_config(system_type, calibrated, seed))
-
-
-def make_config(system_type: int, calibrated: bool = True,
-                seed: int = 3) -> system_config.SystemConfig:
-    """:func:`make_system`'s stations as a ``system-config.yaml`` holds them."""
-    rng = np.random.default_rng(seed)
-    geos, cals = {}, {}
-    for sid, (x, y) in enumerate([(-2.0, -0.5), (0.5, -2.5)]):
-        origin = np.array([x, y, 2.8])
-        forward = -origin / np.linalg.norm(origin)  # rotor x axis points at the origin
-        left = np.cross([0, 0, 1], forward)
-        left /= np.linalg.norm(left)
-        rotation = np.column_stack([forward, left, np.cross(forward, left)])
-        geos[sid] = Geometry(origin, rotation, True)
-        sweeps = tuple(SweepCalibration(*(rng.normal(0, 0.01, 7) if calibrated else np.zeros(7)))
-                       for _ in range(2))
-        cals[sid] = Calibration(sweeps, sid, True)
-    return system_config.SystemConfig(system_type, geos, cals)
 
 
 def test_arm_sine_is_the_table_approximation():
@@ -126,7 +102,7 @@ def _system_of(path) -> LighthouseSystem:
     return LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("path", dataset_logs("lh*"), ids=log_id)
 def test_replay_reproduces_the_onboard_pipeline(path):
     # the logged correctedAngle and lhCrossingBeam values are the firmware's own outputs
@@ -152,34 +128,6 @@ def test_replay_reproduces_the_onboard_pipeline(path):
         assert beam["oracle"]["frac_within_1e-5"] >= 1 - slack
         assert beam["oracle"]["delta_frac_within_1e-5"] >= 1 - slack
         assert abs(beam["replayed_count"] - beam["onboard_count"]) <= slack * beam["onboard_count"]
-
-
-ANGLE_FIELDS = tuple(usdlog.Field(n, t) for n, t in (("sensor", "B"), ("basestation", "B"),
-                                                       ("sweep", "B"), ("angle", "f"),
-                                                       ("correctedAngle", "f")))
-
-
-def kinds_of_angles_log(system: LighthouseSystem) -> bytes:
-    """One sensor's angles from one LH1 station, each kind of event the replay tells apart:
-    a lone sweep before any pair (its slot's value unknown), a pair, a lone sweep logging that
-    pair's correction, a pair whose logged correction is of the lone sweep's angle (a newer
-    sweep 0 written beside it), and a pair logged with values no rule gives."""
-    writer = usdlog.LogWriter(2, (usdlog.EventType(1, "lhAngle", ANGLE_FIELDS),))
-    calib = system.calibrations[[0]]
-
-    def corrected(a0, a1):
-        return correct_pair(a0, a1, calib)
-    a = corrected(0.10, 0.20)
-    older = corrected(0.12, 0.25)
-    events = [(0, 0.11, 0.0), (0, 0.10, a[0]), (1, 0.20, a[1]), (0, 0.12, a[0]),
-              (0, 0.13, older[0]), (1, 0.25, older[1]), (0, 0.14, 0.5), (1, 0.26, 0.6)]
-    for k, (sweep, angle, logged) in enumerate(events):
-        writer.add("lhAngle", 1_000_000 + 33_000 * k, [0, 0, sweep, angle, float(logged)])
-    return writer.finish()
-
-
-def correct_pair(a0: float, a1: float, calib: np.ndarray) -> np.ndarray:
-    return calibration.correct(np.array([[a0, a1]], np.float32), calib, LH1)[0]
 
 
 def test_the_comparison_says_which_angles_the_replay_cannot_reproduce():
@@ -216,7 +164,7 @@ def test_frame_evidence_weighs_the_share_of_offsets(with_offset, vote):
     assert evidence.system_type == vote and evidence.calibration_vote is None  # no angles logged
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_an_lh1_log_with_a_few_corrupted_frames_is_still_lh1(tmp_path, capsys):
     from lhlink.cli.main import main
     candidates = [p for p in dataset_logs("lh1_crossingBeam*")
@@ -240,7 +188,7 @@ def test_an_lh1_log_with_a_few_corrupted_frames_is_still_lh1(tmp_path, capsys):
         assert "LH2 but the log was recorded with LH1" in err and "frames only" in err
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_contradicting_system_type_is_refused():
     lh2_logs = [p for p in dataset_logs("lh2_crossingBeam*") if "lhUartFrame" in usdlog.load(p)]
     lh1_configs = sorted(DATASET.glob("lh1_*/system-config.yaml"))
@@ -261,7 +209,7 @@ def test_log_without_angles_is_refused():
         replay(usdlog.loads(writer.finish()), make_system(LH2))
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("folder", ["lh1_crossingBeam_jitter", "lh1_crossingBeam_flight"])
 def test_live_arrival_rule_matches_the_logged_estimates(folder):
     # LH1 only: an LH2 log holds its frames as the firmware consumed them, with stale

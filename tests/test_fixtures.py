@@ -1,7 +1,7 @@
 """The committed fixtures are exactly what fixtures/generate.py makes."""
 import runpy
 
-from conftest import FIXTURES
+from support import FIXTURES
 
 
 def test_fixtures_are_reproducible():

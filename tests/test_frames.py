@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import dataset_logs, needs_dataset
+from support import SCENE_CONFIG, dataset_logs
 from lhlink.analysis.core.metrics import precision
 from lhlink.cli.main import main
 from lhlink.estimate import frames, registry
@@ -15,7 +15,6 @@ from lhlink.estimate.registry import LH1_FIRMWARE, LH2_FIRMWARE, RELAXED, THREE_
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.usdlog import EventType, Field, LogWriter
-from test_device import SCENE_CONFIG
 
 UART = EventType(3, "lhUartFrame", (Field("sensor", "B"), Field("basestation", "B"),
                                     Field("offset", "I"), Field("timestampFPGA", "I"),
@@ -171,7 +170,7 @@ def _pooled(logs, system, processor=None):
     return precision(t, p)
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_the_firmware_processor_reproduces_the_logged_crossing_beam_rate():
     """The reference is what the dataset's firmware itself logged (its lhCrossingBeam events),
     pooled over the LH2 stationary crossing-beam folder: the paper's frequency figure within
@@ -184,7 +183,7 @@ def test_the_firmware_processor_reproduces_the_logged_crossing_beam_rate():
     assert onboard.samples <= replayed.samples <= 1.3 * onboard.samples
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_the_relaxed_processor_gives_more_estimates_at_the_onboard_precision():
     logs, system = _lh2_folder("lh2_crossingBeam_jitter")
     onboard, relaxed = _pooled(logs, system), _pooled(logs, system, RELAXED)
@@ -193,7 +192,7 @@ def test_the_relaxed_processor_gives_more_estimates_at_the_onboard_precision():
     assert relaxed.jitter_mm <= 1.25 * onboard.jitter_mm  # the issue's target: 1.1 (see notes)
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_estimates_from_frames_are_as_accurate_as_the_onboard_ones_on_moving_files():
     from lhlink.analysis.folders import analyze_folder
     folders = [p.parent for p in dataset_logs("lh2_crossingBeam_*")
@@ -243,7 +242,7 @@ def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_
     assert np.array_equal(replayed.position, logged)
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("folder, processors", [("lh2_crossingBeam_jitter", (LH2_FIRMWARE, RELAXED)),
                                                 ("lh1_crossingBeam_jitter", (LH1_FIRMWARE,))])
 def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_path, folder,
@@ -280,7 +279,7 @@ def test_the_mock_restaging_the_stationary_recordings_gives_their_figures(tmp_pa
             assert abs(mock.jitter_mm - real.jitter_mm) <= 0.3 * real.jitter_mm, (mock, real)
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_a_simulated_hand_held_lh1_recording_loses_sweep_partners_as_the_real_lh1_logs(tmp_path):
     """Lone sweeps (logged without their partner) in a minute of the mock swept by hand in the
     LH1 room, against the real LH1 crossing-beam flight and stationary logs pooled (the shared
@@ -302,7 +301,7 @@ def test_a_simulated_hand_held_lh1_recording_loses_sweep_partners_as_the_real_lh
     assert real / 2 <= share <= 2 * real, (share, real)
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_the_mocks_card_stalls_leave_the_gaps_of_the_real_logs(tmp_path):
     """The LH2 stationary recordings re-staged with the dataset's config.txt (its 2048-byte
     ring and the raw frames), the card stalling as ``CardStalls`` says: the ``fixedFrequency``
@@ -312,7 +311,7 @@ def test_the_mocks_card_stalls_leave_the_gaps_of_the_real_logs(tmp_path):
     from lhlink.estimate.pose import stationary_pose
     from lhlink.mock.restage import record
     from lhlink.mock.scene import standing
-    from conftest import dataset_file
+    from support import dataset_file
     paths = dataset_logs("lh2_crossingBeam_jitter")
     if not paths:
         pytest.skip("no lh2_crossingBeam_jitter in the dataset here")
@@ -348,12 +347,12 @@ def _sweep_frame_gaps_ms(log):
     return np.diff(e.timestamp_ms)[ticks < 2000]
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_the_mocks_frames_cross_the_uart_as_the_real_ones(tmp_path):
     """An LH2 Crazyflie standing in the dataset's LH2 room with the dataset's config.txt: the
     frames of one sweep, which the FPGA saw within 20 us, are logged about 0.52 ms apart (the
     UART's 12 bytes at 230400 baud): the median gap within 15 % of the real logs'."""
-    from conftest import dataset_file
+    from support import dataset_file
     from lhlink.mock.restage import record
     from lhlink.mock.scene import standing
     paths = dataset_logs("lh2_crossingBeam_jitter")

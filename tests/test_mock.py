@@ -14,14 +14,13 @@ from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, L
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 
-from conftest import dataset_logs, needs_dataset
+from support import ManualClock, connected, dataset_logs, read_memory, refresh_memories, set_param
 from lhlink.estimate.registry import IDEAL, LH2_FIRMWARE
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.flight.stabilizer import RATE_HZ
 from lhlink.mock.health import Health
 from lhlink.mock.scene import DEFAULT_SCENE, SCENES, load
 from lhlink.mock.server import BASE_PORT, IDLE_WAKE_S, MockServer, catch_up
-from mock_helpers import ManualClock, connected, read_memory, refresh_memories, set_param
 from lhlink.protocol import mocap as mocap_format
 from lhlink.protocol import usdlog
 from lhlink.protocol.crtp import Mem, Packet, Port
@@ -220,7 +219,7 @@ def _simulated_session(folder, latency_ms: float):
     from lhlink.estimate.series import onboard
     from lhlink.analysis.core.alignment import sync_events
     from lhlink.mock.motion import Sweep
-    from simulated import last_log, record
+    from support import last_log, record
     scene = load(DEFAULT_SCENE)
     scene.pulse_processor = IDEAL  # ideal sweeps: a known truth to align with, nothing lost
     scene.mocap.latency_ms = latency_ms
@@ -256,7 +255,7 @@ def test_analysis_recovers_the_scene(tmp_path):
     assert later[1] - offsets[1] == pytest.approx(-30.0 * drift, abs=1.0)
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
     import shutil
     from lhlink.mock.playback import attach_replay

@@ -32,7 +32,7 @@ from lhlink.mock.variables import Registry
 from lhlink.mock.services.link import PROTOCOL_VERSION
 from lhlink.protocol import firmware
 from lhlink.protocol.crtp import Log, Packet, Port
-from mock_helpers import connected, set_param
+from support import connected, set_param, step
 
 SHARED_TOC = Path(__file__).resolve().parents[2] / "shared" / "docs" / "firmware-toc.csv"
 
@@ -194,14 +194,6 @@ def sim(tmp_path):
     return cf
 
 
-def run(cf: SimCrazyflie, seconds: float, every: float = 0.05, each=None):
-    end = cf.t + seconds
-    while cf.t < end - 1e-9:
-        if each:
-            each()
-        cf.advance(min(end, cf.t + every))
-
-
 def z(cf: SimCrazyflie) -> float:
     return cf.body.state.position[2]
 
@@ -209,26 +201,26 @@ def z(cf: SimCrazyflie) -> float:
 def test_hover_setpoints_fly_and_their_timeout_levels_then_cuts_and_locks(sim):
     commander = Commander(Wire(sim))
     supervisor = sim.stabilizer.supervisor
-    run(sim, 4.0, each=lambda: commander.send_hover_setpoint(0, 0, 0, 0.5))
+    step(sim, 4.0, each=lambda: commander.send_hover_setpoint(0, 0, 0, 0.5))
     assert z(sim) == pytest.approx(0.5, abs=0.05) and supervisor.is_flying
     roll, pitch = (sim.logvars.by_name(f"stabilizer.{a}").get() for a in ("roll", "pitch"))
     assert roll != 0.0 and pitch != 0.0  # noisy attitude, as a real IMU reads
     assert abs(sim.logvars.by_name("motor.m1").get() - 36000) < 12000  # near hover thrust
-    run(sim, 0.3)  # under 500 ms without setpoints: the last one holds
+    step(sim, 0.3)  # under 500 ms without setpoints: the last one holds
     assert z(sim) == pytest.approx(0.5, abs=0.05)
-    run(sim, 3.0)  # no setpoint for 2 s: the motors stop and the supervisor locks
+    step(sim, 3.0)  # no setpoint for 2 s: the motors stop and the supervisor locks
     assert z(sim) == 0.0 and not any(sim.stabilizer.motors)
     assert not supervisor.can_fly and STATE_NAMES[supervisor.state] == "Locked"
 
 
 def test_velocity_and_position_setpoints_move_the_body(sim):
     commander = Commander(Wire(sim))
-    run(sim, 3.0, each=lambda: commander.send_position_setpoint(0.1, -0.2, 0.6, 0))
+    step(sim, 3.0, each=lambda: commander.send_position_setpoint(0.1, -0.2, 0.6, 0))
     assert sim.body.state.position == pytest.approx([0.1, -0.2, 0.6], abs=0.05)
-    run(sim, 2.0, each=lambda: commander.send_velocity_world_setpoint(0.3, 0.0, 0.0, 0))
+    step(sim, 2.0, each=lambda: commander.send_velocity_world_setpoint(0.3, 0.0, 0.0, 0))
     assert sim.body.state.position[0] == pytest.approx(0.1 + 0.6, abs=0.15)
     commander.send_stop_setpoint()
-    run(sim, 2.0)
+    step(sim, 2.0)
     assert z(sim) == 0.0
 
 
@@ -236,13 +228,13 @@ def test_emergency_stop_locks_and_a_hard_fall_tumbles(sim):
     hl = HighLevelCommander(Wire(sim))
     supervisor = sim.stabilizer.supervisor
     hl.takeoff(1.5, 2.0)
-    run(sim, 3.0)
+    step(sim, 3.0)
     assert z(sim) > 1.4 and supervisor.is_flying
     stop = CRTPPacket()
     stop.set_header(CRTPPort.SUPERVISOR, SUPERVISOR_CH_COMMAND)
     stop.data = (CMD_EMERGENCY_STOP,)
     Wire(sim).send_packet(stop)
-    run(sim, 2.0)
+    step(sim, 2.0)
     assert z(sim) == 0.0 and supervisor.tumbled  # 1.5 m of free fall tips it over
     assert not supervisor.can_fly and not supervisor.request_arming(True)
 
@@ -250,26 +242,26 @@ def test_emergency_stop_locks_and_a_hard_fall_tumbles(sim):
 def test_high_level_group_mask_and_uploaded_trajectory(sim):
     hl = HighLevelCommander(Wire(sim))
     hl.takeoff(0.5, 2.0, group_mask=0b10)  # not this Crazyflie's group (group 0 holds all)
-    run(sim, 1.0)
+    step(sim, 1.0)
     assert z(sim) == 0.0
     hl.takeoff(0.5, 2.0)
-    run(sim, 3.0)
+    step(sim, 3.0)
     # a straight 1 m line along x in 2 s, as one poly4d piece (x = t/2), written to memory
     start = list(sim.body.state.position)
     sim.memories.of_type(0x12)[1].write(0, piece_bytes(duration=2.0, x=[start[0], 0.5],
                                                         y=[start[1]], z=[0.5]))
     hl.define_trajectory(3, 0, 1)
     hl.start_trajectory(3, time_scale=1.0)
-    run(sim, 1.0)
+    step(sim, 1.0)
     # halfway, a ramp's following error behind: the PID controller has no velocity feedforward
     # in position mode (position_controller_pid.c), so it lags v / kp = 0.5 / 2 m
     assert sim.body.state.position[0] - start[0] == pytest.approx(0.5 - 0.25, abs=0.05)
-    run(sim, 3.0)
+    step(sim, 3.0)
     assert sim.body.state.position[0] == pytest.approx(start[0] + 1.0, abs=0.05)
     hl.start_trajectory(3, time_scale=2.0, relative_position=True, reversed=True)  # back, half as fast
-    run(sim, 2.0)
+    step(sim, 2.0)
     assert 0.2 < sim.body.state.position[0] - start[0] < 0.8
-    run(sim, 5.0)
+    step(sim, 5.0)
     assert sim.body.state.position[0] == pytest.approx(start[0], abs=0.05)
 
 

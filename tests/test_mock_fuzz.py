@@ -25,7 +25,7 @@ from lhlink.mock.health import Health
 from lhlink.mock.server import BUSY_BURST, MockServer
 from lhlink.protocol.crtp import LINK_TAKEN, MAX_PAYLOAD, Packet
 from lhlink.protocol.errors import FormatError
-from mock_helpers import ManualClock
+from support import ManualClock
 
 DATAGRAMS = 6000
 HOSTILE_FLOATS = struct.pack("<4f", float("nan"), float("inf"), -float("inf"), 3.4e38)

@@ -20,7 +20,7 @@ from lhlink.mock.server import MockServer
 from lhlink.protocol import output, system_config, usdlog
 from lhlink.protocol.errors import OutputError
 from lhlink.protocol.usdlog import EventType, Field, LogWriter
-from test_device import SCENE_CONFIG, big_log, run
+from support import SCENE_CONFIG, big_log, run
 
 SYSTEM = system_config.load(SCENE_CONFIG)
 

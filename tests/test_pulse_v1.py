@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import dataset_logs, needs_dataset
+from support import dataset_logs
 from lhlink.estimate.pulse_v1 import FRAME_LENGTH, PulseProcessorV1, _code, sync_width
 from lhlink.estimate.registry import LH1_FIRMWARE
 from lhlink.mock.decks import fpga_lh1
@@ -100,12 +100,12 @@ def _flash_and_sweep_frames(log):
     return np.isin(group, np.flatnonzero(flash)).sum() / periods, (~flash).sum() / periods
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_the_mocks_lh1_frames_are_logged_as_the_real_lh1_logs_hold_them(tmp_path):
     """An LH1 Crazyflie standing in the dataset's LH1 room, the dataset's config.txt (raw frames
     on): per period, one sweep frame (the first sensor's hit) as in the real LH1 logs, and the
     flash frames within 15 % of the real logs' pooled share."""
-    from conftest import dataset_file
+    from support import dataset_file
     from lhlink.mock.restage import record
     from lhlink.mock.scene import standing
     paths = dataset_logs("lh1_kalman_jitter") + dataset_logs("lh1_crossingBeam_flight")

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import dataset_logs, needs_dataset
+from support import SCENE_CONFIG, dataset_logs
 from lhlink.analysis.core import quality as quality_core
 from lhlink.cli.main import main
 from lhlink.estimate import crossing_beam, quality
@@ -17,7 +17,6 @@ from lhlink.estimate.measurement import predict
 from lhlink.estimate.motion import motion_shift
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config
-from test_device import SCENE_CONFIG
 
 
 def _ideal_angles(system: LighthouseSystem, position) -> np.ndarray:
@@ -85,7 +84,7 @@ def test_a_quality_gate_must_be_positive(capsys):
     assert "--quality-gate 0" in capsys.readouterr().err
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_on_hand_held_lh2_files_the_score_predicts_large_errors_better_than_delta(tmp_path):
     """Labels are the aligned errors over 5 cm (the paper's alignment, as lhlink analyze runs
     it); the score has no parameter fitted to these files."""

@@ -24,7 +24,7 @@ from lhlink.radio.air import AIR_ENV, AirConditions, RadioAddress
 from lhlink.radio.install import environment
 from lhlink.mock.server import MockServer
 from lhlink.protocol import system_config, usdlog
-from test_device import SCENE_CONFIG, big_log
+from support import SCENE_CONFIG, big_log, mock_server
 
 cflib.crtp.init_drivers()
 FAST = AirConditions(rtt_ms=0.5)
@@ -38,7 +38,7 @@ def cache(tmp_path_factory):
 
 
 def mock_at(tmp_path, radio=HERE, conditions=FAST, name="card", **kwargs):
-    return MockServer(port=0, card=tmp_path / name, radio=radio, conditions=conditions, **kwargs)
+    return mock_server(tmp_path, name, radio=radio, conditions=conditions, **kwargs)
 
 
 def scan(address=None) -> list:

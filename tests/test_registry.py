@@ -8,7 +8,7 @@ from dataclasses import replace
 import pytest
 
 import lhlink
-from conftest import ROOT
+from support import ROOT
 from lhlink.cli.main import main
 from lhlink.errors import ChoiceError
 from lhlink.estimate import registry

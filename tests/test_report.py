@@ -9,7 +9,7 @@ from html.parser import HTMLParser
 
 import pytest
 
-from conftest import folder_of_files, needs_dataset, present
+from support import folder_of_files, present
 from lhlink.cli.main import main
 from references import ACCURACY
 
@@ -166,7 +166,7 @@ def test_report_escapes_what_it_shows(tmp_path):
     assert "problems" in page.by_id and "left out &lt;x&gt;" in text
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_report_of_the_dataset_files_holds_every_table_and_figure(tmp_path):
     keys = [k for k in ("lh2_crossingBeam_flight/log01", "lh2_kalman_flight/log01")
             if k in present(ACCURACY)]

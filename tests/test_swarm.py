@@ -124,11 +124,9 @@ def _session(swarm, out, *extra, link="udp"):
                    "--op-timeout", "20")
 
 
-SLOW = pytest.mark.skipif(not os.environ.get("LHLINK_SLOW_TESTS"),
-                          reason="2 minutes more: set $LHLINK_SLOW_TESTS to run it")
 
 
-@pytest.mark.parametrize("link", ["udp", pytest.param("radio", marks=SLOW)])
+@pytest.mark.parametrize("link", ["udp", pytest.param("radio", marks=pytest.mark.slow)])
 def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys,
                                                                            link):
     if not any(s.cf.flight_s for s in swarm.servers):  # the module's first flight: the start

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from cflib.localization import LighthouseConfigFileManager
 
-from conftest import DATASET, needs_dataset
+from support import DATASET
 from lhlink.protocol import system_config
 from lhlink.protocol.errors import SystemConfigError
 from lhlink.protocol.lighthouse_mem import SWEEP_FIELDS
@@ -27,7 +27,7 @@ def _same_as_cflib(ours, geos, calibs, system_type):
             assert all(getattr(mine, f) == getattr(theirs, f) for f in SWEEP_FIELDS)
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("path", _configs(), ids=lambda p: p.parent.name)
 def test_shared_file_loads_as_cflib_does(path, tmp_path):
     ours = system_config.load(path)

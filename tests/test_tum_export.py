@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import folder_of_files, needs_dataset, present
+from support import folder_of_files, present, record
 from lhlink.cli.main import main
 from lhlink.mock.scene import DEFAULT_SCENE, load, standing
 from references import ACCURACY
-from simulated import record
 
 IDENTITY_WXYZ = [1.0, 0.0, 0.0, 0.0]
 
@@ -130,7 +129,7 @@ def test_a_standing_crazyflie_is_exported_with_its_yaw(method, tmp_path):
         assert np.median(yaw) == pytest.approx(40.0, abs=2.5)
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_replayed_ekf_export_carries_the_filters_attitude_into_the_mocap_frame(tmp_path):
     key = "lh2_kalman_flight/log01"
     if key not in present(ACCURACY):
@@ -158,7 +157,7 @@ def test_replayed_ekf_export_carries_the_filters_attitude_into_the_mocap_frame(t
     assert np.degrees((turned.inv() * aligned).magnitude()).max() < 1e-4
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_onboard_ekf_logs_of_the_dataset_have_no_attitude_and_say_so(tmp_path):
     key = "lh2_kalman_flight/log01"
     if key not in present(ACCURACY):

@@ -5,12 +5,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import dataset_file, needs_dataset
+from support import dataset_file
 from lhlink.protocol.errors import ConfigFormatError
 from lhlink.protocol.usdconfig import EventBlock, UsdConfig, dumps, loads, validate
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("name", ["config.txt", "config_kalman.txt"])
 def test_shared_configs_round_trip(name):
     text = dataset_file(name).read_text()

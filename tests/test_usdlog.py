@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import DATASET, FIXTURES, dataset_logs, log_id, needs_dataset, smallest_log
+from support import DATASET, FIXTURES, dataset_logs, log_id, smallest_log
 from lhlink.protocol.errors import LogFormatError
 from lhlink.protocol.usdlog import (FIXED_FREQUENCY_ID, TYPE_DTYPES, EventType, Field, LogWriter,
                                     dumps, encode_header, load, loads)
@@ -218,7 +218,7 @@ def test_version_1_stamps_are_milliseconds():
     assert log["tick"]["timestamp"].tolist() == [1234.0]
 
 
-@needs_dataset
+@pytest.mark.dataset
 @pytest.mark.parametrize("path", dataset_logs(), ids=log_id)
 def test_dataset_log_matches_oracle_and_reencodes(path):
     data = path.read_bytes()
@@ -237,7 +237,7 @@ def test_dataset_log_matches_oracle_and_reencodes(path):
     assert dumps(log) == data
 
 
-@needs_dataset
+@pytest.mark.dataset
 def test_dataset_log_prefixes_keep_every_complete_record():
     path = smallest_log()
     data = path.read_bytes()

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import DATASET, FIXTURES, smallest_log
+from support import DATASET, FIXTURES, smallest_log
 from lhlink.protocol.errors import LogFormatError
 from lhlink.protocol.usdlog import dumps, loads
 
