@@ -7,10 +7,10 @@ import zlib
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from .log import Event, UsdLog
+from .log import Event, UsdLog, records_by_event
 from .schema import parse_header
 from .resync import Stamps, Stream, step_over
-from .walk import BAD_ID, find_records
+from .walk import BAD_ID, Walker
 
 CRC_BYTES = 4
 
@@ -61,9 +61,9 @@ def loads(data: bytes | bytearray | memoryview) -> UsdLog:
 
     ids = buf[pos].astype(np.int64) | buf[pos + 1].astype(np.int64) << 8
     record_event = index_by_id[ids].astype(np.uint16)
-    events = {}
-    for i, et in enumerate(event_types):
-        events[et.name] = _decode_event(buf, pos[record_event == i], et, version)
+    events, windows = {}, _Windows(buf)
+    for et, at in zip(event_types, records_by_event(record_event, len(event_types))):
+        events[et.name] = _decode_event(windows, pos[at], et, version)
     stop = int(pos[-1] + size_by_id[ids[-1]]) if len(pos) else first_record
     return UsdLog(version, event_types, events, record_event, crc_ok, truncated,
                   stop, len(data), tuple(skipped))
@@ -76,15 +76,18 @@ def _walk_around_damage(buf, start: int, size_by_id, stamps: Stamps, crc_at: int
     byte ranges stepped over.
     """
     stream = Stream(buf, size_by_id, stamps, (crc_at, len(buf)))
-    pieces, skipped = [], []
+    walker = Walker(buf, start, size_by_id)
+    pieces, skipped, trusted_us = [], [], None
     while True:
-        walk = find_records(buf, start, size_by_id)
+        walk = walker.walk(start)
         positions = walk.positions
         if walk.reason != BAD_ID or walk.stop == crc_at:  # an unknown id there is the CRC
             pieces.append(positions)
             return walk.stop, walk.reason, np.concatenate(pieces), skipped
-        keep, resume = step_over(stream, positions, walk.stop, _last_stamp(pieces, stamps))
+        keep, resume = step_over(stream, positions, walk.stop, trusted_us)
         pieces.append(positions[:keep])
+        if keep:
+            trusted_us = stamps.at(int(positions[keep - 1]))
         damaged_from = (int(positions[keep - 1]) + stream.size(int(positions[keep - 1]))
                         if keep else start)
         skipped.append((damaged_from, len(buf) if resume is None else resume))
@@ -93,18 +96,23 @@ def _walk_around_damage(buf, start: int, size_by_id, stamps: Stamps, crc_at: int
         start = resume
 
 
-def _last_stamp(pieces, stamps: Stamps) -> int | None:
-    for piece in reversed(pieces):
-        if len(piece):
-            return stamps.at(int(piece[-1]))
-    return None
+class _Windows:
+    """Every run of ``size`` bytes of the file as a row, one view per record size (making one
+    per event type would cost more than decoding a small event)."""
+
+    def __init__(self, buf: np.ndarray):
+        self.buf, self.views = buf, {}
+
+    def rows(self, pos: np.ndarray, size: int) -> np.ndarray:
+        if size not in self.views:
+            self.views[size] = sliding_window_view(self.buf, size)
+        return self.views[size][pos]
 
 
-def _decode_event(buf: np.ndarray, pos: np.ndarray, et, version: int) -> Event:
+def _decode_event(windows: _Windows, pos: np.ndarray, et, version: int) -> Event:
     dtype = et.record_dtype(version)
     if len(pos):
-        rows = sliding_window_view(buf, dtype.itemsize)[pos]
-        records = np.ascontiguousarray(rows).view(dtype).reshape(-1)
+        records = np.ascontiguousarray(windows.rows(pos, dtype.itemsize)).view(dtype).reshape(-1)
     else:
         records = np.zeros(0, dtype)
     # fields stay strided views into the record array: copying them costs more than it saves

@@ -9,7 +9,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from .. import output
-from .log import UsdLog
+from .log import UsdLog, records_by_event
 from .schema import EventType, encode_header
 
 
@@ -22,8 +22,9 @@ def dumps(log: UsdLog, *, with_crc: bool = True) -> bytes:
     total = len(header) + int(rec_sizes.sum())
     out = np.zeros(total, np.uint8)
     out[:len(header)] = np.frombuffer(header, np.uint8)
-    for i, et in enumerate(log.event_types):
-        at = offsets[log.record_event == i]
+    by_event = records_by_event(log.record_event.astype(np.int64), len(log.event_types))
+    for et, records_at in zip(log.event_types, by_event):
+        at = offsets[records_at]
         event = log.events[et.name]
         if len(at) != len(event):
             raise ValueError(f"event {et.name!r}: {len(event)} records but record order lists {len(at)}")

@@ -1,7 +1,6 @@
 """A decoded log in the forms other tools read: one CSV table per event, or named npz arrays."""
 from __future__ import annotations
 
-import functools
 import io
 
 import numpy as np
@@ -24,11 +23,18 @@ def csv_tables(log: UsdLog) -> dict[str, str]:
         columns = [event.timestamp_ms, event.timestamp_raw] + list(event.fields.values())
         lines = [",".join(["timestamp", "timestamp_raw"] + list(event.fields))]
         if len(event):
-            rows = functools.reduce(lambda a, b: np.char.add(np.char.add(a, ","), b),
-                                    [c.astype(str) for c in columns])
-            lines += rows.tolist()
+            lines += _joined([c.astype(str) for c in columns]).tolist()
         tables[name] = "\n".join(lines) + "\n"
     return tables
+
+
+def _joined(columns: list[np.ndarray]) -> np.ndarray:
+    """Each row's cells joined by commas, pairing neighbours so that a row's text is rebuilt
+    log2(columns) times, not once per column (a wide event would take quadratic time)."""
+    while len(columns) > 1:
+        pairs = [np.char.add(np.char.add(a, ","), b) for a, b in zip(columns[::2], columns[1::2])]
+        columns = pairs + columns[len(pairs) * 2:]
+    return columns[0]
 
 
 def npz_bytes(log: UsdLog) -> bytes:

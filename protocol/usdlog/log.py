@@ -9,6 +9,14 @@ from ..errors import LogFieldError
 from .schema import EventType
 
 
+def records_by_event(record_event: np.ndarray, n_types: int) -> list[np.ndarray]:
+    """Per event type, the indices of its records in file order: one sort for all types, so
+    a log declaring thousands of types costs no pass over the records per type."""
+    order = np.argsort(record_event, kind="stable")
+    bounds = np.searchsorted(record_event[order], np.arange(n_types + 1)).tolist()
+    return [order[a:b] for a, b in zip(bounds, bounds[1:])]
+
+
 @dataclass
 class Event:
     """All records of one event type, in file order.
@@ -111,10 +119,12 @@ class UsdLog:
     def slice_records(self, start: int, stop: int) -> "UsdLog":
         """Records ``start:stop`` in file order, as a complete log of their own."""
         keep = self.record_event[start:stop]
+        n_types = len(self.event_types)
+        before = np.bincount(self.record_event[:start], minlength=n_types).tolist()
+        within = np.bincount(keep, minlength=n_types).tolist()
         events = {}
         for i, et in enumerate(self.event_types):
-            before = int((self.record_event[:start] == i).sum())
-            sel = slice(before, before + int((keep == i).sum()))
+            sel = slice(before[i], before[i] + within[i])
             e = self.events[et.name]
             events[et.name] = Event(et, e.timestamp_raw[sel], e.timestamp_ms[sel],
                                     {k: v[sel] for k, v in e.fields.items()})

@@ -19,6 +19,7 @@ RUN = 8  # records that must read back plausibly from a resume point
 SUSPECT = 16  # records before the stop that may belong to the derailed walk
 BACKWARD_US = 5_000  # how far timestamps may go back in file order (real logs: 0.15 ms)
 MAX_GAP_US = 60_000_000  # how far the first record after damage may be from the last before
+FIRST_WINDOW = 4096  # bytes searched first for a resume point
 
 
 class Stamps:
@@ -83,14 +84,18 @@ def step_over(stream: Stream, positions: np.ndarray, stop: int,
 
 
 def _resume_point(stream: Stream, start: int, stop: int, trusted_us: int | None) -> int | None:
+    """The first offset from ``start`` on where records read back, looked for in windows
+    that double in size: the time goes with how far the resume point is, not the file."""
     buf = stream.buf
     n = len(buf)
-    if start + 1 >= n:
-        return None
-    ids = buf[start:n - 1].astype(np.int64) | buf[start + 1:n].astype(np.int64) << 8
-    for at in (np.flatnonzero(stream.size_by_id[ids] > 0) + start).tolist():
-        if _reads_on(stream, at, stop, trusted_us):
-            return at
+    window = FIRST_WINDOW
+    while start + 1 < n:
+        end = min(start + window, n - 1)  # ids at [start, end) read bytes up to end
+        ids = buf[start:end].astype(np.int64) | buf[start + 1:end + 1].astype(np.int64) << 8
+        for at in (np.flatnonzero(stream.size_by_id[ids] > 0) + start).tolist():
+            if _reads_on(stream, at, stop, trusted_us):
+                return at
+        start, window = end, window * 2
     return None
 
 

@@ -31,6 +31,9 @@ TIMESTAMP_DTYPES = {1: np.dtype("<u4"), 2: np.dtype("<u8")}
 """v1 stamps records with u32 milliseconds, v2 with u64 microseconds."""
 
 RECORD_ID_BYTES = 2
+MAX_FIELDS = 65_535
+"""Fields a header may declare in all its events together: as many as one event can hold
+(the firmware's logs declare a few dozen); more is refused rather than held in memory."""
 _VAR_SPEC = re.compile(r"^(.+)\(([A-Za-z])\)$")
 
 
@@ -81,20 +84,25 @@ def parse_header(data: bytes) -> tuple[int, tuple[EventType, ...], int]:
     types: list[EventType] = []
     ids: set[int] = set()
     names: set[str] = set()
+    declared = 0
     for _ in range(n_types):
         start = pos
         event_id, pos = _u16(data, pos)
         name, pos = _cstr(data, pos)
         n_vars, pos = _u16(data, pos)
-        fields = []
+        declared += n_vars
+        if declared > MAX_FIELDS:
+            raise LogFormatError(f"more than {MAX_FIELDS} fields declared in all events", pos - 2)
+        fields, field_names = [], set()
         for _ in range(n_vars):
             var_at = pos
             spec, pos = _cstr(data, pos)
             match = _VAR_SPEC.match(spec)
             if not match or match.group(2) not in TYPE_DTYPES:
                 raise LogFormatError(f"bad variable spec {spec!r} in event {name!r}", var_at)
-            if any(f.name == match.group(1) for f in fields):
+            if match.group(1) in field_names:
                 raise LogFormatError(f"variable {match.group(1)!r} twice in event {name!r}", var_at)
+            field_names.add(match.group(1))
             fields.append(Field(match.group(1), match.group(2)))
         if event_id in ids or name in names:
             raise LogFormatError(f"event {name!r} (id {event_id}) declared twice", start)

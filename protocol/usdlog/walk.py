@@ -2,18 +2,23 @@
 
 Records have no length field: the start of record k+1 is known only after the
 event id of record k is read, so the walk looks inherently sequential. It is
-made parallel by cutting the record stream into fixed-size blocks:
+made fast by cutting the record stream into fixed-size blocks:
 
 1. *Speculate*: in each block, start a chain at a plausible record start
    (see :func:`_guess_starts`) and walk all blocks in lockstep, one numpy
    step per record *depth* within a block, not per record.
-2. *Repair*: the true chain enters block b where it left block b-1. Walk from
-   that entry until it lands on a position of block b's speculative chain
-   (from there on both chains are the same) or leaves the block. Chains
-   started at a wrong offset re-synchronise within a few records, so this
-   usually stops at once.
-3. Repeat the repair until every block's entry equals its predecessor's exit.
-   At that fixed point the positions are exactly the sequential walk's.
+2. *Repair*, one block after the other: the true chain enters block b where
+   it left block b-1. Walk it record by record until it lands on a position
+   of block b's speculative chain (from there on both chains are the same:
+   take the speculative records whole) or leaves the block. Chains started at
+   a wrong offset re-synchronise within a few records, so this usually stops
+   at once, at the block's first record.
+
+The result is exactly the sequential walk's. The speculation is made once
+per file (:class:`Walker`), so walking on from each damaged stretch (see
+:mod:`.resync`) repairs only the blocks it crosses: the time stays linear in
+the file's size whatever its damage, and a stream that never re-synchronises
+(every record the same size, ids everywhere) costs one plain walk.
 """
 from __future__ import annotations
 
@@ -25,7 +30,7 @@ BLOCK_BYTES = 2048
 WARMUP = 512
 
 END, PARTIAL, BAD_ID = "end", "partial", "bad_id"
-_EXITED, _DIED, _MERGED = 0, 1, 2
+_EXITED, _DIED = 0, 1
 
 
 @dataclass(frozen=True)
@@ -54,63 +59,68 @@ class _Stream:
 
 def find_records(buf: np.ndarray, start: int, size_by_id: np.ndarray) -> Walk:
     """Walk records from ``start``; ``size_by_id[id]`` is a record's size, 0 if unknown."""
-    stream = _Stream(buf, size_by_id)
-    n = stream.n
-    if start >= n:
-        return Walk(np.zeros(0, np.int64), start, END)
-    min_size = int(size_by_id[size_by_id > 0].min()) if (size_by_id > 0).any() else 1
-    block_start = np.arange(start, n, BLOCK_BYTES, dtype=np.int64)
-    block_end = np.minimum(block_start + BLOCK_BYTES, n)
-    max_steps = BLOCK_BYTES // min_size + 2
+    return Walker(buf, start, size_by_id).walk(start)
 
-    guess = _guess_starts(stream, block_start)
-    spec = _lockstep(stream, guess, block_end, max_steps)
-    step = np.arange(max_steps)
-    spec_flat = spec.rows[step < spec.count[:, None]]  # block-major, so ascending
 
-    def entries_after(final: np.ndarray, died: np.ndarray) -> np.ndarray:
-        # a block entered from a dead chain is not reached that way: guess again
-        entry = guess.copy()
-        entry[1:] = np.where(died[:-1], guess[1:], final[:-1])
-        entry[0] = start
-        return entry
+class Walker:
+    """The speculative chains of one record stream (from ``first`` on), to walk from any offset."""
 
-    entry = entries_after(spec.final, spec.status == _DIED)
-    while True:
-        rep = _lockstep(stream, entry, block_end, max_steps, spec_flat)
-        # where each block's chain from its entry leaves it, and whether it died inside
-        merged = rep.status == _MERGED
-        died = np.where(merged, spec.status == _DIED, rep.status == _DIED)
-        final = np.where(merged, spec.final, rep.final)
-        new_entry = entries_after(final, died)
-        first_dead = int(np.argmax(died)) if died.any() else len(died)
-        # consistent up to the first death: later blocks are unreachable
-        if np.array_equal(new_entry[:first_dead + 1], entry[:first_dead + 1]):
-            break
-        entry = new_entry
+    def __init__(self, buf: np.ndarray, first: int, size_by_id: np.ndarray):
+        self.stream = stream = _Stream(buf, size_by_id)
+        self.first, self.size_by_id = first, size_by_id
+        known = size_by_id > 0
+        self.min_size = int(size_by_id[known].min()) if known.any() else 1
+        block_start = np.arange(first, stream.n, BLOCK_BYTES, dtype=np.int64)
+        self.block_end = np.minimum(block_start + BLOCK_BYTES, stream.n)
+        max_steps = BLOCK_BYTES // self.min_size + 2
+        self.guess = _guess_starts(stream, block_start) if len(block_start) else block_start
+        self.spec = _lockstep(stream, self.guess, self.block_end, max_steps)
+        # the repair reads single records: Python ints index faster than numpy scalars
+        self._bytes = memoryview(stream.buf)
+        self._sizes = stream.size.tolist()
+        self._ends, self._guesses = self.block_end.tolist(), self.guess.tolist()
+        self._finals, self._dead = self.spec.final.tolist(), (self.spec.status == _DIED).tolist()
 
-    last = min(first_dead, len(block_start) - 1)
-    reach = np.arange(len(block_start)) <= last
-    # each reached block: its own repair records, then the speculative chain from the merge on
-    walked = np.flatnonzero(reach & (rep.count > 0))
-    own = rep.rows[walked][step < rep.count[walked][:, None]]
-    # flat indices [first, cut) of each block's speculative records are not on the true chain
-    first = np.cumsum(spec.count) - spec.count
-    cut = first + spec.count
-    merge_at = np.flatnonzero(merged & reach)
-    cut[merge_at] = np.searchsorted(spec_flat, rep.final[merge_at])
-    edges = np.zeros(len(spec_flat) + 1, np.int64)
-    np.add.at(edges, first, 1)
-    np.add.at(edges, cut, -1)
-    kept = spec_flat[np.cumsum(edges[:-1]) == 0]
-    positions = np.sort(np.concatenate([own, kept]), kind="stable")
-    stop = int(final[last])
-    if not died[last]:
-        return Walk(positions, stop, END)
-    event_id = int(buf[stop]) | int(stream.buf[stop + 1]) << 8
-    # fewer bytes left than any record takes: a record cut short, whatever its id reads as
-    reason = PARTIAL if n - stop < min_size or size_by_id[event_id] > 0 else BAD_ID
-    return Walk(positions, stop, reason)
+    def walk(self, start: int) -> Walk:
+        """The records from ``start`` (a record start at or after ``first``) to where they stop."""
+        n = self.stream.n
+        own, joined = [], []  # records walked one by one; (block, step) where a chain was joined
+        p, died = start, False
+        while p < n and not died:
+            p, died = self._through_block(p, own, joined)
+        positions = np.array(own, np.int64)
+        if joined:
+            blocks, steps = np.array(joined).T
+            depth = np.arange(self.spec.rows.shape[1])
+            taken = (depth >= steps[:, None]) & (depth < self.spec.count[blocks][:, None])
+            positions = np.sort(np.concatenate([positions, self.spec.rows[blocks][taken]]))
+        if not died:
+            return Walk(positions, p, END)
+        event_id = self._bytes[p] | self._bytes[p + 1] << 8
+        # fewer bytes left than any record takes: a record cut short, whatever its id reads as
+        reason = PARTIAL if n - p < self.min_size or self.size_by_id[event_id] > 0 else BAD_ID
+        return Walk(positions, p, reason)
+
+    def _through_block(self, p: int, own: list, joined: list) -> tuple[int, bool]:
+        """Walk on from ``p`` to where the chain leaves p's block (or dies there): record by
+        record until it lands on the block's speculative chain, which it then follows."""
+        b = (p - self.first) // BLOCK_BYTES
+        end, guess, chain = self._ends[b], self._guesses[b], None
+        data, sizes, n = self._bytes, self._sizes, self.stream.n
+        while p < end:
+            if p == guess or chain is not None and p in chain:
+                joined.append((b, 0 if p == guess else chain[p]))
+                return self._finals[b], self._dead[b]
+            if chain is None:  # off the guess: look the chain up from now on
+                rows = self.spec.rows[b, :self.spec.count[b]].tolist()
+                chain = dict(zip(rows, range(len(rows))))
+                continue
+            nxt = p + sizes[data[p] | data[p + 1] << 8]
+            if nxt > n:
+                return p, True
+            own.append(p)
+            p = nxt
+        return p, False
 
 
 def _guess_starts(stream: _Stream, block_start: np.ndarray) -> np.ndarray:
@@ -135,31 +145,21 @@ def _guess_starts(stream: _Stream, block_start: np.ndarray) -> np.ndarray:
 class _Chains:
     rows: np.ndarray  # [chain, step] record offsets, valid for step < count
     count: np.ndarray  # records each chain walked
-    final: np.ndarray  # offset where each chain stopped (for _MERGED: where it merged)
-    status: np.ndarray  # _EXITED, _DIED or _MERGED
+    final: np.ndarray  # offset where each chain stopped
+    status: np.ndarray  # _EXITED or _DIED
 
 
-def _lockstep(stream: _Stream, pos: np.ndarray, limit: np.ndarray, max_steps: int,
-              merge_into: np.ndarray | None = None) -> _Chains:
-    """Advance every chain one record per step until it leaves its block, dies or merges.
-
-    ``merge_into`` is an ascending array of offsets: a chain that lands on one
-    stops there as merged.
-    """
+def _lockstep(stream: _Stream, pos: np.ndarray, limit: np.ndarray, max_steps: int) -> _Chains:
+    """Advance every chain one record per step until it leaves its block or dies."""
     final = pos.copy()
     count = np.zeros(len(pos), np.int64)
     rows = np.empty((len(pos), max_steps), np.int64)  # only [c, :count[c]] is ever read
     status = np.full(len(pos), _EXITED)
     idx = np.flatnonzero(pos < limit)
     for step in range(max_steps):
-        p = final[idx]
-        if merge_into is not None and len(merge_into) and len(idx):
-            j = np.minimum(np.searchsorted(merge_into, p), len(merge_into) - 1)
-            hit = merge_into[j] == p
-            status[idx[hit]] = _MERGED
-            idx, p = idx[~hit], p[~hit]
         if not len(idx):
             break
+        p = final[idx]
         nxt, ok = stream.step(p)
         status[idx[~ok]] = _DIED
         idx, p, nxt = idx[ok], p[ok], nxt[ok]
