@@ -1,8 +1,11 @@
-"""lhlink's own errors: library code raises them, only ``lhlink.cli`` prints them."""
+"""lhlink's own errors: library code raises them, only ``lhlink.cli`` prints them.
 
+The root, :class:`LhlinkError`, lives in :mod:`lhlink.protocol.errors` so that the protocol
+layer's errors can derive from it too; it is re-exported here for the layers above.
+"""
+from lhlink.protocol.errors import LhlinkError
 
-class LhlinkError(Exception):
-    """A failure the user can act on; its message names what and where, in one line."""
+__all__ = ["LhlinkError", "EstimatorInputError", "AnalysisInputError", "ChoiceError"]
 
 
 class EstimatorInputError(LhlinkError):

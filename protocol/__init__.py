@@ -11,17 +11,20 @@ text, ``load(path)`` / ``dump(obj, path)`` for files.
 - `mocap`: the dataset's ``mocapNN.npy`` motion capture;
 - `tum`: TUM trajectories, as evo reads them;
 - `crtp`: CRTP packets, ports and commands, and a capture file of them;
+- `safe_yaml`: how every YAML file is read: plain data, within size and alias bounds;
 - `events`, `firmware`, `recording`: the firmware's event triggers, its parameter
   values and table of contents, and how a recording folder names its files;
 - `output`: how every file is written (atomically, never through a symlink, never over a
   file unasked): the ``dump`` verbs here and every writer in lhlink use it.
 
-Byte layouts are collected in ``SPEC.md`` beside this file.
+Malformed input raises a :class:`FormatError`, under the one root of lhlink's errors,
+:class:`LhlinkError` (both in `errors`). Byte layouts are collected in ``SPEC.md`` beside
+this file.
 """
-from .errors import (ConfigFormatError, FormatError, LighthouseMemError, LogFieldError,
-                     LogFormatError, OutputError, SystemConfigError)
+from .errors import (ConfigFormatError, FormatError, LhlinkError, LighthouseMemError,
+                     LogFieldError, LogFormatError, OutputError, SystemConfigError)
 
-__all__ = ["FormatError", "LogFormatError", "LogFieldError", "ConfigFormatError",
+__all__ = ["LhlinkError", "FormatError", "LogFormatError", "LogFieldError", "ConfigFormatError",
            "SystemConfigError", "LighthouseMemError", "OutputError", "usdlog", "usdconfig",
            "lighthouse_mem", "system_config", "mocap", "tum", "crtp", "events", "firmware",
-           "recording", "output"]
+           "recording", "output", "safe_yaml"]

@@ -1,14 +1,26 @@
-"""The protocol layer's own errors.
+"""The one root of lhlink's errors, and the protocol layer's own.
 
-Every malformed input raises a subclass of :class:`FormatError` whose message
-names what is wrong and where (a byte offset, a line, a key), so the CLI can
-print one line and exit without a traceback. An output file that is not
-written as asked (it exists, or is a symlink) raises :class:`OutputError`.
+Every failure a user can act on raises a subclass of :class:`LhlinkError`, at
+every layer: it lives here, in the leaf module that the protocol layer (which
+imports nothing of lhlink) and everything above it may import. Its message
+names what is wrong and where in one line, so the CLI catches the root alone,
+prints it and exits without a traceback. Malformed input raises a
+:class:`FormatError` naming the byte offset, line or key; a message that
+quotes the input quotes an :func:`excerpt` of it, never a whole line. An
+output file that is not written as asked (it exists, or is a symlink) raises
+:class:`OutputError`.
 """
 
+EXCERPT_CHARS = 60
 
-class FormatError(ValueError):
-    """Base class: a file or record does not follow its format."""
+
+class LhlinkError(Exception):
+    """A failure the user can act on; its message names what and where, in one line."""
+
+
+class FormatError(LhlinkError, ValueError):
+    """A file or record does not follow its format (a ValueError too, as it was before the
+    root existed: callers that caught ValueError still do)."""
 
 
 class LogFormatError(FormatError):
@@ -50,10 +62,18 @@ class LighthouseMemError(FormatError):
     """A Lighthouse memory record has the wrong size or an address is out of range."""
 
 
-class OutputError(OSError):
+class OutputError(LhlinkError, OSError):
     """An output file is not written as asked: it exists (and overwriting was not asked), or
-    the name is a symlink or a folder (see ``output``); ``path`` is the file."""
+    the name is a symlink or a folder (see ``output``); ``path`` is the file. An OSError too:
+    where a write may fail for any reason of the disk's (the mock's storage), this is one."""
 
     def __init__(self, message: str, path=None):
         super().__init__(message)
         self.path = path
+
+
+def excerpt(text, limit: int = EXCERPT_CHARS) -> str:
+    """``text`` (or ``str(text)``) cut to ``limit`` characters, with ``...`` when cut: an error
+    message quoting a 10 MB line (or value) would be the whole 10 MB."""
+    text = text if isinstance(text, str) else str(text)
+    return text if len(text) <= limit else text[:limit] + "..."

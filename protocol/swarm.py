@@ -15,14 +15,17 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+
+from .errors import FormatError, excerpt
 
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 FILE_NAME = "swarm.txt"  # in a swarm session's folder, beside one recording folder per member
 
 
-class SwarmFileError(ValueError):
+class SwarmFileError(FormatError):
     """A swarm file that cannot be read, with the line that is wrong."""
 
 
@@ -49,9 +52,10 @@ def loads(text: str, source: str = "swarm file") -> list[Member]:
             raise SwarmFileError(f"{where}: expected NAME URI [DX DY DZ], got {len(fields)} fields")
         name, uri = fields[:2]
         if not NAME.fullmatch(name):
-            raise SwarmFileError(f"{where}: {name!r} is not a name (letters, digits, _ . -)")
+            raise SwarmFileError(f"{where}: {excerpt(name)!r} is not a name "
+                                 "(letters, digits, _ . -)")
         if "://" not in uri:
-            raise SwarmFileError(f"{where}: {uri!r} is not a URI (radio://..., udp://...)")
+            raise SwarmFileError(f"{where}: {excerpt(uri)!r} is not a URI (radio://..., udp://...)")
         try:
             offset = tuple(float(v) for v in fields[2:]) or (0.0, 0.0, 0.0)
         except ValueError:
@@ -67,10 +71,10 @@ def check(members: list[Member], source: str = "swarm") -> None:
     if not members:
         raise SwarmFileError(f"{source}: no Crazyflie listed")
     for attribute in ("name", "uri"):
-        values = [getattr(m, attribute) for m in members]
-        repeated = sorted({v for v in values if values.count(v) > 1})
+        counts = Counter(getattr(m, attribute) for m in members)
+        repeated = sorted(v for v, count in counts.items() if count > 1)
         if repeated:
-            raise SwarmFileError(f"{source}: {attribute} {repeated[0]} listed twice")
+            raise SwarmFileError(f"{source}: {attribute} {excerpt(repeated[0])} listed twice")
 
 
 def load(path: str | Path) -> list[Member]:
@@ -79,6 +83,8 @@ def load(path: str | Path) -> list[Member]:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise SwarmFileError(f"{path}: not a text file (UTF-8)") from None
+    except OSError as e:
+        raise SwarmFileError(f"{path}: {e.strerror or e}") from None
     return loads(text, str(path))
 
 

@@ -69,8 +69,7 @@ def run(args) -> int:
     _print_tables(results)
     if args.quality_gate is not None:
         _print_gate(results, args.quality_gate)
-    swarms = {str(given): swarm_separations(given, results) for given in args.folders
-              if (Path(given) / swarm_file.FILE_NAME).is_file()}
+    swarms, swarm_problems = _swarms(args.folders, results)
     for given, pairs in swarms.items():
         _print_separations(given, pairs)
     if args.json:
@@ -85,7 +84,7 @@ def run(args) -> int:
         _write_plots(results, args.plots, args.force)
     if args.export_tum:
         _export_tum(results, args.export_tum, args.estimator, args.force)
-    problems = [p for r in results for p in r.problems]
+    problems = [p for r in results for p in r.problems] + swarm_problems
     _print_notes(notes + problems)
     return 1 if problems else 0
 
@@ -93,6 +92,19 @@ def run(args) -> int:
 def _print_notes(lines: list[str]) -> None:
     for line in lines:
         print(f"lhlink analyze: {line}", file=sys.stderr)
+
+
+def _swarms(folders: list[Path], results: list[FolderResult]) -> tuple[dict, list[str]]:
+    """Each swarm session's separations (a folder holding ``swarm.txt``), and the swarm files
+    that could not be read: their members' folders are analysed all the same."""
+    swarms, problems = {}, []
+    for given in folders:
+        if (Path(given) / swarm_file.FILE_NAME).is_file():
+            try:
+                swarms[str(given)] = swarm_separations(given, results)
+            except swarm_file.SwarmFileError as e:
+                problems.append(f"{e}; no separations for {given}")
+    return swarms, problems
 
 
 def _fmt(value, spec: str) -> str:

@@ -7,11 +7,11 @@ import json
 import sys
 
 from ..device.timeouts import CONNECT_TIMEOUT_S, OPERATION_TIMEOUT_S
-from ..errors import ChoiceError
+from ..errors import ChoiceError, LhlinkError
 from ..estimate import registry
 
 
-class CliError(Exception):
+class CliError(LhlinkError):
     """A user-facing failure: printed as one line, exit status 2."""
 
 

@@ -5,14 +5,11 @@ import argparse
 import logging
 import sys
 
-from lhlink.protocol.errors import FormatError, OutputError
-
-from ..errors import LhlinkError
-
 from .. import __version__
+from ..errors import LhlinkError
 from . import (analyze, calibrate, config, decode, demo, download, geometry, mock, replay,
                session, status, tune, usd)
-from .common import CliError, ParseRefusal
+from .common import ParseRefusal
 
 SUBCOMMANDS = (demo, status, geometry, usd, download, session, config, decode, replay, analyze,
                calibrate, tune, mock)
@@ -40,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("cflib").propagate = False
     try:
         return args.run(args) or 0
-    except (CliError, FormatError, LhlinkError, OutputError) as e:
+    except LhlinkError as e:  # every layer's errors, the CLI's own among them
         print(f"lhlink {args.command}: {e}", file=sys.stderr)
         return 2
     except OSError as e:

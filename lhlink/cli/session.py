@@ -89,12 +89,7 @@ def members_from(args) -> list[Member]:
     if args.swarm and args.uri:
         raise CliError("give URIs or --swarm FILE, not both")
     if args.swarm:
-        try:
-            return swarm_file.load(args.swarm)
-        except OSError as e:
-            raise CliError(f"{args.swarm}: {e.strerror}") from None
-        except swarm_file.SwarmFileError as e:
-            raise CliError(str(e)) from None
+        return swarm_file.load(args.swarm)
     if not args.uri:
         raise CliError("give the Crazyflie's URI (or several, or --swarm FILE)")
     if len(set(args.uri)) < len(args.uri):
