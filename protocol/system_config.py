@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from . import output
-from .errors import SystemConfigError
+from . import output, safe_yaml
+from .errors import SystemConfigError, excerpt
 from .lighthouse_mem import (MAX_STATIONS, SWEEP_FIELDS, Calibration, Geometry,
                              SweepCalibration)
 
@@ -22,7 +22,6 @@ FILE_TYPE = "lighthouse_system_configuration"
 FILE_VERSION = "1"
 SYSTEM_TYPES = {1: "LH1", 2: "LH2"}
 ORTHONORMAL_TOLERANCE = 1e-3
-_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when PyYAML has it
 
 
 @dataclass
@@ -39,16 +38,7 @@ class SystemConfig:
 
 def load(path: str | os.PathLike) -> SystemConfig:
     """Read and validate a file; problems raise SystemConfigError naming file and key."""
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except OSError as e:
-        raise SystemConfigError(f"cannot read {path}: {e.strerror}") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        line = data[:e.start].count(b"\n") + 1
-        raise SystemConfigError(f"{path}: line {line}: not UTF-8 text") from None
+    text = safe_yaml.read_text(path, SystemConfigError)
     try:
         return loads(text)
     except SystemConfigError as e:
@@ -56,21 +46,18 @@ def load(path: str | os.PathLike) -> SystemConfig:
 
 
 def loads(text: str) -> SystemConfig:
-    try:
-        data = yaml.load(text, Loader=_SAFE_LOADER)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark else ""
-        raise SystemConfigError(f"not valid YAML ({getattr(e, 'problem', e)})", where) from None
+    data = safe_yaml.loads(text, SystemConfigError)
     if not isinstance(data, dict):
         raise SystemConfigError("not a mapping of settings")
     if data.get("type") != FILE_TYPE:
         raise SystemConfigError(f"is not {FILE_TYPE!r}", "type")
     if str(data.get("version")) != FILE_VERSION:
-        raise SystemConfigError(f"unsupported version {data.get('version')!r}", "version")
+        raise SystemConfigError(f"unsupported version {excerpt(repr(data.get('version')))}",
+                                "version")
     system_type = data.get("systemType", 2)
-    if system_type not in SYSTEM_TYPES:
-        raise SystemConfigError(f"{system_type!r} is not 1 (LH1) or 2 (LH2)", "systemType")
+    if not isinstance(system_type, int) or system_type not in SYSTEM_TYPES:  # a list: unhashable
+        raise SystemConfigError(f"{excerpt(repr(system_type))} is not 1 (LH1) or 2 (LH2)",
+                                "systemType")
     geos = {sid: _geometry(v, f"geos.{sid}") for sid, v in _stations(data, "geos").items()}
     calibs = {sid: _calibration(v, f"calibs.{sid}") for sid, v in _stations(data, "calibs").items()}
     return SystemConfig(system_type, geos, calibs)
@@ -103,7 +90,8 @@ def _stations(data: dict, key: str) -> dict[int, object]:
         raise SystemConfigError("must map station ids to records", key)
     for sid in section:
         if not isinstance(sid, int) or isinstance(sid, bool) or not 0 <= sid < MAX_STATIONS:
-            raise SystemConfigError(f"station id {sid!r} is not 0..{MAX_STATIONS - 1}", key)
+            raise SystemConfigError(f"station id {excerpt(repr(sid))} is not 0..{MAX_STATIONS - 1}",
+                                    key)
     return section
 
 
@@ -148,10 +136,12 @@ def _calibration(value, key: str) -> Calibration:
         for name in SWEEP_FIELDS:
             number = sweep[name]
             if isinstance(number, bool) or not isinstance(number, (int, float)) or not math.isfinite(number):
-                raise SystemConfigError(f"{number!r} is not a finite number", f"{where}.{name}")
+                raise SystemConfigError(f"{excerpt(repr(number))} is not a finite number",
+                                        f"{where}.{name}")
             values[name] = float(number)
         parsed.append(SweepCalibration(**values))
     uid = value.get("uid")
     if isinstance(uid, bool) or not isinstance(uid, int) or not 0 <= uid < 2 ** 32:
-        raise SystemConfigError(f"{uid!r} is not a 32-bit unsigned integer", key + ".uid")
+        raise SystemConfigError(f"{excerpt(repr(uid))} is not a 32-bit unsigned integer",
+                                key + ".uid")
     return Calibration((parsed[0], parsed[1]), uid, True)

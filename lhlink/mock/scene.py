@@ -19,14 +19,15 @@ decks: [active_marker, lighthouse, usd]   # top to bottom; any of the catalogue,
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 from scipy.spatial.transform import Rotation
 
-from lhlink.protocol import system_config
+from lhlink.protocol import safe_yaml, system_config
+from lhlink.protocol.errors import excerpt
 from lhlink.protocol.mocap import Mocap
 from lhlink.protocol.system_config import SystemConfig
 
@@ -146,12 +147,7 @@ def _card_stalls(value) -> bool:
 
 def load_settings(path: Path) -> dict:
     """A scene file's mapping of settings, as written (one line naming the file when it is not)."""
-    try:
-        data = yaml.safe_load(path.read_bytes().decode("utf-8")) or {}
-    except UnicodeDecodeError as e:
-        raise SceneError(f"{path}: not UTF-8 text (byte {e.start})") from None
-    except (OSError, yaml.YAMLError) as e:
-        raise SceneError(f"{path}: {getattr(e, 'strerror', None) or e}") from None
+    data = safe_yaml.load(path, SceneError) or {}
     if not isinstance(data, dict):
         raise SceneError(f"{path}: a scene is a mapping of settings")
     return data
@@ -159,31 +155,129 @@ def load_settings(path: Path) -> dict:
 
 def load(path: str | Path = DEFAULT_SCENE) -> Scene:
     """A scene file. ``like: OTHER.yaml`` starts from that scene's settings; ``noise: measured``
-    (or no noise line) is the sweep noise measured for the room's system."""
+    (or no noise line) is the sweep noise measured for the room's system. A value of the wrong
+    kind or out of range raises SceneError naming the file and the key."""
     path = Path(path)
     data = load_settings(path)
-    if "like" in data:  # another scene's settings (a file beside this one), these over them
-        base = load_settings(path.parent / str(data["like"]))
-        data = {**base, **data}
     try:
-        system = system_config.load(path.parent / data.get("system_config",
-                                                           "default-system-config.yaml"))
-        return Scene(system=system, motion=_motion(data.get("motion", {})),
-                     motion_spec=dict(data.get("motion", {})),
-                     preload_geometry=bool(data.get("preload_geometry", True)),
-                     noise=(Noise(**data["noise"]) if data.get("noise", "measured") != "measured"
-                            else Noise.measured(system.system_type)),
-                     clock_drift_ppm=float(data.get("clock_drift_ppm", 150.0)),
-                     mocap=MocapSettings(**data.get("mocap", {})),
-                     gyro_std_dps=float(data.get("imu", {}).get("gyro_std_dps", 0.05)),
-                     acc_std_g=float(data.get("imu", {}).get("acc_std_g", 0.002)),
-                     battery_v=float(data.get("battery_v", 4.1)), seed=int(data.get("seed", 1)),
-                     decks=checked_decks(data.get("decks", list(PAPER_DECKS))),
+        if "like" in data:  # another scene's settings (a file beside this one), these over them
+            data = {**load_settings(path.parent / _text(data, "like", "")), **data}
+        _known(data, SETTINGS)
+        system = system_config.load(path.parent / _text(data, "system_config",
+                                                         "default-system-config.yaml"))
+        motion = _section(data, "motion")
+        imu = _section(data, "imu", ("gyro_std_dps", "acc_std_g"))
+        return Scene(system=system, motion=_motion(motion), motion_spec=dict(motion),
+                     preload_geometry=_flag(data, "preload_geometry", True),
+                     noise=_noise(data, system.system_type),
+                     clock_drift_ppm=_number(data, "clock_drift_ppm", 150.0, *DRIFT),
+                     mocap=_mocap(_section(data, "mocap", MOCAP_SETTINGS)),
+                     gyro_std_dps=_number(imu, "gyro_std_dps", 0.05, *SPREAD, "imu."),
+                     acc_std_g=_number(imu, "acc_std_g", 0.002, *SPREAD, "imu."),
+                     battery_v=_number(data, "battery_v", 4.1, lambda v: 0 < v < 10,
+                                       "volts, above 0 and below 10"),
+                     seed=_seed(data.get("seed", 1)),
+                     decks=checked_decks(_names(data, "decks", list(PAPER_DECKS))),
                      pulse_processor=registry.pulse_processor(
-                         data.get("pulse_processor", registry.FIRMWARE), system.system_type),
+                         _text(data, "pulse_processor", registry.FIRMWARE), system.system_type),
                      card_stalls=_card_stalls(data.get("card_stalls", "measured")))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None
+
+
+SETTINGS = ("like", "system_config", "preload_geometry", "motion", "noise", "clock_drift_ppm",
+            "mocap", "imu", "battery_v", "seed", "decks", "pulse_processor", "card_stalls")
+MOCAP_SETTINGS = tuple(f.name for f in fields(MocapSettings))
+DRIFT = (lambda v: abs(v) < 1e5, "parts per million, between -100000 and 100000")
+SPREAD = (lambda v: 0 <= v < 1e3, "a standard deviation, 0 or more (below 1000)")
+PROBABILITY = (lambda v: 0 <= v <= 1, "a probability, 0 to 1")
+PLACE = (lambda v: abs(v) < 1e3, "metres, between -1000 and 1000")
+MOTION = {"stationary": ("position", "yaw_deg"), "sweep": ("center", "amplitude", "period_s"),
+          "flight": ("start", "yaw_rad")}
+
+
+def _known(section: dict, names, where: str = "") -> None:
+    unknown = [k for k in section if k not in names]
+    if unknown:
+        raise ValueError(f"{where}{excerpt(unknown[0])}: not a setting here (one of "
+                         f"{', '.join(names)})")
+
+
+def _section(data: dict, key: str, names=None) -> dict:
+    value = data.get(key)
+    value = {} if value is None else value  # "imu:" with nothing after it
+    if not isinstance(value, dict):
+        raise ValueError(f"{key} {excerpt(repr(value))}: a mapping of settings (name: value)")
+    if names is not None:
+        _known(value, names, f"{key}.")
+    return value
+
+
+def _number(section: dict, key: str, default, ok, what: str, where: str = "") -> float:
+    value = section.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            not math.isfinite(value) or not ok(value):
+        raise ValueError(f"{where}{key} {excerpt(repr(value))}: {what}")
+    return float(value)
+
+
+def _vector(section: dict, key: str, default, ok, what: str, where: str = "") -> tuple:
+    value = section.get(key, default)
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise ValueError(f"{where}{key} {excerpt(repr(value))}: three numbers, {what}")
+    return tuple(_number({key: v}, key, None, ok, what, where) for v in value)
+
+
+def _flag(section: dict, key: str, default: bool) -> bool:
+    value = section.get(key, default)
+    if not isinstance(value, bool):
+        raise ValueError(f"{key} {excerpt(repr(value))}: true or false")
+    return value
+
+
+def _text(section: dict, key: str, default: str) -> str:
+    value = section.get(key, default)
+    if not isinstance(value, str):
+        raise ValueError(f"{key} {excerpt(repr(value))}: a name")
+    return value
+
+
+def _names(section: dict, key: str, default: list) -> list:
+    value = section.get(key, default)
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise ValueError(f"{key} {excerpt(repr(value))}: a list of names")
+    return value
+
+
+def _seed(value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2 ** 64:
+        raise ValueError(f"seed {excerpt(repr(value))}: a whole number, 0 or more (below 2**64)")
+    return value
+
+
+def _noise(data: dict, system_type: int) -> Noise:
+    if data.get("noise", "measured") == "measured":
+        return Noise.measured(system_type)
+    noise = _section(data, "noise", ("angle_std_rad", "occlusion_prob", "sync_loss_prob"))
+    return Noise(_number(noise, "angle_std_rad", 0.0, lambda v: 0 <= v < 1,
+                         "radians, 0 or more (below 1)", "noise."),
+                 _number(noise, "occlusion_prob", 0.0, *PROBABILITY, "noise."),
+                 _number(noise, "sync_loss_prob", 0.0, *PROBABILITY, "noise."))
+
+
+def _mocap(section: dict) -> MocapSettings:
+    d, at = MocapSettings(), "mocap."
+    return MocapSettings(
+        rate_hz=_number(section, "rate_hz", d.rate_hz, lambda v: 0 < v <= 10_000,
+                        "frames per second, above 0 (at most 10000)", at),
+        latency_ms=_number(section, "latency_ms", d.latency_ms, lambda v: 0 <= v < 10_000,
+                           "milliseconds, 0 or more (below 10000)", at),
+        dropout_prob=_number(section, "dropout_prob", d.dropout_prob, *PROBABILITY, at),
+        noise_std_m=_number(section, "noise_std_m", d.noise_std_m, *SPREAD, at),
+        clock_drift_ppm=_number(section, "clock_drift_ppm", d.clock_drift_ppm, *DRIFT, at),
+        rotation_deg=_vector(section, "rotation_deg", d.rotation_deg, lambda v: abs(v) <= 360,
+                             "degrees, between -360 and 360", at),
+        translation_m=_vector(section, "translation_m", d.translation_m, *PLACE, at))
 
 
 def checked_decks(names) -> tuple:
@@ -196,15 +290,25 @@ def checked_decks(names) -> tuple:
 
 
 def _motion(spec: dict):
+    """The body a scene's ``motion`` describes (its values checked: ValueError names the key)."""
     kind = spec.get("kind", "stationary")
+    if not isinstance(kind, str) or kind not in MOTION:
+        raise ValueError(f"motion.kind {excerpt(repr(kind))}: stationary, sweep or flight")
+    _known(spec, ("kind",) + MOTION[kind], "motion.")
+    at = "motion."
     if kind == "stationary":
-        return Stationary(spec.get("position", [0.0, 0.0, 0.0]), float(spec.get("yaw_deg", 0.0)))
+        return Stationary(_vector(spec, "position", [0.0, 0.0, 0.0], *PLACE, at),
+                          _number(spec, "yaw_deg", 0.0, lambda v: abs(v) <= 360,
+                                  "degrees, between -360 and 360", at))
     if kind == "sweep":
-        return Sweep(spec.get("center", [0.0, 0.0, 1.0]), spec.get("amplitude", [0.8, 0.8, 0.4]),
-                     spec.get("period_s", (6.0, 8.5, 4.0)))
-    if kind == "flight":
-        return FlownBody(list(spec.get("start", [0.0, 0.0, 0.0])), float(spec.get("yaw_rad", 0.0)))
-    raise ValueError(f"unknown motion kind {kind!r} (stationary, sweep or flight)")
+        return Sweep(_vector(spec, "center", [0.0, 0.0, 1.0], *PLACE, at),
+                     _vector(spec, "amplitude", [0.8, 0.8, 0.4], lambda v: 0 <= v < 1e3,
+                             "metres, 0 or more (below 1000)", at),
+                     _vector(spec, "period_s", (6.0, 8.5, 4.0), lambda v: 0 < v < 1e6,
+                             "seconds, above 0", at))
+    return FlownBody(list(_vector(spec, "start", [0.0, 0.0, 0.0], *PLACE, at)),
+                     _number(spec, "yaw_rad", 0.0, lambda v: abs(v) <= 7,
+                             "radians, between -7 and 7", at))
 
 
 class MocapRecorder:
