@@ -5,18 +5,21 @@ of the active markers (the deck's geometric centre); a row is NaN where not
 all markers were seen. Some recordings (the flow-deck folders) append every
 marker's own x, y, z after the centroid, so a row holds ``4 + 3k`` values for
 ``k`` markers; those give the body's orientation, which the centroid alone
-cannot. Stored as a plain float64 ``.npy`` (loaded with ``allow_pickle=False``).
+cannot. Stored as a plain float64 ``.npy``, read without pickles, and only when the
+header's shape fits the bytes that follow it (a header may claim terabytes).
 """
 from __future__ import annotations
 
 import io
+import math
 import os
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib import format as npy_format
 
 from . import output
-from .errors import FormatError
+from .errors import FormatError, excerpt
 
 TIME_AND_CENTROID = 4
 """Columns every mocap file has: time (ms), then the centroid's x, y, z."""
@@ -41,12 +44,19 @@ class Mocap:
 
 def loads(data: bytes) -> Mocap:
     """A mocap file's bytes as a :class:`Mocap`; a malformed one raises MocapFormatError."""
-    return _from_array(_read_npy(io.BytesIO(data), "mocap data"), "mocap data")
+    return _from_array(_read_npy(io.BytesIO(data), len(data), "mocap data"), "mocap data")
 
 
 def load(path: str | os.PathLike) -> Mocap:
     """Read and check a ``mocapNN.npy`` file (a missing file raises FileNotFoundError)."""
-    return _from_array(_read_npy(path, path), path)
+    try:
+        with open(path, "rb") as f:
+            data = _read_npy(f, os.fstat(f.fileno()).st_size, path)
+    except FileNotFoundError:
+        raise
+    except OSError as e:
+        raise MocapFormatError(f"{path}: cannot read ({e.strerror or e})") from None
+    return _from_array(data, path)
 
 
 def dumps(mocap: Mocap) -> bytes:
@@ -63,13 +73,30 @@ def dump(mocap: Mocap, path: str | os.PathLike, force: bool = False) -> None:
     output.write(path, dumps(mocap), force)
 
 
-def _read_npy(source, where) -> np.ndarray:
+_HEADER_READERS = {(1, 0): npy_format.read_array_header_1_0,
+                   (2, 0): npy_format.read_array_header_2_0}
+
+
+def _read_npy(f, size: int, where) -> np.ndarray:
+    """The array of an open ``.npy`` file of ``size`` bytes, read only once its header's
+    shape and type are known to fit what follows the header."""
     try:
-        return np.load(source, allow_pickle=False)
-    except FileNotFoundError:
-        raise
-    except (ValueError, EOFError, OSError) as e:
-        raise MocapFormatError(f"{where}: not a numpy .npy array ({e})") from None
+        version = npy_format.read_magic(f)
+        if version not in _HEADER_READERS:
+            raise ValueError(f".npy format version {version[0]}.{version[1]}")
+        shape, fortran_order, dtype = _HEADER_READERS[version](f)
+    except (ValueError, EOFError, SyntaxError) as e:
+        raise MocapFormatError(f"{where}: not a numpy .npy array ({excerpt(e)})") from None
+    if dtype.hasobject:
+        raise MocapFormatError(f"{where}: holds Python objects (a pickle), not numbers")
+    if any(d < 0 for d in shape):
+        raise MocapFormatError(f"{where}: its header's shape {excerpt(shape)} is negative")
+    needed = math.prod(shape) * dtype.itemsize
+    if needed > size - f.tell():
+        raise MocapFormatError(f"{where}: its header's shape {excerpt(shape)} takes {needed} "
+                               f"bytes, the file holds {size - f.tell()} after the header")
+    flat = np.frombuffer(f.read(needed), dtype)
+    return flat.reshape(shape[::-1]).T if fortran_order else flat.reshape(shape)
 
 
 def _from_array(data: np.ndarray, where) -> Mocap:
