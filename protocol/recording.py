@@ -16,6 +16,7 @@ LOG_STEM = "log"
 SYSTEM_CONFIG = "system-config.yaml"
 PARTIAL = ".part"
 """A broken download of ``FILE`` keeps ``FILE.part`` (and ``FILE.part.json``) for a resume."""
+SESSIONS = "session.json"  # what ``lhlink session`` recorded into the folder, newest last
 _LOG = re.compile(r"^(?P<stem>.+?)(?P<number>\d\d)$")
 _MOCAP = re.compile(r"^mocap\d\d\.npy$")
 

@@ -193,6 +193,16 @@ def check_destination(path: Path, force: bool = False, resume: bool = False) -> 
                               "continue it or --force to start over") from None
 
 
+def _part_record(meta_path: Path) -> dict | None:
+    """What ``FILE.part.json`` says ``FILE.part`` belongs to; None when it is damaged (cut
+    short by a crash or a full disk, or not written by lhlink)."""
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # unreadable, not UTF-8 or not JSON
+        return None
+    return meta if isinstance(meta, dict) else None
+
+
 def download_log(device: Device, path: Path, force: bool = False, resume: bool = False,
                  progress=None, say=lambda text: None,
                  cancel: threading.Event | None = None) -> Result:
@@ -213,8 +223,10 @@ def download_log(device: Device, path: Path, force: bool = False, resume: bool =
         raise DeviceError(f"{device.uri}: no closed log on the card since boot (memory 0x16 is empty)")
     out = None
     if resume and part.exists() and meta_path.exists():
-        meta = json.loads(meta_path.read_text())
-        if meta.get("size") == mem.size and meta.get("uri") == device.uri:
+        meta = _part_record(meta_path)
+        if meta is None:
+            say(f"{meta_path} is damaged: {part} cannot be told to be this log; starting over")
+        elif meta.get("size") == mem.size and meta.get("uri") == device.uri:
             out = output.reopen(part)
             out.truncate(out.seek(0, 2) // Mem.MAX_READ * Mem.MAX_READ)
             out.seek(0, 2)

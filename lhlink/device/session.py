@@ -28,7 +28,7 @@ import numpy as np
 from lhlink.protocol import output, system_config
 from lhlink.protocol import recording
 from lhlink.protocol.crtp import Mem
-from lhlink.protocol.errors import OutputError
+from lhlink.protocol.errors import OutputError, excerpt
 from lhlink.protocol.firmware import (ACTIVE_MARKER_OFF, ACTIVE_MARKER_ON, CROSSING_BEAM,
                                      DECK_PARAMS, LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS)
 
@@ -110,14 +110,19 @@ def preflight(device: Device) -> None:
 
 
 def check_writable(out: Path) -> None:
-    """Refuse an output folder that cannot take files before anything is recorded into it
-    (a recording that cannot be saved is lost)."""
+    """Refuse an output folder that cannot take files, or whose ``session.json`` a session
+    could not be added to, before anything is recorded into it (a recording that cannot be
+    saved is lost)."""
     try:
         Path(out).mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=out, prefix=".lhlink-write-test-"):
             pass
     except OSError as e:
         raise LhlinkError(f"--out {out}: cannot write there ({e.strerror or e})") from None
+    try:
+        _sessions(Path(out) / recording.SESSIONS)
+    except LhlinkError as e:
+        raise LhlinkError(f"{e}; move it aside to record here") from None
 
 
 def run_session(device: Device, options: SessionOptions, stop: threading.Event | None = None,
@@ -388,13 +393,36 @@ def _now() -> str:
 def _write_session(out: Path, record: dict) -> None:
     """The folder's own session.json, rewritten whole with each session (never through a
     symlink)."""
-    path = out / "session.json"
+    path = out / recording.SESSIONS
     output.write(path, _append_session(path, record), force=True)
 
 
-def _append_session(path: Path, values: dict) -> str:
-    """session.json lists every session recorded into the folder, newest last."""
-    sessions = json.loads(path.read_text())["sessions"] if path.exists() else []
-    sessions.append(values)
-    return json.dumps({"sessions": sessions}, indent=2) + "\n"
+def _sessions(path: Path) -> list:
+    """The sessions ``session.json`` lists (none when there is no such file)."""
+    if not path.exists():
+        return []
+    try:
+        sessions = json.loads(path.read_text(encoding="utf-8"))["sessions"]
+    except OSError as e:
+        raise LhlinkError(f"{path}: cannot read ({e.strerror or e})") from None
+    except (ValueError, TypeError, KeyError) as e:  # not JSON, not UTF-8, not a mapping
+        raise LhlinkError(f"{path}: not a list of sessions ({type(e).__name__}: "
+                          f"{excerpt(e)})") from None
+    if not isinstance(sessions, list):
+        raise LhlinkError(f"{path}: not a list of sessions")
+    return sessions
 
+
+def _append_session(path: Path, values: dict) -> str:
+    """``session.json`` with a session added: it lists every session recorded into the folder,
+    newest last. Should the file have been damaged meanwhile, it is left as it is and the
+    error says what was recorded: the recording itself is kept."""
+    try:
+        sessions = _sessions(path)
+    except LhlinkError as e:
+        kept = list(values["files"])
+        if values.get("left_on_card"):
+            kept.append(f"{values['left_on_card']} still on the card")
+        raise LhlinkError(f"{e}; the recording is kept ({', '.join(kept) or 'nothing'}) but not "
+                          "listed there") from None
+    return json.dumps({"sessions": sessions + [values]}, indent=2) + "\n"
