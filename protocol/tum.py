@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import output
-from .errors import FormatError
+from .errors import FormatError, excerpt
 
 
 @dataclass
@@ -40,7 +40,7 @@ def loads(text: str) -> Trajectory:
     try:
         data = np.array(rows, dtype=np.float64).reshape(-1, 8)
     except ValueError as e:
-        raise FormatError(f"TUM trajectory: {e}") from None
+        raise FormatError(f"TUM trajectory: {excerpt(e)}") from None
     return Trajectory(data[:, 0], data[:, 1:4], data[:, 4:8])
 
 

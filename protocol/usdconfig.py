@@ -11,7 +11,7 @@ import os
 from dataclasses import dataclass, field
 
 from . import output
-from .errors import ConfigFormatError
+from .errors import ConfigFormatError, excerpt
 
 from .events import FIXED_FREQUENCY, TRIGGERS
 
@@ -97,7 +97,7 @@ def loads(text: str) -> UsdConfig:
     while i < len(rest):
         number, content = rest[i]
         if not content.startswith("on:"):
-            raise ConfigFormatError(f"expected 'on:<event>', got {content!r}", number)
+            raise ConfigFormatError(f"expected 'on:<event>', got {excerpt(content)!r}", number)
         block = EventBlock(content[3:], line=number)
         i += 1
         if block.event == FIXED_FREQUENCY:
@@ -154,8 +154,9 @@ def validate(config: UsdConfig, known_events=KNOWN_EVENTS,
                                 f"{len(events)} events, at most {MAX_EVENTS} are logged"))
     seen = set()
     for block in config.blocks:
+        event = excerpt(block.event)
         if block.event in seen:
-            problems.append(Problem(block.line, f"event {block.event!r} configured twice"))
+            problems.append(Problem(block.line, f"event {event!r} configured twice"))
         seen.add(block.event)
         if block.event == FIXED_FREQUENCY:
             if block.mode not in FIXED_FREQUENCY_MODES:
@@ -163,17 +164,18 @@ def validate(config: UsdConfig, known_events=KNOWN_EVENTS,
             if not block.frequency_hz or block.frequency_hz <= 0:
                 problems.append(Problem(block.line, "fixedFrequency frequency must be positive"))
         elif known_events is not None and block.event not in known_events:
-            problems.append(Problem(block.line, f"unknown event {block.event!r} (skipped by the firmware)"))
+            problems.append(Problem(block.line, f"unknown event {event!r} (skipped by the firmware)"))
         if len(block.variables) > MAX_VARIABLES:
-            problems.append(Problem(block.line, f"event {block.event!r} has {len(block.variables)} "
+            problems.append(Problem(block.line, f"event {event!r} has {len(block.variables)} "
                                                 f"variables, at most {MAX_VARIABLES} are logged"))
         lines = block.variable_lines or [block.line] * len(block.variables)
         for var, at in zip(block.variables, lines):
             group, _, name = var.partition(".")
             if not group or not name:
-                problems.append(Problem(at, f"variable {var!r} is not group.name"))
+                problems.append(Problem(at, f"variable {excerpt(var)!r} is not group.name"))
             elif known_variables is not None and var not in known_variables:
-                problems.append(Problem(at, f"unknown variable {var!r} (skipped by the firmware)"))
+                problems.append(Problem(at, f"unknown variable {excerpt(var)!r} "
+                                            "(skipped by the firmware)"))
     return problems
 
 
@@ -181,4 +183,4 @@ def _int(text: str, line: int, what: str) -> int:
     try:
         return int(text)
     except ValueError:
-        raise ConfigFormatError(f"{what} {text!r} is not an integer", line) from None
+        raise ConfigFormatError(f"{what} {excerpt(text)!r} is not an integer", line) from None

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import LogFormatError
+from ..errors import LogFormatError, excerpt
 
 MAGIC = 0xBC
 VERSIONS = (1, 2)
@@ -93,19 +93,21 @@ def parse_header(data: bytes) -> tuple[int, tuple[EventType, ...], int]:
         declared += n_vars
         if declared > MAX_FIELDS:
             raise LogFormatError(f"more than {MAX_FIELDS} fields declared in all events", pos - 2)
-        fields, field_names = [], set()
+        fields, field_names, event = [], set(), excerpt(name)
         for _ in range(n_vars):
             var_at = pos
             spec, pos = _cstr(data, pos)
             match = _VAR_SPEC.match(spec)
             if not match or match.group(2) not in TYPE_DTYPES:
-                raise LogFormatError(f"bad variable spec {spec!r} in event {name!r}", var_at)
+                raise LogFormatError(f"bad variable spec {excerpt(spec)!r} in event {event!r}",
+                                     var_at)
             if match.group(1) in field_names:
-                raise LogFormatError(f"variable {match.group(1)!r} twice in event {name!r}", var_at)
+                raise LogFormatError(f"variable {excerpt(match.group(1))!r} twice in event "
+                                     f"{event!r}", var_at)
             field_names.add(match.group(1))
             fields.append(Field(match.group(1), match.group(2)))
         if event_id in ids or name in names:
-            raise LogFormatError(f"event {name!r} (id {event_id}) declared twice", start)
+            raise LogFormatError(f"event {excerpt(name)!r} (id {event_id}) declared twice", start)
         ids.add(event_id)
         names.add(name)
         types.append(EventType(event_id, name, tuple(fields)))
@@ -140,5 +142,5 @@ def _cstr(data: bytes, pos: int) -> tuple[str, int]:
     except UnicodeDecodeError:
         raise LogFormatError("name is not ASCII text", pos) from None
     if not text or not text.isprintable():
-        raise LogFormatError(f"empty or unprintable name {text!r}", pos)
+        raise LogFormatError(f"empty or unprintable name {excerpt(text)!r}", pos)
     return text, end + 1
