@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from lhlink.protocol.errors import excerpt
 from lhlink.protocol.firmware import CROSSING_BEAM, EKF
 
 from ..errors import ChoiceError
@@ -84,7 +85,8 @@ def pulse_processor(name: str, system_type: int, build: str = DATASET_BUILD) -> 
     """The pulse processor ``name`` stands for in a ``system_type`` room on firmware ``build``."""
     named = [p for p in PULSE_PROCESSORS if p.name == name]
     if not named:
-        raise ChoiceError(f"pulse processor {name!r}: one of {', '.join(PULSE_PROCESSOR_NAMES)}")
+        raise ChoiceError(f"pulse processor {excerpt(name)!r}: one of "
+                          f"{', '.join(PULSE_PROCESSOR_NAMES)}")
     for p in named:
         if p.applies_to(system_type, build):
             return p
@@ -157,4 +159,5 @@ def estimator(name: str | Estimator, among: dict = ESTIMATORS) -> Estimator:
         return found
     if name in RENAMED and RENAMED[name] in among.values():
         raise RenamedError(name, RENAMED[name])
-    raise ChoiceError(f"estimator {getattr(name, 'name', name)!r}: one of {', '.join(among)}")
+    raise ChoiceError(f"estimator {excerpt(getattr(name, 'name', name))!r}: one of "
+                      f"{', '.join(among)}")

@@ -1,7 +1,8 @@
 """A scene: the stations, how the Crazyflie moves, its clock, and the motion-capture room.
 
 Scenes are small YAML files (``lhlink/mock/scenes/default.yaml`` ships);
-every key is optional. Paths are relative to the scene file.
+every key is optional; an unknown key, or a value of the wrong kind or out of
+range, is refused, naming it. Paths are relative to the scene file.
 
 ```yaml
 system_config: default-system-config.yaml   # the true stations
@@ -141,8 +142,21 @@ def hand_held(system: SystemConfig, center, amplitude, seed: int = 1) -> Scene:
 
 def _card_stalls(value) -> bool:
     if value not in ("measured", "none"):
-        raise ValueError(f"card_stalls {value!r}: measured (as the dataset's cards) or none")
+        raise ValueError(f"card_stalls {excerpt(repr(value))}: measured (as the dataset's cards) "
+                         "or none")
     return value == "measured"
+
+
+SETTINGS = ("like", "system_config", "preload_geometry", "motion", "noise", "clock_drift_ppm",
+            "mocap", "imu", "battery_v", "seed", "decks", "pulse_processor", "card_stalls")
+MOCAP_SETTINGS = tuple(f.name for f in fields(MocapSettings))
+DRIFT = (lambda v: abs(v) < 1e5, "parts per million, between -100000 and 100000")
+SPREAD = (lambda v: 0 <= v < 1e3, "a standard deviation, 0 or more (below 1000)")
+PROBABILITY = (lambda v: 0 <= v <= 1, "a probability, 0 to 1")
+PLACE = (lambda v: abs(v) < 1e3, "metres, between -1000 and 1000")
+ANGLE = (lambda v: True, "an angle, a finite number")
+MOTION = {"stationary": ("position", "yaw_deg"), "sweep": ("center", "amplitude", "period_s"),
+          "flight": ("start", "yaw_rad")}
 
 
 def load_settings(path: Path) -> dict:
@@ -183,17 +197,6 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
                      card_stalls=_card_stalls(data.get("card_stalls", "measured")))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None
-
-
-SETTINGS = ("like", "system_config", "preload_geometry", "motion", "noise", "clock_drift_ppm",
-            "mocap", "imu", "battery_v", "seed", "decks", "pulse_processor", "card_stalls")
-MOCAP_SETTINGS = tuple(f.name for f in fields(MocapSettings))
-DRIFT = (lambda v: abs(v) < 1e5, "parts per million, between -100000 and 100000")
-SPREAD = (lambda v: 0 <= v < 1e3, "a standard deviation, 0 or more (below 1000)")
-PROBABILITY = (lambda v: 0 <= v <= 1, "a probability, 0 to 1")
-PLACE = (lambda v: abs(v) < 1e3, "metres, between -1000 and 1000")
-MOTION = {"stationary": ("position", "yaw_deg"), "sweep": ("center", "amplitude", "period_s"),
-          "flight": ("start", "yaw_rad")}
 
 
 def _known(section: dict, names, where: str = "") -> None:
@@ -275,8 +278,7 @@ def _mocap(section: dict) -> MocapSettings:
         dropout_prob=_number(section, "dropout_prob", d.dropout_prob, *PROBABILITY, at),
         noise_std_m=_number(section, "noise_std_m", d.noise_std_m, *SPREAD, at),
         clock_drift_ppm=_number(section, "clock_drift_ppm", d.clock_drift_ppm, *DRIFT, at),
-        rotation_deg=_vector(section, "rotation_deg", d.rotation_deg, lambda v: abs(v) <= 360,
-                             "degrees, between -360 and 360", at),
+        rotation_deg=_vector(section, "rotation_deg", d.rotation_deg, *ANGLE, at),
         translation_m=_vector(section, "translation_m", d.translation_m, *PLACE, at))
 
 
@@ -285,7 +287,7 @@ def checked_decks(names) -> tuple:
     without the uSD deck nothing logs; the firmware's parameters for them stay, reading 0."""
     unknown = [n for n in names if n not in CATALOG]
     if unknown:
-        raise ValueError(f"unknown deck {unknown[0]!r} (one of {', '.join(CATALOG)})")
+        raise ValueError(f"unknown deck {excerpt(unknown[0])!r} (one of {', '.join(CATALOG)})")
     return tuple(names)
 
 
@@ -298,8 +300,7 @@ def _motion(spec: dict):
     at = "motion."
     if kind == "stationary":
         return Stationary(_vector(spec, "position", [0.0, 0.0, 0.0], *PLACE, at),
-                          _number(spec, "yaw_deg", 0.0, lambda v: abs(v) <= 360,
-                                  "degrees, between -360 and 360", at))
+                          _number(spec, "yaw_deg", 0.0, *ANGLE, at))
     if kind == "sweep":
         return Sweep(_vector(spec, "center", [0.0, 0.0, 1.0], *PLACE, at),
                      _vector(spec, "amplitude", [0.8, 0.8, 0.4], lambda v: 0 <= v < 1e3,
@@ -307,8 +308,7 @@ def _motion(spec: dict):
                      _vector(spec, "period_s", (6.0, 8.5, 4.0), lambda v: 0 < v < 1e6,
                              "seconds, above 0", at))
     return FlownBody(list(_vector(spec, "start", [0.0, 0.0, 0.0], *PLACE, at)),
-                     _number(spec, "yaw_rad", 0.0, lambda v: abs(v) <= 7,
-                             "radians, between -7 and 7", at))
+                     _number(spec, "yaw_rad", 0.0, *ANGLE, at))
 
 
 class MocapRecorder:
