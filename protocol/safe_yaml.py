@@ -24,7 +24,10 @@ from .errors import FormatError
 
 MAX_BYTES = 256 * 1024
 MAX_NODES = 50_000
-_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when PyYAML has it
+try:
+    from yaml import CSafeLoader as _SafeLoader  # libyaml, when PyYAML was built with it
+except ImportError:  # pragma: no cover
+    from yaml import SafeLoader as _SafeLoader  # type: ignore[assignment]
 
 
 def load(path: str | os.PathLike, error: type[Exception] = FormatError):
@@ -78,7 +81,7 @@ class _TooLarge(Exception):
         self.line = node.start_mark.line + 1
 
 
-class _Loader(_SAFE_LOADER):
+class _Loader(_SafeLoader):
     """The safe loader, counting a document's values, aliases expanded, before building it."""
 
     def construct_document(self, node):

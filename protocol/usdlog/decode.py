@@ -77,7 +77,9 @@ def _walk_around_damage(buf, start: int, size_by_id, stamps: Stamps, crc_at: int
     """
     stream = Stream(buf, size_by_id, stamps, (crc_at, len(buf)))
     walker = Walker(buf, start, size_by_id)
-    pieces, skipped, trusted_us = [], [], None
+    pieces: list[np.ndarray] = []
+    skipped: list[tuple[int, int]] = []
+    trusted_us: int | None = None
     while True:
         walk = walker.walk(start)
         positions = walk.positions
@@ -101,7 +103,8 @@ class _Windows:
     per event type would cost more than decoding a small event)."""
 
     def __init__(self, buf: np.ndarray):
-        self.buf, self.views = buf, {}
+        self.buf = buf
+        self.views: dict[int, np.ndarray] = {}
 
     def rows(self, pos: np.ndarray, size: int) -> np.ndarray:
         if size not in self.views:

@@ -76,7 +76,7 @@ class Walker:
         self.guess = _guess_starts(stream, block_start) if len(block_start) else block_start
         self.spec = _lockstep(stream, self.guess, self.block_end, max_steps)
         # the repair reads single records: Python ints index faster than numpy scalars
-        self._bytes = memoryview(stream.buf)
+        self._bytes = stream.buf.data  # a memoryview: its items are Python ints
         self._sizes = stream.size.tolist()
         self._ends, self._guesses = self.block_end.tolist(), self.guess.tolist()
         self._finals, self._dead = self.spec.final.tolist(), (self.spec.status == _DIED).tolist()
@@ -84,7 +84,8 @@ class Walker:
     def walk(self, start: int) -> Walk:
         """The records from ``start`` (a record start at or after ``first``) to where they stop."""
         n = self.stream.n
-        own, joined = [], []  # records walked one by one; (block, step) where a chain was joined
+        own: list[int] = []  # records walked one by one
+        joined: list[tuple[int, int]] = []  # (block, step) where a speculative chain was joined
         p, died = start, False
         while p < n and not died:
             p, died = self._through_block(p, own, joined)
@@ -101,20 +102,24 @@ class Walker:
         reason = PARTIAL if n - p < self.min_size or self.size_by_id[event_id] > 0 else BAD_ID
         return Walk(positions, p, reason)
 
-    def _through_block(self, p: int, own: list, joined: list) -> tuple[int, bool]:
+    def _through_block(self, p: int, own: list[int],
+                       joined: list[tuple[int, int]]) -> tuple[int, bool]:
         """Walk on from ``p`` to where the chain leaves p's block (or dies there): record by
         record until it lands on the block's speculative chain, which it then follows."""
         b = (p - self.first) // BLOCK_BYTES
-        end, guess, chain = self._ends[b], self._guesses[b], None
+        end, guess = self._ends[b], self._guesses[b]
         data, sizes, n = self._bytes, self._sizes, self.stream.n
+        chain: dict[int, int] | None = None  # the speculative chain's offsets: their steps
         while p < end:
-            if p == guess or chain is not None and p in chain:
-                joined.append((b, 0 if p == guess else chain[p]))
-                return self._finals[b], self._dead[b]
-            if chain is None:  # off the guess: look the chain up from now on
+            step = 0 if p == guess else None
+            if step is None and chain is None:  # off the guess: look the chain up from now on
                 rows = self.spec.rows[b, :self.spec.count[b]].tolist()
                 chain = dict(zip(rows, range(len(rows))))
-                continue
+            if step is None and chain is not None:
+                step = chain.get(p)
+            if step is not None:
+                joined.append((b, step))
+                return self._finals[b], self._dead[b]
             nxt = p + sizes[data[p] | data[p + 1] << 8]
             if nxt > n:
                 return p, True
