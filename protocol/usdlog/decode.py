@@ -49,6 +49,8 @@ def loads(data: bytes | bytearray | memoryview) -> UsdLog:
     crc_at = len(data) - CRC_BYTES
     stop, reason, pos, skipped = _walk_around_damage(buf, first_record, size_by_id,
                                                      Stamps(data, version), crc_at)
+    crc_ok: bool | None
+    truncated: bool | None
     if stop == crc_at and crc_at >= first_record:
         crc_ok = zlib.crc32(memoryview(data)[:crc_at]) == int.from_bytes(data[crc_at:], "little")
         # four bytes that fail as a CRC but begin with a known event id may be a record cut short

@@ -67,8 +67,11 @@ class LogWriter:
                  sink: Callable[[bytes], object] | None = None):
         self.version = version
         self.types: Mapping[str, EventType] = {et.name: et for et in event_types}
-        self._kept = bytearray() if sink is None else None
-        self._sink = sink if sink is not None else self._kept.extend
+        self._kept: bytearray | None = None
+        if sink is None:
+            self._kept = bytearray()
+            sink = self._kept.extend
+        self._sink = sink
         self._crc = 0
         self.write(encode_header(version, tuple(event_types)))
 

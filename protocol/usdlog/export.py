@@ -47,5 +47,5 @@ def npz_bytes(log: UsdLog) -> bytes:
         for field, values in event.fields.items():
             arrays[f"{name}/{field}"] = values
     buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
+    np.savez(buffer, **arrays)  # type: ignore[arg-type]  # numpy's stub: allow_pickle
     return buffer.getvalue()

@@ -19,7 +19,7 @@ VERSIONS = (1, 2)
 FIXED_FREQUENCY_ID = 0xFFFF
 """Event id of the special periodic event ``fixedFrequency``."""
 
-TYPE_DTYPES = {
+TYPE_DTYPES: dict[str, np.dtype] = {
     "B": np.dtype("u1"), "b": np.dtype("i1"),
     "H": np.dtype("<u2"), "h": np.dtype("<i2"),
     "I": np.dtype("<u4"), "i": np.dtype("<i4"),
@@ -27,7 +27,7 @@ TYPE_DTYPES = {
 }
 """The type letters a log may use, with their little-endian numpy dtypes."""
 
-TIMESTAMP_DTYPES = {1: np.dtype("<u4"), 2: np.dtype("<u8")}
+TIMESTAMP_DTYPES: dict[int, np.dtype] = {1: np.dtype("<u4"), 2: np.dtype("<u8")}
 """v1 stamps records with u32 milliseconds, v2 with u64 microseconds."""
 
 RECORD_ID_BYTES = 2
