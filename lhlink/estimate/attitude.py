@@ -52,10 +52,7 @@ def yaw_quaternions(yaw_rad: np.ndarray) -> np.ndarray:
 def crossing_beam_yaw(log: UsdLog, system: LighthouseSystem) -> np.ndarray | None:
     """The yaw (rad) of each logged ``lhCrossingBeam`` estimate, from the corrected angles the
     firmware held when it computed it; None when the log lacks the angles."""
-    if "lhAngle" not in log or "lhCrossingBeam" not in log:
-        return None
-    corrected = crossing_beam_replay.correct_angles(log, system)
-    found = crossing_beam_replay.oracle_state(log, corrected, system)
+    found = crossing_beam_replay.onboard_state(log, system)
     if found is None:
         return None
     state, pair = found

@@ -290,6 +290,14 @@ def free_running(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
                           np.concatenate([r[2] for r in results])[order], angle_times(log))
 
 
+def onboard_state(log: UsdLog, system: LighthouseSystem) -> tuple[np.ndarray, tuple[int, int]] | None:
+    """:func:`oracle_state` of the log's own corrected angles: what the firmware held at each
+    logged ``lhCrossingBeam`` estimate (None: the log lacks the angles or the estimates)."""
+    if "lhAngle" not in log or "lhCrossingBeam" not in log:
+        return None
+    return oracle_state(log, correct_angles(log, system), system)
+
+
 def oracle_state(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
                  dtype=np.float32) -> tuple[np.ndarray, tuple[int, int]] | None:
     """At each logged ``lhCrossingBeam`` event, the latest corrected angles

@@ -97,10 +97,7 @@ def score(f: Features) -> np.ndarray:
 def onboard_features(log: UsdLog, system: LighthouseSystem) -> Features | None:
     """The features of every logged ``lhCrossingBeam`` estimate, from the corrected angles the
     firmware held when it computed it (None: the log lacks the angles)."""
-    if "lhAngle" not in log or "lhCrossingBeam" not in log:
-        return None
-    corrected = crossing_beam_replay.correct_angles(log, system)
-    found = crossing_beam_replay.oracle_state(log, corrected, system)
+    found = crossing_beam_replay.onboard_state(log, system)
     if found is None:
         return None
     state, pair = found
