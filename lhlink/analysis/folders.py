@@ -131,9 +131,9 @@ def _names(paths: list[Path]) -> str:
 
 def analyze_file(path: Path, estimator: Estimator = ONBOARD, system: LighthouseSystem | None = None,
                  quality_gate: float | None = None, report_quality: bool = True) -> FileResult:
-    """One log and its mocap file. A log that yields no estimates raises (FormatError or
-    LhlinkError); a missing mocap file or sync event only leaves it unaligned, with the reason
-    in ``problems``. Onboard crossing-beam estimates get a quality score
+    """One log and its mocap file. A log that yields no estimates raises LhlinkError (a
+    FormatError when malformed); a missing mocap file or sync event only leaves it unaligned,
+    with the reason in ``problems``. Onboard crossing-beam estimates get a quality score
     (:mod:`lhlink.estimate.quality`) when ``system`` is known; ``quality_gate`` drops those
     scoring above it before the alignment. Without ``report_quality`` (and a gate) the score is
     not computed: its motion term replays the log's frames, the bulk of an analysis's time."""
@@ -210,7 +210,7 @@ def analyze_folder(folder: Path, estimator: Estimator = ONBOARD,
     for path in logs:
         try:
             file_result = analyze_file(path, estimator, system, quality_gate, report_quality)
-        except (FormatError, LhlinkError) as e:
+        except LhlinkError as e:  # a malformed log (FormatError) among them
             result.problems.append(f"{path}: {e}")
             continue
         result.files.append(file_result)

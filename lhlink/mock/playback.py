@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 
 from lhlink.protocol import system_config, usdlog
-from lhlink.protocol.errors import FormatError
 
 from ..errors import EstimatorInputError, LhlinkError
 from ..estimate.crossing_beam_replay import angle_events, recorded_cycles
@@ -67,7 +66,7 @@ def attach_replay(cf: SimCrazyflie, log_path: Path, config_path: Path) -> Replay
             t_s = START_S + (ff.timestamp_ms - angle_events(log).timestamp_ms[0]) / 1000
             imu = {f"{group}.{axis}": np.asarray(ff[f"{group}.{axis}"], float)
                    for group in ("gyro", "acc") for axis in "xyz"}
-    except (FormatError, LhlinkError) as e:
+    except LhlinkError as e:  # a malformed log (FormatError) among them
         raise EstimatorInputError(f"{log_path}: {e}") from None
     cf.lighthouse_memory.clear()
     cf.lighthouse_memory.load(config.geometries, config.calibrations)
