@@ -8,6 +8,7 @@ time as a ratio of the idle one, and exits 1 if any run failed.
 
     python3 bench/loaded.py                      # the demo and the default suite, 3 runs each
     python3 bench/loaded.py --only demo --runs 1
+    python3 bench/loaded.py --only suite --write-results   # its section of docs/results.md
 """
 from __future__ import annotations
 
@@ -18,9 +19,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from _common import ROOT, WRITE_FLAG, results
 
 COMMANDS = {
     "demo": [sys.executable, "-m", "lhlink.cli.main", "demo", "--out", "{tmp}/demo"],
@@ -43,8 +43,9 @@ def timed(argv: list[str], limit_s: float) -> tuple[bool, float, str]:
             result = subprocess.run(argv, cwd=tmp, capture_output=True, text=True, timeout=limit_s)
         except subprocess.TimeoutExpired:
             return False, time.monotonic() - start, f"no end within {limit_s:g} s"
-        lines = (result.stdout + result.stderr).strip().splitlines() or [""]
-        return result.returncode == 0, time.monotonic() - start, lines[-1][:120]
+        ok = result.returncode == 0
+        lines = (result.stdout if ok else result.stderr or result.stdout).strip().splitlines()
+        return ok, time.monotonic() - start, (lines or [""])[-1].strip()[:120]
 
 
 def main() -> int:
@@ -54,7 +55,13 @@ def main() -> int:
                    help="spinning processes while loaded (default twice the cores)")
     p.add_argument("--only", choices=sorted(COMMANDS), help="one command alone")
     p.add_argument("--limit", type=float, default=3600, help="seconds a run may take (default 3600)")
+    p.add_argument(WRITE_FLAG, action="store_true", help="also write the figures to docs/results.md")
     args = p.parse_args()
+    with results(f"loaded-{args.only}" if args.only else "loaded"):
+        return run(args)
+
+
+def run(args) -> int:
     failed = 0
     print(f"{os.cpu_count()} cores; loaded = {args.busy} spinning processes beside the command")
     for name in [args.only] if args.only else sorted(COMMANDS):
