@@ -53,6 +53,9 @@ FLIGHT_DRAIN_V_PER_S = 0.004
 EKF_PREDICT_S = 0.010
 EKF_WARNING_HOLD_BACK_S = 2.0  # estimator_kalman.c: WARNING_HOLD_BACK_TIME
 ATTITUDE_NOISE_DEG = 0.02  # the attitude estimate's jitter, as logged
+ATTITUDE_BIAS_DEG = (0.1, 0.6)
+"""The range of the roll and pitch a Crazyflie's estimate reads when it is level (its
+accelerometer's bias and mounting): a few tenths of a degree, each Crazyflie its own."""
 ON, STM_OFF, BOOTING, BOOTLOADER, OFF = "on", "stm off", "booting", "bootloader", "off"
 LH_STORAGE = "lh/"
 EKF_NOISE_PARAMS = {"kalman.pNAcc_xy": "proc_noise_acc_xy", "kalman.pNAcc_z": "proc_noise_acc_z",
@@ -75,6 +78,9 @@ class SimCrazyflie:
         self.card = Path(card)
         self.storage = Storage(state)
         self.rng = np.random.default_rng(scene.seed)
+        bias = np.random.default_rng((scene.seed, 1))  # apart from rng: its draws stay the same
+        self.attitude_bias_deg = (bias.uniform(*ATTITUDE_BIAS_DEG, 2) * bias.choice((-1, 1), 2)
+                                  ).tolist() + [0.0]
         self.t = 0.0
         self.outbox: list[Packet] = []
         self.body = scene.motion if getattr(scene.motion, "dynamic", None) is not None \
@@ -341,7 +347,7 @@ class SimCrazyflie:
 
     def _attitude_deg(self, i: int) -> float:
         state = self.stabilizer.state()
-        value = (state.roll_deg, state.pitch_deg, state.yaw_deg)[i]
+        value = (state.roll_deg, state.pitch_deg, state.yaw_deg)[i] + self.attitude_bias_deg[i]
         return value + float(self.rng.normal(0, ATTITUDE_NOISE_DEG))
 
     # requests from the link
