@@ -13,6 +13,7 @@ from lhlink.cli.main import main
 from lhlink.errors import ChoiceError
 from lhlink.estimate import registry
 from lhlink.estimate.constants import LH1, LH2
+from lhlink.protocol.firmware import FIRMWARE_RELEASE
 
 NAMES = {*registry.ESTIMATORS, *registry.PULSE_PROCESSOR_NAMES, *registry.RENAMED}
 
@@ -63,17 +64,34 @@ def test_a_pulse_processor_is_looked_up_by_name_system_and_build():
         registry.pulse_processor("relaxed", LH1)
     with pytest.raises(ChoiceError, match="one of firmware, relaxed, three-sensor, ideal"):
         registry.pulse_processor("v2", LH2)
-    with pytest.raises(ChoiceError, match=r"'firmware': none for firmware 2026.08 \(for 2021\)"):
-        registry.pulse_processor("firmware", LH2, build="2026.08")  # no such build yet
+    with pytest.raises(ChoiceError, match=r"'firmware': none for firmware 2027.01 \(for 2021, "
+                                          r"2026.08\)"):
+        registry.pulse_processor("firmware", LH2, build="2027.01")  # no such build
 
 
-def test_a_second_firmware_build_comes_in_as_entries(monkeypatch):
+def test_firmware_2026_08_has_entries_of_its_own():
+    """The current release (FIRMWARE_RELEASE) runs its own pulse processors, found by the same
+    name for its build; lhlink's relaxed readings exist for the dataset's build only."""
+    build = FIRMWARE_RELEASE
+    assert build == "2026.08"
+    assert registry.pulse_processor("firmware", LH2, build) is registry.LH2_FIRMWARE_2026
+    assert registry.pulse_processor("firmware", LH1, build) is registry.LH1_FIRMWARE_2026
+    assert registry.LH2_FIRMWARE_2026.for_system(LH1) is registry.LH1_FIRMWARE_2026
+    assert registry.LH1_FIRMWARE_2026.for_system(LH2) is registry.LH2_FIRMWARE_2026
+    assert registry.pulse_processor("ideal", LH2, build) is registry.IDEAL
+    assert registry.pulse_processor("firmware", LH2) is registry.LH2_FIRMWARE  # the default build
+    with pytest.raises(ChoiceError, match=r"'relaxed': none for firmware 2026.08 \(for 2021\)"):
+        registry.pulse_processor("relaxed", LH2, build)
+    assert registry.PULSE_PROCESSOR_NAMES == ("firmware", "relaxed", "three-sensor", "ideal")
+
+
+def test_a_further_firmware_build_comes_in_as_entries(monkeypatch):
     """A build with its own pulse processor: one more entry, found for that build only."""
-    v3 = replace(registry.LH2_FIRMWARE, build="2026.08", help="that build's own")
+    v3 = replace(registry.LH2_FIRMWARE, build="2027.01", help="that build's own")
     monkeypatch.setattr(registry, "PULSE_PROCESSORS", (*registry.PULSE_PROCESSORS, v3))
-    assert registry.pulse_processor("firmware", LH2, build="2026.08") is v3
+    assert registry.pulse_processor("firmware", LH2, build="2027.01") is v3
     assert registry.pulse_processor("firmware", LH2) is registry.LH2_FIRMWARE
-    assert registry.pulse_processor("ideal", LH2, build="2026.08") is registry.IDEAL
+    assert registry.pulse_processor("ideal", LH2, build="2027.01") is registry.IDEAL
 
 
 def test_an_estimator_is_its_entry_and_a_former_spelling_names_the_new_one():

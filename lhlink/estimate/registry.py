@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from lhlink.protocol.errors import excerpt
-from lhlink.protocol.firmware import CROSSING_BEAM, EKF
+from lhlink.protocol.firmware import CROSSING_BEAM, EKF, FIRMWARE_RELEASE
 
 from ..errors import ChoiceError
 from .constants import LH1, LH2, N_SENSORS
@@ -29,9 +29,10 @@ follows rule for rule."""
 
 @dataclass(frozen=True)
 class PulseProcessorSpec:
-    """A pulse processor: the deck's FPGA frames into sweep angles, and the crossing-beam
-    trigger (:class:`lhlink.estimate.frames.PulseProcessor` for LH2,
-    :class:`lhlink.estimate.pulse_v1.PulseProcessorV1` for LH1)."""
+    """A pulse processor: the deck's FPGA frames into sweep angles, and on the dataset's build the
+    crossing-beam trigger (:class:`lhlink.estimate.frames.PulseProcessor` for LH2, on 2026.08
+    :class:`lhlink.estimate.pulse_v2.PulseProcessorV2`, whose core triggers estimates itself;
+    :class:`lhlink.estimate.pulse_v1.PulseProcessorV1` for LH1 on both)."""
 
     name: str  # as --pulse-processor and a scene's pulse_processor spell it
     system_types: tuple[int, ...]  # the Lighthouse systems whose frames it reads
@@ -72,11 +73,20 @@ THREE_SENSOR = PulseProcessorSpec(
 LH1_FIRMWARE = PulseProcessorSpec(
     FIRMWARE, (LH1,), DATASET_BUILD,
     "the dataset firmware's LH1 one (pulse_processor_v1.c, lhlink.estimate.pulse_v1)")
+LH2_FIRMWARE_2026 = PulseProcessorSpec(
+    FIRMWARE, (LH2,), FIRMWARE_RELEASE,
+    f"firmware {FIRMWARE_RELEASE}'s (pulse_processor_v2.c): up to 16 stations, estimates "
+    "triggered by its core")
+LH1_FIRMWARE_2026 = PulseProcessorSpec(
+    FIRMWARE, (LH1,), FIRMWARE_RELEASE,
+    f"firmware {FIRMWARE_RELEASE}'s LH1 one: pulse_processor_v1.c's rules as the dataset's "
+    "build had them (lhlink.estimate.pulse_v1)")
 IDEAL = PulseProcessorSpec(
     "ideal", (LH1, LH2), None, "no frames: every sweep a sensor sees becomes an angle",
     frames=False)
 
-PULSE_PROCESSORS = (LH2_FIRMWARE, RELAXED, THREE_SENSOR, IDEAL, LH1_FIRMWARE)
+PULSE_PROCESSORS = (LH2_FIRMWARE, RELAXED, THREE_SENSOR, IDEAL, LH1_FIRMWARE, LH2_FIRMWARE_2026,
+                    LH1_FIRMWARE_2026)
 PULSE_PROCESSOR_NAMES = tuple(dict.fromkeys(p.name for p in PULSE_PROCESSORS))
 """What --pulse-processor and a scene's ``pulse_processor`` take."""
 
