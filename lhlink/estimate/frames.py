@@ -93,6 +93,7 @@ class Frame:
     ts: int
     t_us: int
     width: int = 0  # the pulse's length in ticks: what tells an LH1 flash from a sweep
+    slow_bit: int = 0  # LH2: the OOTX bit its beam word carried (firmware 2026.08 reads it)
 
 
 @dataclass
