@@ -11,6 +11,7 @@ text, ``load(path)`` / ``dump(obj, path)`` for files.
 - `mocap`: the dataset's ``mocapNN.npy`` motion capture;
 - `tum`: TUM trajectories, as evo reads them;
 - `crtp`: CRTP packets, ports and commands, and a capture file of them;
+- `angle_stream`: the Lighthouse sweep-angle streams on the localization port;
 - `safe_yaml`: how every YAML file is read: plain data, within size and alias bounds;
 - `events`, `firmware`, `recording`: the firmware's event triggers, its parameter
   values and table of contents, and how a recording folder names its files;
@@ -27,4 +28,4 @@ from .errors import (ConfigFormatError, FormatError, LhlinkError, LighthouseMemE
 __all__ = ["LhlinkError", "FormatError", "LogFormatError", "LogFieldError", "ConfigFormatError",
            "SystemConfigError", "LighthouseMemError", "OutputError", "usdlog", "usdconfig",
            "lighthouse_mem", "system_config", "mocap", "tum", "crtp", "events", "firmware",
-           "recording", "output", "safe_yaml"]
+           "recording", "output", "safe_yaml", "angle_stream"]

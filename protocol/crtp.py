@@ -119,7 +119,9 @@ class Localization:
     GENERIC = 1
     EMERGENCY_STOP = 3
     EMERGENCY_STOP_WATCHDOG = 4
+    LH_ANGLE_STREAM = 10  # the sweep-angle streams (lhlink.protocol.angle_stream)
     LH_PERSIST_DATA = 11
+    LH_MATCHED_ANGLE_STREAM = 12
 
 
 class HighLevel:

@@ -39,6 +39,7 @@ from .memories import (DeckMemory, EepromMemory, LighthouseMemory, MocapMemory, 
 from .motion import ScriptedBody
 from .scene import MocapRecorder, Scene
 from .services import high_level, link, supervisor as supervisor_port
+from .services.localization import AngleStreams
 from .services.log import LogService
 from .services.mem import MemoryService
 from .services.param import ParamService
@@ -98,6 +99,13 @@ class SimCrazyflie:
     def pose(self, t_s: float) -> np.ndarray:
         return self.body.position(t_s)
 
+    @property
+    def firmware_build(self) -> str:
+        """The firmware build whose rules it follows where builds differ: its ``build`` (or its
+        scene's ``firmware``) when set, else the release it presents (``FIRMWARE_RELEASE``)."""
+        return getattr(self, "build", None) or getattr(self.scene, "firmware", None) \
+            or FIRMWARE_RELEASE
+
     def console(self, text: str) -> None:
         self.outbox.extend(link.console_lines(text))
 
@@ -117,6 +125,9 @@ class SimCrazyflie:
         self.lighthouse = LighthouseDeck(self.scene.system, self.lighthouse_memory, self.scene.noise,
                                          self.rng, self._emit, self._on_estimate)
         self.lighthouse.logs = self.usd.logs
+        self.lighthouse.angle_stream = AngleStreams(
+            self.params, self.lighthouse_memory, lambda: self.lighthouse.system_type, self.outbox,
+            self.firmware_build).send
         # the scene's processor by name for its room (the firmware's differs between LH1 and LH2)
         self.lighthouse.pulse_processor = self.scene.pulse_processor.for_system(
             self.scene.system.system_type)

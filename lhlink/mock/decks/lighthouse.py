@@ -103,6 +103,8 @@ class LighthouseDeck:
         self._onboard = None
         self._live = None
         self.others = lambda: []  # the positions of the room's other bodies (a swarm), now
+        self.angle_stream = None  # angle_stream(t_us, station, raw): the localization service's
+        # sweep-angle streams (crtp_localization_service.c), given every station frame
         # pulse_processor: IDEAL feeds ideal sweep angles to the pipeline; a processor of frames
         # simulates the FPGA's frames and runs it (LH1: lhlink.estimate.pulse_v1)
         self.pulse_processor: PulseProcessorSpec = IDEAL
@@ -344,6 +346,8 @@ class LighthouseDeck:
         skips it) and for replay sources, which estimate per recorded cycle (``feed_cycle``)
         from the angles returned.
         """
+        if self.angle_stream is not None:  # calibration alone will do: before the geometry check
+            self.angle_stream(t_us, station, raw)
         onboard = self.onboard()
         if not onboard.valid[station]:
             self.status = 1
