@@ -53,6 +53,10 @@ def add_parser(sub) -> None:
                         "firmware's, with its crossing-beam trigger; a scene's default; the only "
                         "one for LH1), or 'ideal': every sweep a sensor sees becomes an angle")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--control", type=int, nargs="?", const=-1, metavar="PORT",
+                   help="serve the hand on loopback TCP PORT (default: the UDP port's number): "
+                        "another process places, carries, tilts or puts down the body while a "
+                        "client holds the link (docs/mock.md, 'The hand')")
     p.add_argument("--swarm", type=int, default=1, metavar="N",
                    help="N Crazyflies in one room, at consecutive UDP ports and radio addresses, "
                         f"{SPACING_M} m apart along x (--spacing), cards CARD/cf0 ... (default 1)")
@@ -125,8 +129,11 @@ def run(args) -> int:
         raise CliError("--replay needs --config SYSTEM_CONFIG")
     if args.swarm < 1:
         raise CliError(f"--swarm {args.swarm}: at least 1")
-    if args.swarm > 1 and (args.serial or args.replay or args.state):
-        raise CliError("--serial, --replay and --state are for one Crazyflie, not a --swarm")
+    if args.swarm > 1 and (args.serial or args.replay or args.state or args.control is not None):
+        raise CliError("--serial, --replay, --state and --control are for one Crazyflie, not a "
+                       "--swarm")
+    if args.control is not None and not -1 <= args.control <= 65535:
+        raise CliError(f"--control {args.control}: a TCP port is 0-65535")
     link = LinkSettings(args.rate, args.latency_ms, args.loss, seed=scene.seed)
     conditions = air.AirConditions(args.air_rtt_ms, args.air_loss, args.air_loss)
     if args.swarm > 1:
@@ -134,8 +141,11 @@ def run(args) -> int:
                        host=args.host, link=link, speed=args.speed, conditions=conditions)
         servers = served.servers
     else:
+        control = args.control
+        if control == -1:  # the UDP port's number, over TCP (0: a free one, told below)
+            control = args.port
         served = MockServer(scene, args.card, args.port, args.host, link, args.speed, args.state,
-                            args.radio, conditions, serial=args.serial)
+                            args.radio, conditions, serial=args.serial, control=control)
         servers = [served]
         if args.replay:
             from ..mock.playback import attach_replay
@@ -154,6 +164,9 @@ def run(args) -> int:
                               + ([f"serial://{args.serial} ({server.uart.device})"]
                                  if server.uart else []))
             print(f"mock Crazyflie on {where} (card {server.card}); Ctrl-C to stop", flush=True)
+            if server.control is not None:
+                print(f"  hand on tcp://127.0.0.1:{server.control.port} (lhlink.protocol.hand)",
+                      flush=True)
         if "lighthouse" in scene.decks:
             print(f"  {scene.deck_model()}", flush=True)
     try:

@@ -22,15 +22,18 @@ IDENTITY = np.eye(3)
 
 
 class Stationary:
-    """A Crazyflie standing still, level, turned ``yaw_deg`` about the vertical (which of the
-    deck's hits fall close together, and so what its FPGA loses, depends on it)."""
+    """A Crazyflie standing still, turned ``yaw_deg`` about the vertical (which of the deck's
+    hits fall close together, and so what its FPGA loses, depends on it), level unless tilted
+    ``roll_deg`` and ``pitch_deg`` (about its x and y axes: Z-Y-X Euler angles, as a hand holds
+    it)."""
 
-    def __init__(self, position, yaw_deg: float = 0.0):
+    still = True  # its pose never changes: the deck need not ask it per hit
+
+    def __init__(self, position, yaw_deg: float = 0.0, roll_deg: float = 0.0,
+                 pitch_deg: float = 0.0):
         self.p = np.asarray(position, float)
-        half = np.radians(yaw_deg) / 2
-        self.quaternion = (float(np.cos(half)), 0.0, 0.0, float(np.sin(half)))
-        c, s = np.cos(2 * half), np.sin(2 * half)
-        self.attitude_matrix = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.quaternion = quaternion_of(yaw_deg, roll_deg, pitch_deg)
+        self.attitude_matrix = np.array(rotation(self.quaternion))
 
     def position(self, t: float) -> np.ndarray:
         return self.p.copy()
@@ -40,6 +43,59 @@ class Stationary:
 
     def acceleration(self, t: float) -> np.ndarray:
         return np.zeros(3)
+
+
+class Carried:
+    """Carried by hand from ``start`` through ``path`` at ``speed`` m/s, straight from point to
+    point, beginning at simulated time ``t0`` and keeping the attitude ``quaternion``; still at
+    the last point once there."""
+
+    still = False
+
+    def __init__(self, start, path, speed: float, t0: float, quaternion=(1.0, 0.0, 0.0, 0.0)):
+        self.points = np.vstack([np.asarray(start, float)[None], np.asarray(path, float)])
+        lengths = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        self.times = t0 + np.concatenate([[0.0], np.cumsum(lengths)]) / speed
+        self.speed = speed
+        self.quaternion = tuple(float(c) for c in quaternion)
+        self.attitude_matrix = np.array(rotation(self.quaternion))
+
+    @property
+    def end_s(self) -> float:
+        return float(self.times[-1])
+
+    def _segment(self, t: float) -> int:
+        return int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2))
+
+    def position(self, t: float) -> np.ndarray:
+        if t >= self.times[-1]:
+            return self.points[-1].copy()
+        if t <= self.times[0]:
+            return self.points[0].copy()
+        k = self._segment(t)
+        span = self.times[k + 1] - self.times[k]
+        w = (t - self.times[k]) / span if span > 0 else 1.0
+        return self.points[k] + w * (self.points[k + 1] - self.points[k])
+
+    def velocity(self, t: float) -> np.ndarray:
+        if not self.times[0] <= t < self.times[-1]:
+            return np.zeros(3)
+        k = self._segment(t)
+        step = self.points[k + 1] - self.points[k]
+        length = np.linalg.norm(step)
+        return step / length * self.speed if length > 0 else np.zeros(3)
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return np.zeros(3)  # a steady hand between the points
+
+
+def quaternion_of(yaw_deg: float, roll_deg: float = 0.0, pitch_deg: float = 0.0) -> tuple:
+    """The body -> world quaternion (w, x, y, z) of Z-Y-X Euler angles in degrees."""
+    cy, sy = math.cos(math.radians(yaw_deg) / 2), math.sin(math.radians(yaw_deg) / 2)
+    cp, sp = math.cos(math.radians(pitch_deg) / 2), math.sin(math.radians(pitch_deg) / 2)
+    cr, sr = math.cos(math.radians(roll_deg) / 2), math.sin(math.radians(roll_deg) / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 class Sweep:
@@ -86,7 +142,16 @@ class ScriptedBody:
     @property
     def still(self) -> bool:
         """Whether its pose never changes (a standing Crazyflie): the deck need not ask it per hit."""
-        return isinstance(self.motion, Stationary)
+        return getattr(self.motion, "still", False)
+
+    def hold(self, motion) -> None:
+        """A hand takes it: from now on it moves as ``motion`` (:mod:`..hand`)."""
+        self.motion = motion
+        self.state = self._state(self.t)
+
+    def put_down(self, position, yaw_rad: float) -> None:
+        """Set down level at ``position`` (on the floor) and left there."""
+        self.hold(Stationary(position, math.degrees(yaw_rad)))
 
     def step(self, dt: float, pwm) -> None:
         self.t += dt
@@ -116,17 +181,55 @@ class FlownBody(Body):
     def __init__(self, position, yaw_rad: float = 0.0, tilt_rad: tuple = (0.0, 0.0)):
         super().__init__(position, yaw_rad, tilt_rad)
         self.t = 0.0
+        self.held = None  # a hand's motion (Stationary, Carried) while it holds the body
         self._history: deque = deque()
         self._remember()
 
     def step(self, dt: float, pwm) -> None:
+        if self.held is not None:  # the hand moves it, whatever the motors do
+            self.idle(dt)
+            return
         super().step(dt, pwm)
         self.t += dt
         self._remember()
 
     def idle(self, dt: float) -> None:
         self.t += dt
+        if self.held is not None:
+            self._follow()
         self._remember()
+
+    def hold(self, motion) -> None:
+        """A hand takes it: it moves as ``motion`` until put down (:mod:`..hand`)."""
+        self.held = motion
+        self.on_floor = self.tipped_over = False
+        self._follow()
+        self._history.clear()  # moved at once: no pose in between to look back on
+        self._remember()
+
+    def put_down(self, position, yaw_rad: float) -> None:
+        """Set down level at ``position`` on the floor and let go: physics has it again."""
+        self.held = None
+        s = self.state
+        s.position = [float(v) for v in position]
+        s.q = (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
+        s.velocity, s.omega, s.acceleration = [0.0] * 3, [0.0] * 3, [0.0] * 3
+        self.on_floor, self.tipped_over = True, False
+        self._history.clear()
+        self._remember()
+
+    def _follow(self) -> None:
+        m, s = self.held, self.state
+        s.position = [float(v) for v in m.position(self.t)]
+        s.velocity = [float(v) for v in m.velocity(self.t)]
+        s.acceleration = [float(v) for v in m.acceleration(self.t)]
+        s.q, s.omega = m.quaternion, [0.0, 0.0, 0.0]
+
+    @property
+    def at_rest(self) -> bool:
+        if self.held is not None:
+            return self.held.still  # held still: nothing moves, as on the floor
+        return super().at_rest
 
     def _remember(self) -> None:
         """Append the current pose; a pose held still keeps two entries, its first and last time."""
@@ -168,7 +271,7 @@ class FlownBody(Body):
 
     @property
     def still(self) -> bool:
-        """Whether its pose does not change now: down, the rotors stopped."""
+        """Whether its pose does not change now: down, the rotors stopped (or held still)."""
         return self.at_rest
 
     @property

@@ -46,6 +46,7 @@ from lhlink.protocol.crtp import LINK_TAKEN, Mem, Packet, Port
 from lhlink.protocol.errors import FormatError
 
 from .crazyflie import OFF, SimCrazyflie
+from .hand import ControlChannel, Hand, HandError
 from ..radio import air
 from ..radio.nrf import RadioChip
 from .health import Health
@@ -114,7 +115,7 @@ class MockServer:
                  state: Path | str | None = None, radio: air.RadioAddress | None = None,
                  conditions: air.AirConditions | None = None, safelink: bool = True,
                  serial: str | None = None, clock: Callable[[], float] = time.monotonic,
-                 health: Health | None = None):
+                 health: Health | None = None, control: int | None = None):
         """``card`` stands in for the uSD card (a temporary folder if None); ``state`` holds the
         Crazyflie's storage (persistent parameters, flashed geometry, radio config), by default
         ``CARD.state`` beside a given card, in memory only for a temporary one. ``radio`` makes
@@ -122,7 +123,9 @@ class MockServer:
         ``safelink`` its radio chip predates safelink (cflib then resends on timers). ``serial``
         names a virtual serial port (a pty) where the Crazyflie's UART speaks CPX. ``clock``
         is the wall clock simulated time follows (seconds; a test may drive its own);
-        ``health`` counts and tells what the mock dropped or skipped (:mod:`.health`)."""
+        ``health`` counts and tells what the mock dropped or skipped (:mod:`.health`);
+        ``control`` a loopback TCP port (0: any free one) for the hand's control channel
+        (:mod:`.hand`), served from ``start`` on."""
         self.scene = scene or load(DEFAULT_SCENE)
         self._tmp = None
         if card is None:
@@ -167,6 +170,9 @@ class MockServer:
         self.chip = RadioChip(self._stm_rxq.append, self._next_downlink, safelink) if radio else None
         self.serial_name = serial
         self.uart = None
+        self.hand = Hand(self.cf)
+        self._control_port = control
+        self.control: ControlChannel | None = None
 
     @property
     def uri(self) -> str:
@@ -195,15 +201,67 @@ class MockServer:
         self._t0 = self.clock()
 
     def start(self) -> "MockServer":
-        self.open()
+        if self._control_port is not None:  # bound first: a port taken leaves nothing running
+            self.control = ControlChannel(self, self._control_port)
+        try:
+            self.open()
+        except BaseException:
+            if self.control is not None:
+                self.control.stop()
+            raise
         self._threads = start_threads([self], self._stop, f"lhlink-mock-{self.port}")
+        if self.control is not None:
+            self.control.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
         for thread in self._threads:
             thread.join(timeout=5)
+        if self.control is not None:
+            self.control.stop()
         self.close()
+
+    # the hand (lhlink.mock.hand): the body moved while a client holds the link
+    def place(self, position, yaw_deg: float = 0.0, roll_deg: float = 0.0,
+              pitch_deg: float = 0.0) -> None:
+        """Hold the Crazyflie still at ``position`` (m, the Lighthouse frame), turned and tilted
+        so (degrees, Z-Y-X Euler angles)."""
+        with self.lock:
+            self.hand.place(position, yaw_deg, roll_deg, pitch_deg)
+
+    def carry(self, path, speed_m_s: float = 0.5) -> float:
+        """Carry it from where it is through ``path`` at ``speed_m_s``; the simulated seconds it
+        takes (:meth:`wait` for them)."""
+        with self.lock:
+            return self.hand.carry(path, speed_m_s)
+
+    def tilt(self, roll_deg: float, pitch_deg: float) -> None:
+        with self.lock:
+            self.hand.tilt(roll_deg, pitch_deg)
+
+    def put_down(self) -> None:
+        """Set it down on the floor below, level, and let go."""
+        with self.lock:
+            self.hand.put_down()
+
+    def where(self):
+        """The body's pose now and what holds it (:class:`lhlink.protocol.hand.Where`)."""
+        with self.lock:
+            return self.hand.where()
+
+    def wait(self, seconds: float, timeout_s: float = 60.0) -> float:
+        """Return once the simulated clock has gone ``seconds`` on (the simulated time then); a
+        HandError if the wall clock's ``timeout_s`` pass first."""
+        with self.lock:
+            target = self.cf.t + seconds
+        deadline = time.monotonic() + timeout_s
+        while self.cf.t < target:
+            if time.monotonic() > deadline or self._stop.is_set():
+                raise HandError(f"wait: the simulated clock did not go {seconds:g} s on "
+                                f"within {timeout_s:g} s")
+            self._stop.wait(IDLE_WAKE_S)
+        return self.cf.t
 
     def close(self) -> None:
         if self._sock:
