@@ -33,3 +33,20 @@ class LighthouseSystem:
     @property
     def stations(self) -> list[int]:
         return np.flatnonzero(self.valid).tolist()
+
+
+def geometry_errors(estimated: SystemConfig, truth: SystemConfig) -> dict[int, tuple[float, float]]:
+    """Per station both configurations place: how far the estimated origin is from the true one
+    (m) and by how much its rotation differs (degrees, the angle of the rotation between them),
+    in float64 whatever the records hold."""
+    errors = {}
+    for sid in sorted(set(estimated.geometries) & set(truth.geometries)):
+        est, true = estimated.geometries[sid], truth.geometries[sid]
+        distance = float(np.linalg.norm(np.asarray(est.origin, float) - np.asarray(true.origin, float)))
+        between = np.asarray(est.rotation, float) @ np.asarray(true.rotation, float).T
+        # the angle from the rotation's antisymmetric and symmetric parts: exact near zero too
+        sine = np.linalg.norm([between[2, 1] - between[1, 2], between[0, 2] - between[2, 0],
+                               between[1, 0] - between[0, 1]]) / 2
+        cosine = (np.trace(between) - 1) / 2
+        errors[sid] = (distance, float(np.degrees(np.arctan2(sine, cosine))))
+    return errors
