@@ -86,6 +86,18 @@ def upload(device: Device, config: SystemConfig, persist: bool = False) -> dict:
     return result
 
 
+def forget_geometries(device: Device) -> list[int]:
+    """Mark every station's geometry invalid in the Crazyflie's memory (not in its flash): it
+    knows the stations' calibrations but not where they are, as in a room not yet set up. The
+    stations forgotten."""
+    helper = _helper(device)
+    known = sorted(read(device).geometries)
+    if known and not _call(device, lambda cb: helper.write_geos(
+            {sid: LighthouseBsGeometry() for sid in known}, cb), "forgetting geometries"):
+        raise DeviceError(f"{device.uri}: the Crazyflie refused a geometry write")
+    return known
+
+
 def stations_received(device: Device, listen_ms: float = LISTEN_MS) -> list[int] | None:
     """The stations whose light the deck decodes with the system type now set (None: the
     firmware does not say). Empty after an upload means the stations are off, hidden, or of
