@@ -195,11 +195,13 @@ LED_MARGIN_S = 0.5
 
 
 def record(folder: Path, scene: Scene, seconds: float, method: int = 0,
-           config: str | None = None) -> SimCrazyflie:
+           config: str | None = None,
+           onboard: system_config.SystemConfig | None = None) -> SimCrazyflie:
     """``folder`` as the room leaves it: ``log00`` with the LEDs lit for ``seconds``, the motion
     capture's ``mocap00.npy`` and the scene's stations as ``system-config.yaml``. ``method`` is
     ``lighthouse.method`` (0 crossing beam, 1 EKF); ``config`` the card's ``config.txt`` text
-    (default: the packaged scene's)."""
+    (default: the packaged scene's); ``onboard`` the stations the Crazyflie knows, if not the
+    scene's true ones (an estimated geometry uploaded)."""
     folder.mkdir(parents=True)
     if config is None:
         shutil.copy(DEFAULT_SCENE.parent / "config.txt", folder)
@@ -207,6 +209,8 @@ def record(folder: Path, scene: Scene, seconds: float, method: int = 0,
         (folder / "config.txt").write_text(config)
     system_config.dump(scene.system, folder / "system-config.yaml")
     cf = SimCrazyflie(scene, folder)
+    if onboard is not None:
+        cf.lighthouse_memory.load(onboard.geometries, onboard.calibrations)
     cf.set_param("lighthouse.method", method)
     cf.set_param("activeMarker.mode", 0)
     cf.usd.set_logging(1, cf.cf_us(0))

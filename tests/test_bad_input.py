@@ -166,6 +166,27 @@ CASES = [
      "damaged/session.json: not a list of sessions (JSONDecodeError: "),
     (["session", "udp://127.0.0.1:1", "--out", "{d}/damaged"], "; move it aside to record here"),
 ]
+# geometry estimate and the hand (issue 26): refused before any connection or file
+CASES += [
+    (["mock", "--port", "0", "--control", "70000"], "--control 70000: a TCP port is 0-65535"),
+    (["geometry", "estimate", "-o", "{d}/out.yaml"], "a URI to measure with, or --samples"),
+    (["geometry", "estimate", "-o", "{d}/out.yaml", "--samples", "{d}/latin1.yaml"],
+     "--samples without a URI needs --calibs"),
+    (["geometry", "estimate", "-o", "{d}/out.yaml", "--samples", "{d}/system-config.yaml",
+      "--calibs", "{d}/system-config.yaml"], "system-config.yaml: not a cfclient geometry session"),
+    (["geometry", "estimate", "-o", "{d}/out.yaml", "--samples", "{d}/big.yaml",
+      "--calibs", "{d}/system-config.yaml"], "big.yaml: larger than 256 KiB"),
+    (["geometry", "estimate", "udp://127.0.0.1:1", "-o", "{d}/out.yaml", "--hand", "here"],
+     "--hand here: [HOST:]PORT"),
+    (["geometry", "estimate", "udp://127.0.0.1:1", "-o", "{d}/out.yaml", "--space", "-1"],
+     "--space -1: 0 or more"),
+    (["geometry", "estimate", "udp://127.0.0.1:1", "-o", "{d}/links/to-victim", "--force"],
+     "to-victim"),
+    (["geometry", "estimate", "udp://127.0.0.1:1", "-o", "{d}/system-config.yaml"],
+     "system-config.yaml exists; pass --force"),
+    (["geometry", "estimate", "udp://127.0.0.1:1", "-o", "{d}/out.yaml", "--hand", "1"],
+     "hand at 127.0.0.1:1: cannot connect"),
+]
 # a log whose events lack a field the command reads: the file and the field, not a KeyError
 CASES += [(["replay", f"{{d}}/no-{e}.{n}", "--config", "{d}/system-config.yaml"],
            f"{{d}}/no-{e}.{n}: its {e} events have no '{n}' field") for e, n in MISSING_FIELDS]

@@ -124,12 +124,12 @@ def run_estimate(args) -> int:
             output.check(path, force)
     if args.space < 0:
         raise CliError(f"--space {args.space}: 0 or more places")
+    if args.samples is not None and args.uri is None and args.calibs is None:
+        raise CliError("--samples without a URI needs --calibs SYSTEM_CONFIG for the "
+                       "calibrations to write")
     if args.samples is not None:
         result = geometry_estimate.solve(geometry_estimate.load_samples(args.samples))
         if args.uri is None:
-            if args.calibs is None:
-                raise CliError("--samples without a URI needs --calibs SYSTEM_CONFIG for the "
-                               "calibrations to write")
             calibrated = system_config.load(args.calibs)
         else:
             with open_device(args) as device:
