@@ -102,5 +102,6 @@ def test_the_estimate_uploaded_flies_within_10_percent_of_the_truths_accuracy(ro
     for name, onboard in (("truth", None), ("estimate", result.config)):
         record(tmp_path / name, scene, 20.0, method=method, onboard=onboard)
         accuracy[name] = analyze_folder(tmp_path / name).accuracy.mean_m
+    print(f"mean error, {method=}: " + ", ".join(f"{k} {v * 1000:.2f} mm" for k, v in accuracy.items()))
     assert accuracy["estimate"] <= 1.1 * accuracy["truth"], accuracy
     assert np.isfinite(list(accuracy.values())).all()
