@@ -96,10 +96,11 @@ def dumps(station: int, angles, group: tuple[int, int] | None = None, carry: boo
 
 def loads(payload: bytes) -> AnglePacket:
     """A stream packet's payload (type byte first); anything else raises FormatError."""
-    kind = payload[0] if payload else None
+    kind = payload[0] if payload else -1
     layout = {LH_ANGLE_STREAM: _ANGLES, LH_MATCHED_ANGLE_STREAM: _MATCHED}.get(kind)
     if layout is None:
-        raise FormatError(f"not a Lighthouse angle-stream packet (type {kind})")
+        raise FormatError("not a Lighthouse angle-stream packet"
+                          + (f" (type {kind})" if payload else " (empty)"))
     if len(payload) != layout.size:
         raise FormatError(f"angle-stream packet of type {kind}: {len(payload)} bytes, "
                           f"not {layout.size}")

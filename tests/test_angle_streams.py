@@ -14,7 +14,7 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.localization import (LighthouseMatchedSweepAngleReader,
                                 LighthouseSweepAngleAverageReader, LighthouseSweepAngleReader)
 from cflib.utils.encoding import fp16_to_float
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from support import mock_server, set_param
