@@ -201,6 +201,8 @@ def test_a_loopback_mock_with_its_hand_on_its_port_number_is_found(tmp_path):
         hand = hand_near(mock.uri)
         assert hand is not None
         hand.close()
+    with socket.create_server(("127.0.0.1", 0)) as silent:  # another service, saying nothing
+        assert hand_near(f"udp://127.0.0.1:{silent.getsockname()[1]}") is None
     assert hand_near("radio://0/80/2M/E7E7E7E7E7") is None
     assert hand_near("udp://192.0.2.1:19850") is None  # not this machine: not even tried
 

@@ -30,9 +30,13 @@ class HandClient:
         except OSError as e:
             raise DeviceError(f"hand at {self.where_to}: cannot connect ({e.strerror or e}); "
                               "is the mock running with --control?") from None
-        self._sock.settimeout(ANSWER_TIMEOUT_S)
         self._file = self._sock.makefile("r", encoding="ascii", errors="replace", newline="\n")
-        greeting = self._read_line()
+        try:
+            greeting = self._read_line()  # within the connect timeout: another service says nothing
+        except DeviceError:
+            self.close()
+            raise
+        self._sock.settimeout(ANSWER_TIMEOUT_S)
         if greeting != protocol.GREETING:
             self.close()
             raise DeviceError(f"hand at {self.where_to}: not a mock's hand (it said "
