@@ -269,6 +269,13 @@ class Ekf:
         self.scalar_update(h, error, std)
         return True
 
+    def update_position(self, position, std: float) -> None:
+        """``kalmanCoreUpdateWithPosition`` (mm_position.c): x, y and z, one scalar update each."""
+        for i in range(3):
+            h = np.zeros(9, self.dtype)
+            h[X + i] = 1
+            self.scalar_update(h, float(self.dtype(position[i]) - self.S[X + i]), std)
+
     def update_yaw_error(self, yaw_error: float, std: float) -> None:
         h = np.zeros(9, self.dtype)
         h[D2] = 1
