@@ -29,6 +29,8 @@ from lhlink.protocol.lighthouse_mem import Calibration, Geometry
 
 from ..estimate.constants import GRAVITY
 from ..estimate.ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models
+from ..estimate.lighthouse_core_v2 import Measurement, Position, SweepAngle, YawError
+from ..estimate.registry import DATASET_BUILD
 from .decks import CATALOG
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
@@ -69,8 +71,9 @@ FLIGHT, LH_DECK, MOCAP, ESTIMATOR, USD_DECK, LOG = (
 
 class SimCrazyflie:
     def __init__(self, scene: Scene, card: Path, state: Path | None = None,
-                 health: Health | None = None):
+                 health: Health | None = None, build: str = DATASET_BUILD):
         self.scene = scene
+        self.build = build  # the Lighthouse deck's firmware build (decks.lighthouse.BUILDS)
         self.health = health or Health()
         self.card = Path(card)
         self.storage = Storage(state)
@@ -115,7 +118,10 @@ class SimCrazyflie:
                            stalls_rng=np.random.default_rng([self.scene.seed, 1])
                            if self.scene.card_stalls else None)
         self.lighthouse = LighthouseDeck(self.scene.system, self.lighthouse_memory, self.scene.noise,
-                                         self.rng, self._emit, self._on_estimate)
+                                         self.rng, self._emit, self._on_estimate, self.build)
+        if self.lighthouse.core is not None:
+            self.lighthouse.measurement_sink = self._ekf_enqueue
+            self.lighthouse.kalman_pose = lambda: (self._ekf.S[:3], self._ekf.R)
         self.lighthouse.logs = self.usd.logs
         # the scene's processor by name for its room (the firmware's differs between LH1 and LH2)
         self.lighthouse.pulse_processor = self.scene.pulse_processor.for_system(
@@ -148,6 +154,7 @@ class SimCrazyflie:
         self._stalled: set[str] = set()  # parts stopped until this boot ends (Health.stopped)
         self._step_count = 0
         self._ekf, self._ekf_gates, self._since_predict = Ekf(self._ekf_params()), {}, 0.0
+        self._ekf_queue: list[Measurement] = []  # 2026.08: estimatorEnqueue's, for the next pass
         self._ekf_warned_at = -math.inf  # estimator_kalman.c holds the reset warning back 2 s
         self._models, self._models_for = {}, None
         self._boot_console = (
@@ -272,7 +279,7 @@ class SimCrazyflie:
         self._next_tick = t + TICK_S
         now_us = self.cf_us(t)
         self._guarded(ESTIMATOR, self._ekf_tick, t)
-        self._guarded(LH_DECK, self.lighthouse.update_status, t)
+        self._guarded(LH_DECK, self.lighthouse.update_status, t, self.cf_us)
         self._guarded(USD_DECK, self.usd.advance, now_us, TICK_S)
         self._guarded(LOG, self._log_tick, now_us)
 
@@ -288,7 +295,9 @@ class SimCrazyflie:
                          **{field: v(name) for name, field in EKF_NOISE_PARAMS.items()})
 
     def _ekf_tick(self, t: float) -> None:
-        if self.lighthouse.method != 1:
+        # 2026.08 feeds the Kalman filter in either method (method 0: the crossing beam's
+        # positions and yaw errors)
+        if self.lighthouse.method != 1 and self.lighthouse.core is None:
             return
         ekf = self._ekf
         ekf.add_process_noise(int(round(TICK_S * 1000)))
@@ -298,6 +307,9 @@ class SimCrazyflie:
             gyro = np.radians(self._gyro_dps())
             ekf.predict(acc, gyro, self._since_predict, self.body.flying)
             self._since_predict = 0.0
+        queued, self._ekf_queue = self._ekf_queue, []
+        for m in queued:  # updateQueuedMeasurements
+            self._ekf_measurement(m)
         if ekf.finalize_supervised() and t - self._ekf_warned_at >= EKF_WARNING_HOLD_BACK_S:
             self._ekf_warned_at = t
             self.console("State out of bounds, resetting\n")
@@ -317,6 +329,27 @@ class SimCrazyflie:
         gate = self._ekf_gates.setdefault(station, OutlierFilter())
         self._ekf.update_sweep(SENSOR_BODY[sensor], origin, rot, model, tilt, raw, std, gate, t_ms)
 
+    def _ekf_enqueue(self, t_us: int, m: Measurement) -> None:
+        """2026.08: a measurement the Lighthouse core enqueued, for the filter's next pass (the
+        firmware's Kalman task takes its queue every 1 ms, so its 20 slots never fill at the
+        Lighthouse's rates; here the queue waits for the next tick and holds what comes)."""
+        self._ekf_queue.append(m)
+
+    def _ekf_measurement(self, m: Measurement) -> None:
+        """One queued measurement into the filter (estimator_kalman.c's updateQueuedMeasurements)."""
+        if isinstance(m, SweepAngle):
+            models = self._ekf_models()
+            if (m.base_station, m.sweep) not in models:
+                return
+            origin, rot, model, tilt = models[m.base_station, m.sweep]
+            gate = self._ekf_gates.setdefault(m.base_station, OutlierFilter())
+            self._ekf.update_sweep(SENSOR_BODY[m.sensor], origin, rot, model, tilt, m.angle, m.std,
+                                   gate, self.cf_us(self.t) / 1000)
+        elif isinstance(m, YawError):
+            self._ekf.update_yaw_error(m.yaw_error, m.std)
+        elif isinstance(m, Position):
+            self._ekf.update_position(m.position, m.std)
+
     def _ekf_models(self):
         onboard = self.lighthouse.onboard()
         if self._models_for is not onboard:
@@ -328,7 +361,7 @@ class SimCrazyflie:
         self.usd.event(event, t_us, payload)
 
     def _on_estimate(self, position: np.ndarray, delta: float) -> None:
-        self.estimate, self.delta = position, delta
+        self.estimate, self.delta = position, delta  # (2021's crossing beam: the estimator's)
 
     # the IMU and the attitude the estimator reports
     def _accelerometer_g(self) -> tuple:
@@ -498,9 +531,30 @@ class SimCrazyflie:
         lv("pm.vbatMV", get=lambda: int(self._vbat() * 1000))
         lv("pm.batteryLevel", get=lambda: int(max(0, min(100, (self._vbat() - 3.0) / 1.2 * 100))))
         lv("memTst.errCntW", get=lambda: self.tester.error_count)
+        if self.lighthouse.core is not None:
+            self._bind_core(self.lighthouse.core)
+
+    def _bind_core(self, core) -> None:
+        """2026.08: the ``lighthouse`` log group is its core's, and so are the parameters it
+        reads (``lighthouse.method``, ``lh2maxRate`` and ``systemType`` go through the deck)."""
+        p, lv = self.params.bind, self.logvars.bind
+        for name, get in core.log_values().items():
+            if self.logvars.by_name(f"lighthouse.{name}") is not None:
+                lv(f"lighthouse.{name}", get=get)
+        mask = (1 << core.n_bs) - 1
+        lv("lighthouse.bsGeoVal", get=lambda: self.lighthouse.valid_bitmaps()[0] & mask)
+        lv("lighthouse.bsCalVal", get=lambda: self.lighthouse.valid_bitmaps()[1] & mask)
+        p("lighthouse.bsAvailable", get=lambda: core.available)
+        p("lighthouse.bsCalibReset", set=lambda v: setattr(core, "calib_status_reset", int(v)))
+        p("lighthouse.fwdToEstimator", set=lambda v: setattr(core, "enable_estimator", int(v)))
+        p("lighthouse.sweepStd", set=lambda v: setattr(core, "sweep_std", float(v)))
+        p("lighthouse.sweepStd2", set=lambda v: setattr(core, "sweep_std_lh2", float(v)))
+        core.enable_estimator = int(self._param_value("lighthouse.fwdToEstimator"))
+        core.sweep_std = float(self._param_value("lighthouse.sweepStd"))
+        core.sweep_std_lh2 = float(self._param_value("lighthouse.sweepStd2"))
 
     def _variance(self, i: int) -> float:
-        if self.lighthouse.method == 1:
+        if self.lighthouse.method == 1 or self.lighthouse.core is not None:
             return float(self._ekf.P[i, i])
         return 1e-6 if self.lighthouse.status == 2 else 100.0
 

@@ -10,6 +10,13 @@ back into angles, losing what it loses. The onboard side only knows what the
 Lighthouse memory holds: it corrects the raw angles with that calibration and
 estimates with that geometry, exactly as ``lhlink.estimate`` replays it
 offline.
+
+A deck of ``build`` 2026.08 (``lhlink.protocol.firmware.FIRMWARE_RELEASE``) hands each station's
+angles to that firmware's Lighthouse core (:mod:`lhlink.estimate.lighthouse_core_v2`): the LH2
+throttle, method 0's crossing beam or method 1's sweeps, enqueued for the estimator with their
+``est*`` events, the ``lighthouse`` log group and status bitmaps as 2026.08 computes them; it
+logs none of the 2021 build's Lighthouse events. The build's pulse processor on the FPGA's
+frames comes from :meth:`LighthouseDeck._new_processor`.
 """
 from __future__ import annotations
 
@@ -19,17 +26,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lhlink.protocol.firmware import FIRMWARE_RELEASE
 from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 from lhlink.protocol.system_config import SystemConfig
 
+from ...errors import ChoiceError
 from ...estimate import crossing_beam, measurement
 from ...estimate.calibration import correct
 from ...estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from ...estimate.frames import (CYCLE_PERIODS, DIAGONAL_MEMORY_MS, MASK, TICKS_PER_US, Frame,
                                 PulseProcessor, estimate_triggered)
+from ...estimate.lighthouse_core_v2 import MAX_N_BS, LighthouseCoreV2, Measurement, trigger
 from ...estimate.live import LiveCrossingBeam
 from ...estimate.pulse_v1 import PulseProcessorV1, Sweep
-from ...estimate.registry import IDEAL, PulseProcessorSpec
+from ...estimate.registry import DATASET_BUILD, IDEAL, PulseProcessorSpec
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
 from . import fpga, fpga_lh1
@@ -43,6 +53,9 @@ UART_FRAME_US = 12 * 10 / 230400 * 1e6
 another, so the frames of one sweep reach the pulse processor about 0.52 ms apart, as the
 dataset's logged times show (LH2 and LH1 alike), though the FPGA saw them within 20 us."""
 BODY_RADIUS_M = 0.06  # a Crazyflie 2.1 with its decks, seen from a station: a sphere around it
+BUILDS = (DATASET_BUILD, FIRMWARE_RELEASE)
+"""The firmware builds a deck runs: the dataset's (2021), whose Lighthouse path the code below
+follows, and 2026.08, whose core is :class:`LighthouseCoreV2`."""
 
 
 def shadowed(origin: np.ndarray, sensors: np.ndarray, others: list[np.ndarray],
@@ -81,7 +94,18 @@ MEASURED_SYNC_LOSS = {LH1: 0.0023, LH2: 0.0}  # LH2 stations send no sync pulse
 
 class LighthouseDeck:
     def __init__(self, truth: SystemConfig, memory: LighthouseMemory, noise: Noise,
-                 rng: np.random.Generator, emit, on_estimate):
+                 rng: np.random.Generator, emit, on_estimate, build: str = DATASET_BUILD,
+                 max_n_bs: int = MAX_N_BS):
+        if build not in BUILDS:
+            raise ChoiceError(f"firmware build {build!r}: one of {', '.join(BUILDS)}")
+        self.build = build
+        # 2026.08: its Lighthouse core; measurement_sink(t_us, m) takes what it enqueues (the
+        # estimator), kalman_pose() the filter's (position, rotation) for its yaw error
+        self.core = LighthouseCoreV2(max_n_bs, self._enqueue, lambda: self.kalman_pose()) \
+            if build == FIRMWARE_RELEASE else None
+        self.measurement_sink = lambda t_us, m: None
+        self.kalman_pose = lambda: None
+        self._now_us = 0
         self.truth = LighthouseSystem.from_config(truth)
         self.memory = memory
         self.noise = noise
@@ -138,6 +162,8 @@ class LighthouseDeck:
             self._onboard = LighthouseSystem.from_config(SystemConfig(self.system_type, geos, cals))
             self._live = LiveCrossingBeam(self._onboard, self.lh2_max_rate_hz, rng=self.rng)
             self._memory_seen = self.memory.changed
+            if self.core is not None:
+                self.core.set_system(self._onboard, *self.valid_bitmaps())
         return self._onboard
 
     def valid_bitmaps(self) -> tuple[int, int]:
@@ -177,6 +203,8 @@ class LighthouseDeck:
         if others:
             raw[shadowed(self.truth.origins[station].astype(float), sensors, others)] = np.nan
         if self.system_type != self.truth.system_type:
+            if self.core is not None:  # frames the processor makes nothing of
+                self._core_frame(cf_us(t_s))
             return  # the deck cannot decode the other system's light
         if np.isfinite(raw).any():
             self._received_ws |= 1 << station
@@ -268,9 +296,7 @@ class LighthouseDeck:
             self._v1 = self._v1 or PulseProcessorV1()
         elif self._processor is None or self._processor.system is not self.onboard():
             previous = self._processor
-            self._processor = PulseProcessor(
-                self.onboard(), self.pulse_processor,
-                on_angles=lambda ch, t_us, raw: self.feed(t_us, ch, raw, live=False))
+            self._processor = self._new_processor()
             if previous is not None:
                 self._processor.latest_ts = previous.latest_ts
         p = self._processor
@@ -281,7 +307,10 @@ class LighthouseDeck:
             self._uart.append((frame, logged))
         while self._uart and self._uart[0][0].t_us <= now_us:
             frame, logged = self._uart.popleft()
-            if logged:
+            if self.core is not None:  # 2026.08: no lhUartFrame; the core's loop around the frame
+                self.core.frame(frame.t_us // 1000, frame.sensor, frame.width)
+                self.core.result.clear_stale(frame.t_us)
+            elif logged:
                 self.emit("lhUartFrame", frame.t_us, fpga.uart_payload(frame))
             if self.truth.system_type == LH1:
                 sweep = self._v1.feed(frame.sensor, frame.ts, frame.width)
@@ -291,9 +320,20 @@ class LighthouseDeck:
             done = len(p.out)
             p.feed(frame)
             for t_us, pair, raw, _ in p.out[done:]:
-                if self.method == 0:
+                if self.method == 0 and self.core is None:
                     self._estimate_from(t_us, pair, raw)
             p.out.clear()
+            if self.core is not None:
+                self.core.frame_done(frame.t_us // 1000)
+
+    def _new_processor(self):
+        """The pulse processor on the FPGA's frames, handing each completed station's raw angles
+        to :meth:`feed`. Build 2021: :class:`~lhlink.estimate.frames.PulseProcessor` (its own
+        crossing-beam trigger drives method 0). Build 2026.08 takes the same class for now;
+        2026.08's pulse_processor_v2.c port (``lhlink.estimate.pulse_v2``, same interface)
+        replaces it here, its angles going to the core through ``feed`` as these do."""
+        return PulseProcessor(self.onboard(), self.pulse_processor,
+                              on_angles=lambda ch, t_us, raw: self.feed(t_us, ch, raw, live=False))
 
     def _lh1_sweep(self, sweep: Sweep, t_us: int) -> None:
         """A sweep from the LH1 pulse processor: a station's angles go on when its second axis
@@ -345,6 +385,9 @@ class LighthouseDeck:
         from the angles returned.
         """
         onboard = self.onboard()
+        if self.core is not None:
+            self._feed_core(t_us, station, raw, frames=not live)
+            return None
         if not onboard.valid[station]:
             self.status = 1
             return None
@@ -377,6 +420,37 @@ class LighthouseDeck:
                 self._estimate(t_us, est.position, est.delta)
         return corrected
 
+    def _feed_core(self, t_us: int, station: int, raw: np.ndarray, frames: bool) -> None:
+        """2026.08: a station's raw angles through its Lighthouse core. At the frame level the
+        processor's frame is the core's (:meth:`_process_frames`); without frames the station's
+        sweeps arrive as one frame of their own."""
+        core = self.core
+        core.method = self.method
+        core.throttle.max_rate = self.lh2_max_rate_hz
+        core.system_type = self.system_type
+        self._now_us = t_us
+        if frames:
+            core.on_angles(station, t_us, raw)
+            return
+        core.frame(t_us // 1000)
+        core.result.clear_stale(t_us)
+        if (~np.isnan(raw).any(axis=1)).any():  # a station no sensor saw whole gives no result
+            core.on_angles(station, t_us, raw)
+        core.frame_done(t_us // 1000)
+
+    def _core_frame(self, t_us: int) -> None:
+        """2026.08: a frame that gives no angles still passes the core's loop."""
+        self.core.system_type = self.system_type
+        self.core.frame(t_us // 1000)
+        self.core.frame_done(t_us // 1000)
+
+    def _enqueue(self, m: Measurement) -> None:
+        """estimatorEnqueue: the measurement's event (estimator.c fires it whatever the queue
+        does), then the estimator."""
+        event, payload = trigger(m)
+        self.emit(event, self._now_us, payload)
+        self.measurement_sink(self._now_us, m)
+
     def feed_cycle(self, t_us: int, stations: list[int], state: np.ndarray) -> None:
         """A whole processing cycle of corrected angles ``(sensor, 2 stations, 2 sweeps)``."""
         pos, delta, ok = crossing_beam.estimate(state[None], self.onboard(), tuple(stations))
@@ -387,9 +461,13 @@ class LighthouseDeck:
         self.emit("lhCrossingBeam", t_us, (*[float(v) for v in position], float(delta)))
         self.on_estimate(np.asarray(position, float), delta)
 
-    def update_status(self, t_s: float) -> None:
+    def update_status(self, t_s: float, cf_us=None) -> None:
         if (self._frames or self._uart) and self._cf_us is not None:
             self._process_frames(self._cf_us(t_s))
+        if self.core is not None:
+            if cf_us is not None:
+                self.core.idle(cf_us(t_s) // 1000)
+            return
         if t_s >= self._next_status_s:
             self.received, self._received_ws = self._received_ws, 0
             self._next_status_s = t_s + STATUS_INTERVAL_S

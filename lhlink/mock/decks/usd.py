@@ -82,6 +82,7 @@ class UsdDeck:
         self.opened: list[str] = []  # every file this deck created on the card, in order
         self.dropped = 0
         self._types: dict[str, tuple[EventType, list]] = {}
+        self.event_ids = EVENT_IDS  # the triggers the build links, by name: their ids
         self.mount()
 
     @property
@@ -139,8 +140,8 @@ class UsdDeck:
                 event_id, payload = FIXED_FREQUENCY_ID, ()
                 self.period_us = int(1e6 / max(block.frequency_hz, 1))
                 self.next_sample_us = now_us
-            elif block.event in EVENT_IDS:
-                event_id, payload = EVENT_IDS[block.event], TRIGGERS[block.event]
+            elif block.event in self.event_ids:
+                event_id, payload = self.event_ids[block.event], TRIGGERS[block.event]
             else:
                 self.console(f"uSD: unknown event {block.event}, skipped\n")
                 continue
