@@ -9,6 +9,11 @@ is folded into the reference at the end of the tick. A station frame with all
 four sensors also gives a yaw-error update from its rays, as the firmware
 derives it.
 
+A firmware 2026.08 log holds no ``lhAngle``: its sweeps are the ``estSweepAngle`` events (raw
+angles, as the filter took them), and its yaw errors the ``estYawError`` events where logged,
+else worked out per station frame as 2026.08 does, from the state before the frame's sweeps
+(:mod:`.replay_v2`, :mod:`.lighthouse_core_v2`).
+
 Whether the Crazyflie was flying is not logged (the firmware knows it from
 its thrust commands): it is recognised from the motors' vibration in the
 accelerometer (0.5 s windows with a standard deviation above 8 mg).
@@ -28,6 +33,8 @@ from .constants import GRAVITY, LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from .ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models
 from .rays import ray_directions
 from .crossing_beam_replay import _latest, angle_events, correct_angles, processing_cycles
+from . import replay_v2
+from .lighthouse_core_v2 import YAW_ERROR_STD, yaw_error
 from .series import EKF, EstimateSeries, onboard
 from .system import LighthouseSystem
 
@@ -93,6 +100,10 @@ class _Inputs:
 
     def __init__(self, log: UsdLog, system: LighthouseSystem, dtype, yaw_updates: bool):
         t_imu, self.gyro_dps, self.acc_g = imu_samples(log)
+        self.v2: replay_v2.Measurements | None = None
+        if replay_v2.is_v2_log(log):
+            self._v2_inputs(log, system, t_imu, yaw_updates)
+            return
         a = angle_events(log)
         self.angle_t_ms = a.timestamp_ms
         self.system = system
@@ -106,6 +117,18 @@ class _Inputs:
         self.raw = np.asarray(a["angle"], np.float64)
         self.rays = _station_rays(log, system, self.cycle, dtype) if yaw_updates else {}
 
+    def _v2_inputs(self, log: UsdLog, system: LighthouseSystem, t_imu, yaw_updates: bool) -> None:
+        m = self.v2 = replay_v2.measurements(log, system)
+        self.system, self.yaw_updates = system, yaw_updates
+        self.angle_t_ms = m.t_ms[m.station >= 0]
+        self.flying = flying_flags(self.acc_g)
+        self.models = ekf_models(system)
+        self.imu_ms = np.floor(t_imu).astype(np.int64)
+        self.angle_ms = np.floor(m.t_ms).astype(np.int64)
+        self.cycle = np.zeros(len(m.t_ms), np.int64)  # no 2021 yaw cycles
+        self.sensor, self.station, self.sweep, self.raw = m.sensor, m.station, m.sweep, m.angle
+        self.rays = {}
+
 
 def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None) -> EstimateSeries:
     system = inp.system
@@ -118,6 +141,7 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
         end = min(end, start + int(until_s * 1000))
     out_t, out_p, out_q = [], [], []
     k_imu = k_ang = 0
+    pose = None  # 2026.08: the filter's pose when the current station frame began
     last_noise = last_predict = start
     pending = []  # IMU samples since the last prediction
     frame: set[int] = set()  # stations seen in the current processing cycle
@@ -143,6 +167,9 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
         while k_ang < len(angle_ms) and angle_ms[k_ang] <= tick:
             i = k_ang
             k_ang += 1
+            if inp.v2 is not None:
+                pose = _v2_measurement(inp, ekf, gates, std, i, pose, float(tick))
+                continue
             sid = int(inp.station[i])
             if sid not in gates or inp.raw[i] == 0:
                 continue
@@ -159,6 +186,33 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
         ekf.finalize_supervised()
     return EstimateSeries(EKF, np.asarray(out_t, np.float64), np.asarray(out_p, np.float64), None,
                           inp.angle_t_ms, np.asarray(out_q, np.float64).reshape(-1, 4))
+
+
+def _v2_measurement(inp: _Inputs, ekf: Ekf, gates: dict, std: float, i: int, pose,
+                    now_ms: float):
+    """One measurement of a 2026.08 log: a logged yaw error, or a sweep (and, at a station
+    frame's end when no yaw error was logged, the yaw error 2026.08 derives from the pose the
+    filter had before the frame, its sweeps still queued); the pose to keep."""
+    m = inp.v2
+    assert m is not None
+    if m.station[i] < 0:
+        if inp.yaw_updates:
+            ekf.update_yaw_error(float(m.yaw[i]), YAW_ERROR_STD)
+        return pose
+    sid = int(m.station[i])
+    if pose is None:
+        pose = (ekf.S[:3].copy(), ekf.R.copy())
+    if sid in gates and m.angle[i] != 0:
+        origin, rot, model, tilt = inp.models[sid, int(m.sweep[i])]
+        ekf.update_sweep(SENSOR_BODY[m.sensor[i]], origin, rot, model, tilt, m.angle[i], std,
+                         gates[sid], now_ms)
+    if not m.frame_end[i]:
+        return pose
+    if inp.yaw_updates and not m.yaw_logged and sid in gates:
+        error = yaw_error(m.v1[i], inp.system.origins[sid], inp.system.rotations[sid], *pose)
+        if error is not None:
+            ekf.update_yaw_error(float(error), YAW_ERROR_STD)
+    return None
 
 
 def _station_rays(log: UsdLog, system: LighthouseSystem, cycle: np.ndarray, dtype) -> dict:

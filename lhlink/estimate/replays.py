@@ -10,7 +10,7 @@ import numpy as np
 from lhlink.protocol.usdlog import UsdLog
 
 from ..errors import EstimatorInputError
-from . import crossing_beam_replay, ekf_replay, frames
+from . import crossing_beam_replay, ekf_replay, frames, replay_v2
 from .registry import ONBOARD, Estimator
 from .series import CROSSING_BEAM, EstimateSeries, onboard
 from .system import LighthouseSystem
@@ -31,6 +31,8 @@ def estimates(log: UsdLog, estimator: Estimator = ONBOARD, system: LighthouseSys
         crossing_beam_replay.check_system_type(log, system)
         found = frames.replay_frames(log, system, estimator.pulse_processor, dtype,
                                      estimator.compensate_motion)
+    elif estimator.kind == CROSSING_BEAM and replay_v2.is_v2_log(log):
+        found = replay_v2.crossing_beam(log, system)  # 2026.08: from the estimates' own angles
     elif estimator.kind == CROSSING_BEAM:
         found = crossing_beam_replay.replay(log, system, dtype).estimates
     else:
