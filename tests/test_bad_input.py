@@ -74,6 +74,19 @@ def too_many_fields() -> bytes:
     return encode_header(2, (EventType(1, "a", half), EventType(2, "b", half)))
 
 
+def lh1_sweeps() -> bytes:
+    """A 2026.08 log whose sweeps came from LH1 stations (plane tilt 0), with its IMU samples."""
+    imu = tuple(Field(f"{g}.{a}", "f") for g in ("gyro", "acc") for a in "xyz")
+    sweep = EventType(1, "estSweepAngle", tuple(Field(n, t) for n, t in (
+        ("sensorId", "B"), ("baseStationId", "B"), ("sweepId", "B"), ("t", "f"),
+        ("sweepAngle", "f"))))
+    writer = LogWriter(2, (EventType(FIXED_FREQUENCY_ID, "fixedFrequency", imu), sweep))
+    for k in range(20):
+        writer.add("fixedFrequency", 10_000 * k, [0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+        writer.add("estSweepAngle", 10_000 * k + 5, [0, 0, 0, 0.0, 0.1])
+    return writer.finish()
+
+
 # "billion laughs": 9 levels of 9 aliases, 387 million strings for whoever walks the data
 ALIAS_BOMB = ('a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n' + "".join(
     f"{c}: &{c} [*{b},*{b},*{b},*{b},*{b},*{b},*{b},*{b},*{b}]\n"
@@ -96,6 +109,7 @@ MADE = {  # files a case names, made only for the cases that name them
     "damaged/session.json": lambda: b'{"sessions": [{"uri": "udp://',
     **{f"scene-{k}.yaml": lambda line=line: scene(line) for k, line in SCENE_VALUES.items()},
     "fields.log": too_many_fields,
+    "lh1-sweeps.log": lh1_sweeps,
 }
 
 
@@ -165,6 +179,8 @@ CASES = [
     (["session", "udp://127.0.0.1:1", "--out", "{d}/damaged"],
      "damaged/session.json: not a list of sessions (JSONDecodeError: "),
     (["session", "udp://127.0.0.1:1", "--out", "{d}/damaged"], "; move it aside to record here"),
+    (["replay", "{d}/lh1-sweeps.log", "--config", "{d}/system-config.yaml", "--estimator", "ekf"],
+     "the config is for LH2 but the log's sweeps are LH1's"),
 ]
 # a log whose events lack a field the command reads: the file and the field, not a KeyError
 CASES += [(["replay", f"{{d}}/no-{e}.{n}", "--config", "{d}/system-config.yaml"],
