@@ -17,6 +17,10 @@ from . import output
 from .errors import LighthouseMemError
 
 MAX_STATIONS = 16
+"""The most stations any firmware build keeps (the top of ``CONFIG_DECK_LIGHTHOUSE_MAX_N_BS``'s
+range, Kconfig): the address space of the memory's records."""
+MIN_STATIONS = 2  # the bottom of that range
+DEFAULT_STATIONS = 4  # its default (src/deck/drivers/src/Kconfig, firmware 2026.08)
 GEOMETRY_BASE = 0x0000
 CALIBRATION_BASE = 0x1000
 PAGE = 0x100
@@ -29,8 +33,15 @@ _CALIBRATION = struct.Struct("<14fI?")
 
 
 def memory_size(stations: int = MAX_STATIONS) -> int:
-    """The size the firmware reports for the Lighthouse memory."""
+    """The size the firmware reports for the Lighthouse memory: its calibrations' end, with
+    ``stations`` of them (lighthouse_position_est.c ``handleMemGetSize``)."""
     return CALIBRATION_BASE + CALIBRATION_SIZE * stations
+
+
+def stations_of(size: int) -> int:
+    """How many stations a Lighthouse memory of ``size`` bytes keeps (the build's
+    ``CONFIG_DECK_LIGHTHOUSE_MAX_N_BS``): the inverse of :func:`memory_size`."""
+    return max(0, min(MAX_STATIONS, (size - CALIBRATION_BASE) // CALIBRATION_SIZE))
 
 
 def geometry_address(station: int) -> int:

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from lhlink.protocol.errors import LighthouseMemError
 from lhlink.protocol.lighthouse_mem import (CALIBRATION_SIZE, GEOMETRY_SIZE, Calibration, Geometry,
                                      SweepCalibration, calibration_address, geometry_address,
-                                     memory_size, record_at)
+                                     memory_size, record_at, stations_of)
 
 F32 = st.floats(width=32, allow_nan=False)
 
@@ -55,6 +55,13 @@ def test_address_map():
             record_at(bad)
     with pytest.raises(LighthouseMemError):
         geometry_address(16)
+
+
+@given(st.integers(0, 16), st.integers(0, CALIBRATION_SIZE - 1))
+def test_a_memory_size_tells_the_stations_a_build_keeps(stations, slack):
+    """The firmware reports 0x1000 + 61 bytes per station (CONFIG_DECK_LIGHTHOUSE_MAX_N_BS)."""
+    assert stations_of(memory_size(stations)) == stations
+    assert stations_of(memory_size(stations) + slack) == stations
 
 
 def test_wrong_record_size_is_an_error():
