@@ -187,5 +187,7 @@ def connect(uri: str, timeout_s: float = 10.0, op_timeout_s: float = 5.0):
 
 
 def load_scene(path: PathLike | None = None) -> Scene:
-    """A mock scene (stations, motion, motion-capture room); the packaged one by default."""
+    """A mock scene (stations, motion, motion-capture room): a scene file, or a packaged
+    scene's name (``"four-stations"``, the four-station room); the packaged default one by
+    default."""
     return _load_scene(path or DEFAULT_SCENE)

@@ -29,10 +29,10 @@ from lhlink.estimate import calibration
 from lhlink.estimate.constants import LH1
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.mock.crazyflie import SimCrazyflie
-from lhlink.mock.scene import DEFAULT_SCENE, SCENES, Scene
+from lhlink.mock.scene import DEFAULT_SCENE, SCENES, Scene, looking_at
 from lhlink.mock.server import LinkSettings, MockServer
 from lhlink.protocol import system_config, usdlog
-from lhlink.protocol.lighthouse_mem import Calibration, Geometry, SweepCalibration
+from lhlink.protocol.lighthouse_mem import Calibration, SweepCalibration
 from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
 
 cflib.crtp.init_drivers()
@@ -150,16 +150,25 @@ def make_config(system_type: int, calibrated: bool = True,
     rng = np.random.default_rng(seed)
     geos, cals = {}, {}
     for sid, (x, y) in enumerate([(-2.0, -0.5), (0.5, -2.5)]):
-        origin = np.array([x, y, 2.8])
-        forward = -origin / np.linalg.norm(origin)  # rotor x axis points at the origin
-        left = np.cross([0, 0, 1], forward)
-        left /= np.linalg.norm(left)
-        rotation = np.column_stack([forward, left, np.cross(forward, left)])
-        geos[sid] = Geometry(origin, rotation, True)
+        geos[sid] = looking_at([x, y, 2.8], [0.0, 0.0, 0.0])  # rotor x axis at the origin
         sweeps = tuple(SweepCalibration(*(rng.normal(0, 0.01, 7) if calibrated else np.zeros(7)))
                        for _ in range(2))
         cals[sid] = Calibration(sweeps, sid, True)
     return system_config.SystemConfig(system_type, geos, cals)
+
+
+def ring_config(n: int, radius_m: float = 4.0, seed: int = 5) -> system_config.SystemConfig:
+    """``n`` LH2 stations (ids 0 to n-1) evenly on a circle ``radius_m`` round the origin, 2.8 m
+    up, aimed at a point 0.5 m above it, with LH-like calibrations: a room of any size."""
+    rng = np.random.default_rng(seed)
+    geos, cals = {}, {}
+    for sid in range(n):
+        a = 2 * np.pi * sid / n
+        geos[sid] = looking_at([radius_m * np.cos(a), radius_m * np.sin(a), 2.8], [0.0, 0.0, 0.5])
+        sweeps = tuple(SweepCalibration(*map(float, rng.normal(0, 0.01, 7).astype(np.float32)))
+                       for _ in range(2))  # float32 values, as a file saved from a Crazyflie
+        cals[sid] = Calibration(sweeps, 1000 + sid, True)
+    return system_config.SystemConfig(2, geos, cals)
 
 
 ANGLE_FIELDS = tuple(usdlog.Field(n, t) for n, t in (("sensor", "B"), ("basestation", "B"),

@@ -81,7 +81,9 @@ ALIAS_BOMB = ('a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n' 
 LONG = "x" * 1_000_000  # a line of a megabyte: an error quotes the start of it
 SCENE_VALUES = {"imu": "imu: 5", "motion": "motion: [1, 2]", "seed": "seed: .inf",
                 "rate": "mocap: {rate_hz: 0}", "negative-rate": "mocap: {rate_hz: -5}",
-                "drift": "clock_drift_ppm: .nan", "battery": "battery_v: .nan"}
+                "drift": "clock_drift_ppm: .nan", "battery": "battery_v: .nan",
+                "max-n-bs": "max_n_bs: 17", "one-station": "max_n_bs: 1",
+                "stations-text": "max_n_bs: four"}
 
 
 def scene(line: str) -> bytes:
@@ -158,6 +160,12 @@ CASES = [
     (["mock", "--scene", "{d}/scene-negative-rate.yaml"], "mocap.rate_hz -5: frames per second"),
     (["mock", "--scene", "{d}/scene-drift.yaml"], "scene-drift.yaml: clock_drift_ppm nan:"),
     (["mock", "--scene", "{d}/scene-battery.yaml"], "scene-battery.yaml: battery_v nan: volts"),
+    (["mock", "--scene", "{d}/scene-max-n-bs.yaml"], "scene-max-n-bs.yaml: max_n_bs 17: the "
+     "firmware's CONFIG_DECK_LIGHTHOUSE_MAX_N_BS, a whole number 2 to 16"),
+    (["mock", "--scene", "{d}/scene-one-station.yaml"], "scene-one-station.yaml: max_n_bs 1: the"),
+    (["mock", "--scene", "{d}/scene-stations-text.yaml"], "max_n_bs 'four': the firmware's"),
+    (["mock", "--scene", "no-such-room"],
+     "lhlink mock: no-such-room: no such scene file, nor a packaged scene (one of default, "),
     (["session", "--swarm", "{d}/long.txt", "--out", "{d}/out"],
      f"long.txt:1: '{LONG[:60]}...' is not a URI"),
     (["config", "check", "{d}/long-config.txt"],

@@ -238,7 +238,10 @@ def test_analysis_recovers_the_scene(tmp_path):
     from lhlink.analysis.core.alignment import sync_events
     scene, log, mocap, offsets, result = _simulated_session(tmp_path / "a", 15.0)
     angle = Rotation.from_matrix(result.rotation @ scene.mocap.rotation.T).magnitude()
-    assert np.degrees(angle) < 0.1
+    # the crossing beam's delay in motion (its two stations' sweeps a beat of their rotor rates
+    # apart) tilts the fit: 0.16 degrees here with the stations' true rates (0.07 with the rates
+    # the ideal level had before), a few millimetres across the metre-wide sweep
+    assert np.degrees(angle) < 0.25
     assert np.abs(result.translation - scene.mocap.translation_m).max() < 2e-3
     assert result.mean_error_m < 5e-3  # what is left is the crossing beam's own delay in motion
     # the rescaling took out the two clocks' drift (2.5e-3), to within what the two offsets can

@@ -28,7 +28,9 @@ def add_parser(sub) -> None:
     p.add_argument("--port", type=int, default=BASE_PORT, help=f"UDP port (default {BASE_PORT})")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
     source = p.add_mutually_exclusive_group()
-    source.add_argument("--scene", type=Path, help="scene YAML (default: the packaged scene)")
+    source.add_argument("--scene", type=Path,
+                        help="scene YAML, or a packaged scene's name (default, four-stations: the "
+                             "four-station room); default: the packaged scene")
     source.add_argument("--replay", type=Path, metavar="LOG",
                         help="play a recorded log's raw Lighthouse angles instead of simulating")
     p.add_argument("--decks", metavar="LIST",

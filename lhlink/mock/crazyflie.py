@@ -67,6 +67,22 @@ FLIGHT, LH_DECK, MOCAP, ESTIMATOR, USD_DECK, LOG = (
     "log service")
 
 
+STORAGE_KEY_DIGITS_STATIONS = 10
+"""lighthouse_storage.c ``generateStorageKey`` asserts ``baseStation <= 9`` (one digit), and
+``lighthouseStorageInitializeGeoDataFromStorage`` asks it for every station at boot."""
+
+
+def _storage_key_warning(max_n_bs: int) -> str:
+    """The mock's console line for a build the real firmware cannot boot: with more than ten
+    stations, lighthouse_storage.c asserts at boot (the Crazyflie resets, again and again).
+    The mock goes on, keeping every station, as the Kconfig's range (to 16) means it to."""
+    if max_n_bs <= STORAGE_KEY_DIGITS_STATIONS:
+        return ""
+    return (f"LH: (lhlink mock) a firmware built with CONFIG_DECK_LIGHTHOUSE_MAX_N_BS={max_n_bs} "
+            "asserts here at boot (lighthouse_storage.c generateStorageKey: "
+            "ASSERT(baseStation <= 9)); the mock goes on as if it did not\n")
+
+
 class SimCrazyflie:
     def __init__(self, scene: Scene, card: Path, state: Path | None = None,
                  health: Health | None = None):
@@ -109,7 +125,7 @@ class SimCrazyflie:
         self.estimate = np.zeros(3)  # the estimator starts at kalman.initialX/Y/Z
         self.delta = 0.0
         self.stabilizer = Stabilizer(self.body, self._param_value, self.console)
-        self.lighthouse_memory = LighthouseMemory()
+        self.lighthouse_memory = LighthouseMemory(self.scene.max_n_bs)
         self._load_lighthouse()
         self.usd = UsdDeck(self.card, self.logvars, self.console, mounted="usd" in self.scene.decks,
                            stalls_rng=np.random.default_rng([self.scene.seed, 1])
@@ -158,7 +174,7 @@ class SimCrazyflie:
             f"DECK_CORE: {len(decks)} deck(s) found\n"
             + "".join(f"DECK_CORE: Calling INIT on driver {d.driver} for deck {k}\n"
                       for k, d in enumerate(decks)) +
-            "SYS: Self test passed!\n")
+            "SYS: Self test passed!\n" + _storage_key_warning(self.scene.max_n_bs))
 
     def _load_lighthouse(self) -> None:
         """Geometry and calibration persisted to flash, else (a ready Crazyflie) the scene's."""
@@ -397,7 +413,8 @@ class SimCrazyflie:
         if d[0] == Localization.LH_PERSIST_DATA and len(d) >= 5:
             geo, cal = struct.unpack_from("<HH", d, 1)
             self.persisted.append((geo, cal))
-            for sid in range(16):
+            for sid in range(self.lighthouse_memory.stations):  # lhPersistDataWorker: bits
+                # past the build's stations are ignored, and the answer is still success
                 if geo >> sid & 1:
                     self.storage.store(f"{LH_STORAGE}geo/{sid}",
                                        self.lighthouse_memory.geometries[sid].to_bytes())
@@ -451,6 +468,7 @@ class SimCrazyflie:
         p("lighthouse.method", get=lambda: self.lighthouse.method, set=self._set_method)
         p("lighthouse.systemType", get=lambda: self.lighthouse.system_type, set=self._set_system_type)
         p("lighthouse.lh2maxRate", set=self._set_lh2_max_rate)
+        p("lighthouse.bsAvailable", get=self.lighthouse.available_bitmap)
         p("kalman.resetEstimation", get=lambda: 0, set=self._reset_estimation)
         p("stabilizer.estimator").value = 2  # the Kalman filter, which the Lighthouse deck selects
         p("stabilizer.controller").value = 1  # the PID controller
@@ -491,6 +509,7 @@ class SimCrazyflie:
         lv("sys.isTumbled", get=lambda: int(sup.tumbled))
         lv("lighthouse.status", get=lambda: self.lighthouse.status)
         lv("lighthouse.bsReceive", get=lambda: self.lighthouse.received)
+        lv("lighthouse.bsAvailable", get=self.lighthouse.available_bitmap)
         lv("lighthouse.bsGeoVal", get=lambda: self.lighthouse.valid_bitmaps()[0])
         lv("lighthouse.bsCalVal", get=lambda: self.lighthouse.valid_bitmaps()[1])
         lv("lighthouse.delta", get=lambda: self.delta)

@@ -10,35 +10,41 @@ from __future__ import annotations
 import struct
 
 from lhlink.protocol.crtp import Mem
-from lhlink.protocol.lighthouse_mem import (CALIBRATION_SIZE, GEOMETRY_SIZE, MAX_STATIONS, Calibration,
-                                     Geometry, calibration_address, geometry_address,
-                                     memory_size, record_at)
+from lhlink.protocol.lighthouse_mem import (CALIBRATION_SIZE, DEFAULT_STATIONS, GEOMETRY_SIZE,
+                                            Calibration, Geometry, calibration_address,
+                                            geometry_address, memory_size, record_at)
 from lhlink.protocol.errors import LighthouseMemError
 
 
 class LighthouseMemory:
-    """Geometry and calibration records of 16 stations; the deck reads them on every estimate.
+    """Geometry and calibration records of the build's ``stations``
+    (``CONFIG_DECK_LIGHTHOUSE_MAX_N_BS``); the deck reads them on every estimate.
 
-    A read or write must stay inside one record. A write that does not carry
-    the valid byte (the record's last) marks the record invalid, so a record
-    is valid only once it has been written whole, as cflib does in its chunks.
+    A read or write must stay inside one record of one of those stations
+    (lighthouse_position_est.c ``handleMemRead``/``handleMemWrite``: a station past them
+    fails, which cflib's ``LighthouseMemHelper`` takes for "not supported by the firmware").
+    A write that does not carry the valid byte (the record's last) marks the record invalid,
+    so a record is valid only once it has been written whole, as cflib does in its chunks.
     """
 
     type = Mem.TYPE_LIGHTHOUSE
 
-    def __init__(self):
-        self.geometries = [Geometry() for _ in range(MAX_STATIONS)]
-        self.calibrations = [Calibration() for _ in range(MAX_STATIONS)]
+    def __init__(self, stations: int = DEFAULT_STATIONS):
+        self.stations = stations
+        self.geometries = [Geometry() for _ in range(stations)]
+        self.calibrations = [Calibration() for _ in range(stations)]
         self.changed = 0  # bumped on every write, so the deck knows to reload
 
     @property
     def size(self) -> int:
-        return memory_size(MAX_STATIONS)
+        return memory_size(self.stations)
 
     def _record(self, address: int, length: int):
         try:
             kind, station, offset = record_at(address)
         except LighthouseMemError:
+            return None
+        if station >= self.stations:
             return None
         size = GEOMETRY_SIZE if kind == "geometry" else CALIBRATION_SIZE
         if length == 0 or offset + length > size:
@@ -73,9 +79,11 @@ class LighthouseMemory:
         return True
 
     def clear(self) -> None:
-        self.__init__()
+        self.__init__(self.stations)
 
     def load(self, geometries: dict[int, Geometry], calibrations: dict[int, Calibration]) -> None:
+        """Records as the firmware sets them from its storage; a station past ``stations``
+        is ignored, as lighthouse_storage.c's loops end there."""
         for sid, g in geometries.items():
             self.write(geometry_address(sid), g.to_bytes())
         for sid, c in calibrations.items():

@@ -1,6 +1,7 @@
 """A scene: the stations, how the Crazyflie moves, its clock, and the motion-capture room.
 
-Scenes are small YAML files (``lhlink/mock/scenes/default.yaml`` ships);
+Scenes are small YAML files (``lhlink/mock/scenes/`` ships ``default.yaml`` and the
+four-station room ``four-stations.yaml``, each found by its name too: :func:`find`);
 every key is optional; an unknown key, or a value of the wrong kind or out of
 range, is refused, naming it. Paths are relative to the scene file.
 
@@ -16,7 +17,14 @@ imu: {gyro_std_dps: 0.05, acc_std_g: 0.002}
 battery_v: 4.1
 seed: 1
 decks: [active_marker, lighthouse, usd]   # top to bottom; any of the catalogue, [] for a bare one
+max_n_bs: 4                 # the build's CONFIG_DECK_LIGHTHOUSE_MAX_N_BS (2-16): stations it keeps
 ```
+
+``max_n_bs`` is the Kconfig setting a Crazyflie's firmware was built with: its Lighthouse
+memory holds that many stations (reads and writes past them fail), its pulse processor drops
+the channels past them (pulse_processor_v2.c ``handleAngles``), its persist request and storage
+stop there (crtp_localization_service.c, lighthouse_storage.c) and ``lighthouse.bsAvailable``
+holds that many bits. A station of the room past it still sweeps the deck, unused.
 """
 from __future__ import annotations
 
@@ -29,6 +37,7 @@ from scipy.spatial.transform import Rotation
 
 from lhlink.protocol import safe_yaml, system_config
 from lhlink.protocol.errors import excerpt
+from lhlink.protocol.lighthouse_mem import DEFAULT_STATIONS, MAX_STATIONS, MIN_STATIONS, Geometry
 from lhlink.protocol.mocap import Mocap
 from lhlink.protocol.system_config import SystemConfig
 
@@ -80,6 +89,7 @@ class Scene:
     # simulate the FPGA's frames and run this processor on them (registry.IDEAL: ideal sweeps)
     pulse_processor: PulseProcessorSpec = LH2_FIRMWARE
     card_stalls: bool = True  # the uSD card stalls as the dataset's did (decks.usd.CardStalls)
+    max_n_bs: int = DEFAULT_STATIONS  # the build's CONFIG_DECK_LIGHTHOUSE_MAX_N_BS
 
     def deck_model(self) -> str:
         """One line saying how the Lighthouse deck is simulated (processor and noise): a rate,
@@ -116,6 +126,18 @@ class Scene:
         return replace(self, motion=_motion(spec), motion_spec=spec, seed=seed)
 
 
+def looking_at(origin, target, roll_rad: float = 0.0) -> Geometry:
+    """A station at ``origin`` aimed at ``target`` (its rotor's x axis), mounted level but for
+    ``roll_rad`` about that axis: the geometry of a station placed in a room by hand."""
+    origin, target = np.asarray(origin, float), np.asarray(target, float)
+    forward = (target - origin) / np.linalg.norm(target - origin)
+    left = np.cross([0.0, 0.0, 1.0], forward)
+    left /= np.linalg.norm(left)
+    up = np.cross(forward, left)
+    c, s = math.cos(roll_rad), math.sin(roll_rad)
+    return Geometry(origin, np.column_stack([forward, c * left + s * up, -s * left + c * up]), True)
+
+
 def standing(system: SystemConfig, position, yaw_deg: float = 0.0,
              pulse_processor: PulseProcessorSpec = LH2_FIRMWARE, seed: int = 1) -> Scene:
     """A Crazyflie standing still at ``position``, turned ``yaw_deg``, in the room ``system``
@@ -147,8 +169,18 @@ def _card_stalls(value) -> bool:
     return value == "measured"
 
 
+def _max_n_bs(value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or \
+            not MIN_STATIONS <= value <= MAX_STATIONS:
+        raise ValueError(f"max_n_bs {excerpt(repr(value))}: the firmware's "
+                         f"CONFIG_DECK_LIGHTHOUSE_MAX_N_BS, a whole number {MIN_STATIONS} to "
+                         f"{MAX_STATIONS}")
+    return value
+
+
 SETTINGS = ("like", "system_config", "preload_geometry", "motion", "noise", "clock_drift_ppm",
-            "mocap", "imu", "battery_v", "seed", "decks", "pulse_processor", "card_stalls")
+            "mocap", "imu", "battery_v", "seed", "decks", "pulse_processor", "card_stalls",
+            "max_n_bs")
 MOCAP_SETTINGS = tuple(f.name for f in fields(MocapSettings))
 DRIFT = (lambda v: abs(v) < 1e5, "parts per million, between -100000 and 100000")
 SPREAD = (lambda v: 0 <= v < 1e3, "a standard deviation, 0 or more (below 1000)")
@@ -157,6 +189,24 @@ PLACE = (lambda v: abs(v) < 1e3, "metres, between -1000 and 1000")
 ANGLE = (lambda v: True, "an angle, a finite number")
 MOTION = {"stationary": ("position", "yaw_deg"), "sweep": ("center", "amplitude", "period_s"),
           "flight": ("start", "yaw_rad")}
+
+
+def packaged() -> list[str]:
+    """The names of the packaged scenes (their files in :data:`SCENES`, without ``.yaml``)."""
+    return sorted(p.stem for p in SCENES.glob("*.yaml") if not p.stem.endswith("system-config"))
+
+
+def find(name: str | Path) -> Path:
+    """A scene file by its path, or a packaged scene by its name (``four-stations``, with or
+    without ``.yaml``); a file of that name here comes first. SceneError names what is neither."""
+    path = Path(name)
+    if path.exists():
+        return path
+    stem = path.name[:-len(".yaml")] if path.name.endswith(".yaml") else path.name
+    if path.parent == Path(".") and stem in packaged():
+        return SCENES / f"{stem}.yaml"
+    raise SceneError(f"{excerpt(str(name))}: no such scene file, nor a packaged scene (one of "
+                     f"{', '.join(packaged())})")
 
 
 def load_settings(path: Path) -> dict:
@@ -170,8 +220,9 @@ def load_settings(path: Path) -> dict:
 def load(path: str | Path = DEFAULT_SCENE) -> Scene:
     """A scene file. ``like: OTHER.yaml`` starts from that scene's settings; ``noise: measured``
     (or no noise line) is the sweep noise measured for the room's system. A value of the wrong
-    kind or out of range raises SceneError naming the file and the key."""
-    path = Path(path)
+    kind or out of range raises SceneError naming the file and the key. ``path`` may name a
+    packaged scene (:func:`find`)."""
+    path = find(path)
     data = load_settings(path)
     try:
         if "like" in data:  # another scene's settings (a file beside this one), these over them
@@ -194,7 +245,8 @@ def load(path: str | Path = DEFAULT_SCENE) -> Scene:
                      decks=checked_decks(_names(data, "decks", list(PAPER_DECKS))),
                      pulse_processor=registry.pulse_processor(
                          _text(data, "pulse_processor", registry.FIRMWARE), system.system_type),
-                     card_stalls=_card_stalls(data.get("card_stalls", "measured")))
+                     card_stalls=_card_stalls(data.get("card_stalls", "measured")),
+                     max_n_bs=_max_n_bs(data.get("max_n_bs", DEFAULT_STATIONS)))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None
 

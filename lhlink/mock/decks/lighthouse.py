@@ -10,6 +10,12 @@ back into angles, losing what it loses. The onboard side only knows what the
 Lighthouse memory holds: it corrects the raw angles with that calibration and
 estimates with that geometry, exactly as ``lhlink.estimate`` replays it
 offline.
+
+LH2 stations may be any number, on channels 0-15, each spinning at its
+channel's rate (the firmware's ``CYCLE_PERIODS``: 50.05 to 54.1 revolutions/s);
+a channel past the build's stations (the Lighthouse memory's,
+``CONFIG_DECK_LIGHTHOUSE_MAX_N_BS``) still sweeps the deck, and the onboard
+side drops it, as the firmware's pulse processor does (``handleAngles``).
 """
 from __future__ import annotations
 
@@ -35,7 +41,6 @@ from ..memories import LighthouseMemory
 from . import fpga, fpga_lh1
 
 LH1_FRAME_HZ = 30.0
-LH2_FRAME_HZ = (50.03, 49.97, 50.09, 49.91)  # ideal sweeps: channel-dependent rotor rates
 RECEIVING_TIMEOUT_S = 0.5
 STATUS_INTERVAL_S = 0.2  # lighthouse_core.c: the system status (bsReceive ...) every fifth second
 UART_FRAME_US = 12 * 10 / 230400 * 1e6
@@ -122,7 +127,7 @@ class LighthouseDeck:
             self._period = {s: 1 / LH1_FRAME_HZ for s in stations}
             self._next = {s: k / (2 * LH1_FRAME_HZ) for k, s in enumerate(stations)}
         else:
-            self._period = {s: 1 / LH2_FRAME_HZ[k % 4] for k, s in enumerate(stations)}
+            self._period = {s: CYCLE_PERIODS[s] / (TICKS_PER_US * 1e6) for s in stations}
             self._next = {s: 0.0037 * k for k, s in enumerate(stations)}
         # the frame level: per station, when its rotor (LH2) or turn (LH1) started, and which
         # sweep fires next
@@ -139,6 +144,13 @@ class LighthouseDeck:
             self._live = LiveCrossingBeam(self._onboard, self.lh2_max_rate_hz, rng=self.rng)
             self._memory_seen = self.memory.changed
         return self._onboard
+
+    def available_bitmap(self) -> int:
+        """``lighthouse.bsAvailable``: every station the build keeps for LH2 (lighthouseCoreInit,
+        lighthouseUpdateSystemType), the two of LH1 once a frame came with that system set."""
+        if self.system_type == LH1 and self.last_frame_s > -np.inf:
+            return 0b11
+        return (1 << self.memory.stations) - 1
 
     def valid_bitmaps(self) -> tuple[int, int]:
         geo = sum(1 << i for i, g in enumerate(self.memory.geometries) if g.valid)
@@ -178,7 +190,7 @@ class LighthouseDeck:
             raw[shadowed(self.truth.origins[station].astype(float), sensors, others)] = np.nan
         if self.system_type != self.truth.system_type:
             return  # the deck cannot decode the other system's light
-        if np.isfinite(raw).any():
+        if np.isfinite(raw).any() and station < self.memory.stations:
             self._received_ws |= 1 << station
         self.last_frame_s = t_s
         if not frame_level:
@@ -344,6 +356,8 @@ class LighthouseDeck:
         skips it) and for replay sources, which estimate per recorded cycle (``feed_cycle``)
         from the angles returned.
         """
+        if station >= self.memory.stations:
+            return None  # a channel past the build's: the pulse processor drops it (handleAngles)
         onboard = self.onboard()
         if not onboard.valid[station]:
             self.status = 1
