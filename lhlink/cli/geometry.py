@@ -1,4 +1,5 @@
-"""``lhlink geometry upload|download``: base-station configuration to and from a Crazyflie."""
+"""``lhlink geometry upload|download|verify``: base-station configuration to and from a Crazyflie,
+or compared with a file."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -33,6 +34,15 @@ def add_parser(sub) -> None:
     down.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     add_link_options(down)
     down.set_defaults(run=run_download)
+    check = actions.add_parser("verify", help="compare the Crazyflie's configuration with a file",
+                               description="Read the Crazyflie's system type, geometries and "
+                                           "calibrations and compare them with a "
+                                           "system-config.yaml's, every station of the file. "
+                                           "Exit status 1 when they differ.")
+    check.add_argument("uri")
+    check.add_argument("config", type=Path, metavar="SYSTEM_CONFIG")
+    add_link_options(check)
+    check.set_defaults(run=run_verify)
 
 
 def run_upload(args) -> int:
@@ -62,3 +72,17 @@ def run_download(args) -> int:
     system_config.dump(config, args.output, args.force)
     print(f"{args.output}: LH{config.system_type}, stations {config.stations}")
     return 0
+
+
+def run_verify(args) -> int:
+    config = system_config.load(args.config)
+    with open_device(args) as device:
+        found = base_stations.read(device)
+    problems = base_stations.differences(config, found)
+    for problem in problems:
+        print(f"{args.uri}: {problem} differs from {args.config}")
+    if not problems:
+        print(f"{args.uri}: LH{found.system_type}, geometry of stations "
+              f"{sorted(config.geometries)}, calibration of {sorted(config.calibrations)} as in "
+              f"{args.config}")
+    return 1 if problems else 0

@@ -6,7 +6,7 @@ import threading
 from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, LighthouseMemHelper
 
 from lhlink.protocol.crtp import Mem
-from lhlink.protocol.lighthouse_mem import MAX_STATIONS, Calibration, Geometry
+from lhlink.protocol.lighthouse_mem import MAX_STATIONS, Calibration, Geometry, stations_of
 from lhlink.protocol.system_config import SystemConfig
 
 from .link import Device, DeviceError
@@ -49,6 +49,24 @@ def _call(device: Device, start, what: str, timeout_s: float = 20.0):
     return result["value"]
 
 
+def stations_kept(device: Device) -> int:
+    """How many stations the Crazyflie's firmware keeps (its ``CONFIG_DECK_LIGHTHOUSE_MAX_N_BS``),
+    told by its Lighthouse memory's size."""
+    return stations_of(device.memory(Mem.TYPE_LIGHTHOUSE).size)
+
+
+def _check_fits(device: Device, config: SystemConfig) -> None:
+    """Refuse, before writing anything, a file with stations the firmware does not keep (its
+    memory refuses them, and cflib's writer would say only that something failed)."""
+    kept = stations_kept(device)
+    past = sorted(sid for sid in set(config.geometries) | set(config.calibrations) if sid >= kept)
+    if past:
+        raise DeviceError(f"{device.uri}: its firmware keeps stations 0-{kept - 1} "
+                          f"(CONFIG_DECK_LIGHTHOUSE_MAX_N_BS {kept}); the file has station"
+                          f"{'s' if len(past) > 1 else ''} {', '.join(map(str, past))} "
+                          "(channel = id + 1): build the firmware for more, or leave them out")
+
+
 def read(device: Device) -> SystemConfig:
     """The Crazyflie's current system type, and its valid geometries and calibrations."""
     helper = _helper(device)
@@ -62,6 +80,7 @@ def read(device: Device) -> SystemConfig:
 def upload(device: Device, config: SystemConfig, persist: bool = False) -> dict:
     """Set the system type, write every station, read back and compare, persist on request."""
     helper = _helper(device)
+    _check_fits(device, config)
     if int(device.set(SYSTEM_TYPE, config.system_type)) != config.system_type:
         raise DeviceError(f"{device.uri}: the Crazyflie did not take systemType {config.system_type}")
     if not _call(device, lambda cb: helper.write_geos(
@@ -70,13 +89,9 @@ def upload(device: Device, config: SystemConfig, persist: bool = False) -> dict:
     if not _call(device, lambda cb: helper.write_calibs(
             {sid: _to_cflib(c) for sid, c in config.calibrations.items()}, cb), "writing calibrations"):
         raise DeviceError(f"{device.uri}: the Crazyflie refused a calibration write")
-    back = read(device)
-    for sid, geo in config.geometries.items():
-        if back.geometries.get(sid) != geo:
-            raise DeviceError(f"{device.uri}: geometry of station {sid} reads back different")
-    for sid, cal in config.calibrations.items():
-        if back.calibrations.get(sid) != cal:
-            raise DeviceError(f"{device.uri}: calibration of station {sid} reads back different")
+    problems = differences(config, read(device))
+    if problems:
+        raise DeviceError(f"{device.uri}: {problems[0]} reads back different")
     result = {"system_type": config.system_type, "geometries": sorted(config.geometries),
               "calibrations": sorted(config.calibrations), "verified": True, "persisted": None,
               "received": stations_received(device)}
@@ -84,6 +99,19 @@ def upload(device: Device, config: SystemConfig, persist: bool = False) -> dict:
         result["persisted"] = persist_to_flash(device, sorted(config.geometries),
                                                sorted(config.calibrations))
     return result
+
+
+def differences(expected: SystemConfig, found: SystemConfig) -> list[str]:
+    """What of ``expected`` (its system type, each station's geometry and calibration) the
+    Crazyflie's ``found`` lacks or holds otherwise, as ``"geometry of station 3"``, compared as
+    the firmware keeps them (float32: a file's 0.1 is the 0.1 it reads back); stations found
+    beyond the expected ones are not differences (another file's, left there)."""
+    problems = [] if found.system_type == expected.system_type else ["the system type"]
+    for what, want, have in (("geometry", expected.geometries, found.geometries),
+                             ("calibration", expected.calibrations, found.calibrations)):
+        problems += [f"{what} of station {sid}" for sid, record in sorted(want.items())
+                     if sid not in have or have[sid].to_bytes() != record.to_bytes()]
+    return problems
 
 
 def stations_received(device: Device, listen_ms: float = LISTEN_MS) -> list[int] | None:
