@@ -217,16 +217,18 @@ def load_settings(path: Path) -> dict:
     return data
 
 
-def load(path: str | Path = DEFAULT_SCENE) -> Scene:
+def load(path: str | Path = DEFAULT_SCENE, over: dict | None = None) -> Scene:
     """A scene file. ``like: OTHER.yaml`` starts from that scene's settings; ``noise: measured``
     (or no noise line) is the sweep noise measured for the room's system. A value of the wrong
     kind or out of range raises SceneError naming the file and the key. ``path`` may name a
-    packaged scene (:func:`find`)."""
+    packaged scene (:func:`find`); ``over`` holds settings over the file's, checked as if
+    written in it (``{"pulse_processor": "ideal"}``)."""
     path = find(path)
     data = load_settings(path)
     try:
         if "like" in data:  # another scene's settings (a file beside this one), these over them
             data = {**load_settings(path.parent / _text(data, "like", "")), **data}
+        data = {**data, **(over or {})}
         _known(data, SETTINGS)
         system = system_config.load(path.parent / _text(data, "system_config",
                                                          "default-system-config.yaml"))
