@@ -130,6 +130,10 @@ def test_packaged_scenes_are_found_by_name():
         find("no-such-room")
     with pytest.raises(SceneError, match="no such scene file"):
         find(f"elsewhere/{ROOM}")  # a path is a path: only a bare name means a packaged scene
+    over = load(ROOM, {"max_n_bs": 16, "pulse_processor": "ideal"})  # as if written in the file
+    assert over.max_n_bs == 16 and over.pulse_processor == registry.IDEAL
+    with pytest.raises(SceneError, match="four-stations.yaml: max_n_bs 17: the firmware's"):
+        load(ROOM, {"max_n_bs": 17})
 
 
 def test_the_four_station_room_has_a_station_high_in_each_corner_looking_at_the_centre():
