@@ -1,5 +1,6 @@
-"""``lhlink geometry upload|download|estimate``: base-station configuration to and from a
-Crazyflie, and its geometry estimated with cflib's solver (cfclient's wizard)."""
+"""``lhlink geometry upload|download|verify|estimate``: base-station configuration to and from a
+Crazyflie or compared with a file, and its geometry estimated with cflib's solver (cfclient's
+wizard)."""
 from __future__ import annotations
 
 import sys
@@ -69,6 +70,15 @@ def add_parser(sub) -> None:
     est.add_argument("--json", action="store_true", help="print the result as JSON")
     add_link_options(est)
     est.set_defaults(run=run_estimate)
+    check = actions.add_parser("verify", help="compare the Crazyflie's configuration with a file",
+                               description="Read the Crazyflie's system type, geometries and "
+                                           "calibrations and compare them with a "
+                                           "system-config.yaml's, every station of the file. "
+                                           "Exit status 1 when they differ.")
+    check.add_argument("uri")
+    check.add_argument("config", type=Path, metavar="SYSTEM_CONFIG")
+    add_link_options(check)
+    check.set_defaults(run=run_verify)
 
 
 def run_upload(args) -> int:
@@ -186,3 +196,15 @@ def run_estimate(args) -> int:
     print(f"{args.output}: LH{config.system_type}, stations {config.stations} (geometry "
           f"estimated, calibration {source})")
     return 0
+def run_verify(args) -> int:
+    config = system_config.load(args.config)
+    with open_device(args) as device:
+        found = base_stations.read(device)
+    problems = base_stations.differences(config, found)
+    for problem in problems:
+        print(f"{args.uri}: {problem} differs from {args.config}")
+    if not problems:
+        print(f"{args.uri}: LH{found.system_type}, geometry of stations "
+              f"{sorted(config.geometries)}, calibration of {sorted(config.calibrations)} as in "
+              f"{args.config}")
+    return 1 if problems else 0
