@@ -6,11 +6,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from support import SCENE_CONFIG, dataset_logs
 from lhlink.analysis.core.metrics import precision
 from lhlink.cli.main import main
 from lhlink.estimate import frames, registry
+from lhlink.estimate.constants import N_SENSORS
 from lhlink.estimate.registry import LH1_FIRMWARE, LH2_FIRMWARE, RELAXED, THREE_SENSOR
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config, usdlog
@@ -85,6 +88,61 @@ def test_the_firmware_processor_reads_back_the_sweep_angles_of_every_revolution(
         ticks = np.array([[r * frames.CYCLE_PERIODS[c] + c * 40_000 + offsets_of(c, w).mean()
                            for w in (0, 1)] for c in (0, 1)])
         assert np.allclose(sweep_s, (ticks - ticks[1, 1]) / 24e6, atol=1 / 24e6)
+
+
+def _state(p: frames.PulseProcessor):
+    return (p.groups, p.groups_used, p.pairs,
+            [(t, pair, raw.tobytes(), sweep_s.tobytes()) for t, pair, raw, sweep_s in p.out])
+
+
+def _mangled(seed: int) -> list:
+    """Eight revolutions with frames dropped, repeated (workspaces of nine and more), station
+    1's revolutions moved next to station 0's (workspaces of eight), frames undecoded, with an
+    offset added or lost, sensors out of range, and the FPGA's timestamps wrapping."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    base = int(rng.integers(0, frames.MASK))
+    squeezed = rng.random(8) < 0.4  # per revolution
+    for i, (t_us, sensor, channel, offset, ts) in enumerate(revolutions(8)):
+        pick = rng.random(6)
+        if pick[0] < 0.02:
+            continue
+        if pick[1] < 0.04:
+            channel = frames.NO_CHANNEL + int(rng.integers(0, 2))
+        if pick[2] < 0.02:
+            offset = 0 if offset else int(rng.integers(1, 400_000))
+        if pick[3] < 0.01:
+            sensor = int(rng.integers(0, 6))
+        if (i // N_SENSORS) % 2 and squeezed[i // (4 * N_SENSORS)]:  # a sweep of station 1
+            ts -= 35_000  # within reach of station 0's sweep
+        ts = (ts + base) & frames.MASK
+        rows.append((t_us, sensor, channel, offset, ts))
+        if pick[4] < 0.03:
+            rows.append((t_us + 1, sensor, channel, offset, (ts + 30) & frames.MASK))
+    return rows
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 32 - 1))
+def test_the_firmware_rules_on_arrays_leave_the_state_frame_by_frame_does(seed):
+    """fed_log groups and checks the frames on arrays: the same workspaces, blocks, pairs and
+    triggers, bit for bit, as feeding the processor one frame at a time."""
+    log = log_of(_mangled(seed))
+    one_by_one = frames.fed(frames.frames_of(log), SYSTEM, LH2_FIRMWARE)
+    assert _state(frames.fed_log(log, SYSTEM, LH2_FIRMWARE)) == _state(one_by_one)
+
+
+@pytest.mark.dataset
+def test_the_firmware_rules_on_arrays_leave_the_state_frame_by_frame_does_on_a_real_log():
+    logs = dataset_logs("lh2_crossingBeam_jitter")
+    if not logs:
+        pytest.skip("no lh2_crossingBeam_jitter folder")
+    path = min(logs, key=lambda p: p.stat().st_size)
+    system = LighthouseSystem.from_config(system_config.load(path.parent / "system-config.yaml"))
+    log = usdlog.load(path)
+    one_by_one = frames.fed(frames.frames_of(log), system, LH2_FIRMWARE)
+    assert len(one_by_one.out) > 100
+    assert _state(frames.fed_log(log, system, LH2_FIRMWARE)) == _state(one_by_one)
 
 
 def test_two_offsets_in_a_block_reject_its_group_in_the_firmware_but_not_relaxed():

@@ -77,6 +77,12 @@ PERIOD_GAIN = 0.05  # the period estimate's smoothing, one revolution's measurem
 DIAGONAL_MEMORY_MS = 500.0  # a diagonal's difference from the four-sensor mean, kept this long
 
 
+_TWO_PI, _PI = np.float32(2 * np.pi), np.float32(np.pi)
+_SWEEP_SHIFT = np.array([np.pi / 3, -np.pi / 3], np.float32)
+"""calculateAngles: a first sweep's plane a third of pi after the rotor's zero, a second's a
+third before (x - a + b and x - a - b are the same float32 sums)."""
+
+
 def _diff(a: int, b: int) -> int:
     return (a - b) & MASK
 
@@ -349,13 +355,9 @@ class PulseProcessor:
                     _abs_diff_larger(block.ts0, first.ts0, MAX_TICKS_BETWEEN_SWEEP_STARTS):
                 self.previous[ch] = block
                 return
-        period = CYCLE_PERIODS[ch]
-        raw = np.empty((N_SENSORS, 2), np.float32)
-        for s in range(N_SENSORS):  # calculateAngles, in float32 as onboard
-            raw[s, 0] = np.float32(first.offsets[s]) * np.float32(2 * np.pi) / np.float32(period) \
-                - np.float32(np.pi) + np.float32(np.pi / 3)
-            raw[s, 1] = np.float32(block.offsets[s]) * np.float32(2 * np.pi) / np.float32(period) \
-                - np.float32(np.pi) - np.float32(np.pi / 3)
+        # calculateAngles, in float32 as onboard (each operation in its order), both sweeps at once
+        raw = np.array([first.offsets, block.offsets], np.float32).T * _TWO_PI \
+            / np.float32(CYCLE_PERIODS[ch]) - _PI + _SWEEP_SHIFT
         self.angles[ch] = raw
         self.angles_us[ch] = t_us
         self.sweep_ticks[ch] = (_sweep_tick(first), _sweep_tick(block))
@@ -395,11 +397,11 @@ def replay_frames(log: UsdLog, system: LighthouseSystem, processor: PulseProcess
         systems = "/".join(f"LH{t}" for t in processor.system_types)
         raise EstimatorInputError(f"estimates from frames are for {systems} (beam-word offsets); "
                                   f"the config is LH{system.system_type}")
-    frames = frames_of(log)
-    p = fed(frames, system, processor)
+    p = fed_log(log, system, processor)
     estimates = estimate_triggered(p.out, system, processor, dtype, compensate_motion)
     return replace(estimates, angle_t_ms=angle_times(log),
-                   frames=FrameCounts(processor, len(frames), p.groups, p.groups_used, dict(p.pairs)))
+                   frames=FrameCounts(processor, len(log["lhUartFrame"]), p.groups, p.groups_used,
+                                      dict(p.pairs)))
 
 
 def fed(frames: list[Frame], system: LighthouseSystem, processor: PulseProcessorSpec) -> PulseProcessor:
@@ -408,6 +410,80 @@ def fed(frames: list[Frame], system: LighthouseSystem, processor: PulseProcessor
     for f in frames:
         p.feed(f)  # the last workspace is never processed: no frame came after it onboard either
     return p
+
+
+def fed_log(log: UsdLog, system: LighthouseSystem, processor: PulseProcessorSpec) -> PulseProcessor:
+    """:func:`fed` with every frame of ``log``. Under the firmware's rules the frames are grouped
+    and the blocks checked on whole arrays (:func:`_firmware_workspaces`), and the blocks go to
+    the same pairing and trigger (``_use_block``): the state :func:`fed` leaves, in a fraction
+    of the time. Frame by frame for the relaxed rules, and for a log whose times go back (the
+    staleness of a station's angles is then a per-frame matter)."""
+    if "lhUartFrame" not in log:
+        frames_of(log)  # its error
+    e = log["lhUartFrame"]
+    t_us = e.timestamp_raw.astype(np.int64)
+    if processor.relaxed or np.any(np.diff(t_us) < 0):
+        return fed(frames_of(log), system, processor)
+    p = PulseProcessor(system, processor)
+    channel = e["basestation"].astype(np.int64)
+    channel[channel >= NO_CHANNEL] = -1
+    p.groups, p.groups_used, used = _firmware_workspaces(
+        e["sensor"].astype(np.int64), channel, e["offset"].astype(np.int64),
+        e["timestampFPGA"].astype(np.int64) & MASK, t_us)
+    for t, blocks in used:
+        p._clear_stale(t)  # what every frame up to t cleared: the times only go forward
+        for block in blocks:
+            p._use_block(block, t)
+    return p
+
+
+def _firmware_workspaces(sensor: np.ndarray, channel: np.ndarray, offset: np.ndarray,
+                         ts: np.ndarray, t_us: np.ndarray) -> tuple[int, int, list]:
+    """The firmware's workspaces of whole arrays of frames (``channel`` -1: not decoded), as
+    ``feed`` and ``_group_blocks`` make them: how many were processed, how many gave blocks,
+    and for each of those the time of the frame that closed it and its blocks, in order.
+
+    A workspace ends at a frame more than MAX_TICKS_SENSOR_TO_SENSOR from the one before (the
+    first frame is compared with 0, where ``latest_ts`` starts); a ninth frame empties it, so
+    a run of n frames leaves its last n % 9; the last run is never processed."""
+    n = len(ts)
+    if not n:
+        return 0, 0, []
+    previous = np.concatenate([[0], ts[:-1]])
+    starts = np.flatnonzero(((ts + MAX_TICKS_SENSOR_TO_SENSOR - previous) & MASK)
+                            > 2 * MAX_TICKS_SENSOR_TO_SENSOR)
+    if not len(starts) or starts[0] != 0:
+        starts = np.concatenate([[0], starts])
+    ends = starts[1:]  # each processed run ends where the next one starts
+    kept = (ends - starts[:-1]) % (WORKSPACE_SLOTS + 1)
+    used = []
+    for size in (N_SENSORS, 2 * N_SENSORS):  # the firmware uses a workspace of one or two blocks
+        rows = np.flatnonzero(kept == size)
+        idx = ends[rows, None] - size + np.arange(size)  # (workspace, slot): frame indices
+        ch = channel[idx]
+        for k in range(size - 2, -1, -1):  # augmentFramesInWorkspace: from a later frame
+            ch[:, k] = np.where(ch[:, k] >= 0, ch[:, k], ch[:, k + 1])
+        per = size // N_SENSORS
+        blocks, ch = idx.reshape(-1, N_SENSORS), ch.reshape(-1, N_SENSORS)
+        s, has, decoded = sensor[blocks], offset[blocks] != 0, ch >= 0
+        lo = np.where(decoded, ch, NO_CHANNEL).min(axis=1)
+        hi = np.where(decoded, ch, -1).max(axis=1)
+        # processWorkspaceBlock: four sensors, one decoded channel, exactly one offset
+        good = ((s < N_SENSORS).all(axis=1) & (lo == hi) & (has.sum(axis=1) == 1)
+                & (np.bitwise_or.reduce(1 << s.clip(0, N_SENSORS), axis=1) == (1 << N_SENSORS) - 1))
+        good = np.repeat(good.reshape(-1, per).all(axis=1), per)  # one bad block rejects all
+        blocks, has, lo = blocks[good], has[good], lo[good]
+        base = blocks[np.arange(len(blocks)), has.argmax(axis=1)]
+        spread = (offset[base][:, None] - ((ts[base][:, None] - ts[blocks]) & MASK)) & MASK
+        offsets = np.empty_like(blocks)
+        offsets[np.arange(len(blocks))[:, None], sensor[blocks]] = \
+            np.where(blocks == base[:, None], offset[blocks], spread)
+        made = [_Block(c, o, z) for c, o, z in
+                zip(lo.tolist(), offsets.tolist(), ((ts[base] - offset[base]) & MASK).tolist())]
+        for j, row in enumerate(rows[good[::per]]):
+            used.append((int(row), int(t_us[ends[row]]), made[j * per:(j + 1) * per]))
+    used.sort(key=lambda u: u[0])
+    return int(np.count_nonzero(kept)), len(used), [(t, blocks) for _, t, blocks in used]
 
 
 def estimate_triggered(out, system: LighthouseSystem, processor: PulseProcessorSpec,

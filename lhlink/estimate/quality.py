@@ -115,7 +115,7 @@ def onboard_sweep_times(log: UsdLog, system: LighthouseSystem, t_ms: np.ndarray)
     MATCH_MS: the card's queue dropped frames). None without frames or for LH1."""
     if system.system_type != LH2 or "lhUartFrame" not in log or not len(t_ms):
         return None
-    p = frames.fed(frames.frames_of(log), system, LH2_FIRMWARE)
+    p = frames.fed_log(log, system, LH2_FIRMWARE)
     if not p.out:
         return None
     replay_ms = np.array([o[0] for o in p.out], np.float64) / 1000
