@@ -9,8 +9,13 @@ compare it with, folders without logs) is named too, in ``left_out`` and
 """
 from __future__ import annotations
 
+import multiprocessing
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -130,15 +135,17 @@ def _names(paths: list[Path]) -> str:
 
 
 def analyze_file(path: Path, estimator: Estimator = ONBOARD, system: LighthouseSystem | None = None,
-                 quality_gate: float | None = None, report_quality: bool = True) -> FileResult:
+                 quality_gate: float | None = None, report_quality: bool = True,
+                 log: usdlog.UsdLog | None = None) -> FileResult:
     """One log and its mocap file. A log that yields no estimates raises LhlinkError (a
     FormatError when malformed); a missing mocap file or sync event only leaves it unaligned,
     with the reason in ``problems``. Onboard crossing-beam estimates get a quality score
     (:mod:`lhlink.estimate.quality`) when ``system`` is known; ``quality_gate`` drops those
     scoring above it before the alignment. Without ``report_quality`` (and a gate) the score is
-    not computed: its motion term replays the log's frames, the bulk of an analysis's time."""
+    not computed: its motion term replays the log's frames, the bulk of an analysis's time.
+    ``log``: the file already decoded, for a caller that reads it for more."""
     path = Path(path)
-    log = usdlog.load(path)
+    log = usdlog.load(path) if log is None else log
     series = estimates(log, estimator, system)
     problems = []
     mocap_path = recording.mocap_for(path)
@@ -189,11 +196,34 @@ def analyze_folder(folder: Path, estimator: Estimator = ONBOARD,
                    quality_gate: float | None = None, report_quality: bool = True) -> FolderResult:
     """Table II, Table III and accuracy of one folder's recordings (``quality_gate`` and
     ``report_quality``: see :func:`analyze_file`)."""
-    folder = Path(folder)
+    return analyze_folders([folder], estimator, quality_gate, report_quality)[0]
+
+
+def analyze_folders(folders: list[Path], estimator: Estimator = ONBOARD,
+                    quality_gate: float | None = None, report_quality: bool = True,
+                    jobs: int = 1, on_file: Callable[[], None] | None = None) -> list[FolderResult]:
+    """:func:`analyze_folder` of each folder, their files spread over ``jobs`` processes (the
+    largest first, so that no process is left with a long one at the end). The results are
+    the same as one file at a time: each file is analysed on its own, and the folders' figures
+    are put together here in the files' order. ``on_file()`` is called as each file is done
+    (a progress bar)."""
+    plans = [_plan(Path(folder), estimator) for folder in folders]
+    tasks = [(path, estimator, system, quality_gate, report_quality)
+             for _, system, logs in plans for path in logs]
+    outcomes = _run(tasks, jobs, on_file)
+    results = []
+    for result, _, logs in plans:
+        results.append(_finish(result, [outcomes[path] for path in logs]) if logs else result)
+    return results
+
+
+def _plan(folder: Path, estimator: Estimator) -> tuple[FolderResult, LighthouseSystem | None, list[Path]]:
+    """A folder's result before its files (what stops it, what it leaves out), its stations
+    and its logs to analyse (none: the result is final)."""
     result = FolderResult(folder.name, folder)
     if not folder.is_dir():
         result.problems.append(f"{folder}: not a folder")
-        return result
+        return result, None, []
     system = None
     config_path = folder / recording.SYSTEM_CONFIG
     if config_path.exists():
@@ -205,16 +235,66 @@ def analyze_folder(folder: Path, estimator: Estimator = ONBOARD,
     logs = recording.logs(folder)
     if not logs:
         result.problems.append(f"{folder}: no logNN files")
-        return result
+        return result, system, []
     result.left_out = _unpaired_mocap(folder, logs)
-    for path in logs:
-        try:
-            file_result = analyze_file(path, estimator, system, quality_gate, report_quality)
-        except LhlinkError as e:  # a malformed log (FormatError) among them
-            result.problems.append(f"{path}: {e}")
+    return result, system, logs
+
+
+def _outcome(path: Path, estimator: Estimator, system: LighthouseSystem | None,
+             quality_gate: float | None, report_quality: bool) -> FileResult | str:
+    """:func:`analyze_file`, or the line saying why it could not (a malformed log among them)."""
+    try:
+        return analyze_file(path, estimator, system, quality_gate, report_quality)
+    except LhlinkError as e:
+        return f"{path}: {e}"
+
+
+def _run(tasks: list[tuple], jobs: int, on_file: Callable[[], None] | None) -> dict:
+    """Each task's :func:`_outcome`, by its path: here one after the other, or in ``jobs``
+    processes."""
+    done = on_file or (lambda: None)
+    outcomes = {}
+    if jobs <= 1 or len(tasks) <= 1:
+        for task in tasks:
+            outcomes[task[0]] = _outcome(*task)
+            done()
+        return outcomes
+    largest_first = sorted(tasks, key=lambda task: -_size(task[0]))
+    try:
+        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=_context()) as pool:
+            futures = {pool.submit(_outcome, *task): task[0] for task in largest_first}
+            for future in as_completed(futures):
+                outcomes[futures[future]] = future.result()
+                done()
+    except BrokenProcessPool as e:  # a worker killed (out of memory, a signal)
+        raise LhlinkError(f"a process analysing the files stopped ({e}); "
+                          "try --jobs 1") from None
+    return outcomes
+
+
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return 0
+
+
+def _context():
+    """Processes forked where that is safe and cheap (Linux: the children have lhlink and numpy
+    imported already), else the platform's default way of starting them."""
+    if sys.platform.startswith("linux"):
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context()
+
+
+def _finish(result: FolderResult, outcomes: list[FileResult | str]) -> FolderResult:
+    """Table II, Table III and accuracy of a folder from its files' outcomes, in their order."""
+    for outcome in outcomes:
+        if isinstance(outcome, str):
+            result.problems.append(outcome)
             continue
-        result.files.append(file_result)
-        result.problems.extend(file_result.problems)
+        result.files.append(outcome)
+        result.problems.extend(outcome.problems)
     if not result.files:
         return result
     mocaps = [f.mocap for f in result.files if f.mocap is not None]

@@ -2,14 +2,15 @@
 from __future__ import annotations
 
 import math
+import os
 import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from lhlink.protocol import output
+from lhlink.protocol import output, recording
 from lhlink.protocol import swarm as swarm_file
 
-from ..analysis.folders import (FolderResult, analyze_folder, left_out, scenario_folders,
+from ..analysis.folders import (FolderResult, analyze_folders, left_out, scenario_folders,
                                swarm_separations, to_json)
 from ..estimate import registry
 from ..estimate.registry import Estimator
@@ -43,8 +44,19 @@ def add_parser(sub) -> None:
                    help="write each log's estimate and ground-truth trajectories for evo (TUM "
                         "format), raw (each in its own clock and frame) and aligned, with the "
                         "attitude where it is known; each file's header says what it holds")
+    p.add_argument("--jobs", type=int, metavar="N", default=_cores(),
+                   help="analyse this many files at once, each in its own process (default: "
+                        "the cores, here %(default)s); the results are the same as with 1")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.set_defaults(run=run)
+
+
+def _cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def run(args) -> int:
@@ -53,11 +65,15 @@ def run(args) -> int:
             output.check(path, args.force)
     if args.quality_gate is not None and not args.quality_gate > 0:
         raise CliError(f"--quality-gate {args.quality_gate}: millimetres above 0")
+    if args.jobs < 1:
+        raise CliError(f"--jobs {args.jobs}: a number of processes, 1 or more")
     folders = [f for given in args.folders for f in scenario_folders(given)]
-    results = [analyze_folder(folder, args.estimator, args.quality_gate,
+    bar = _FileProgress(sum(len(recording.logs(f)) for f in folders if f.is_dir()))
+    results = analyze_folders(folders, args.estimator, args.quality_gate,
                               # only --json and --report show it
-                              report_quality=args.json is not None or args.report is not None)
-               for folder in progress(folders, "analysing", unit="folder")]
+                              report_quality=args.json is not None or args.report is not None,
+                              jobs=args.jobs, on_file=bar.step)
+    bar.close()
     # what was left out on purpose is said, but is no failure: it does not set the exit status
     notes = [n for given in args.folders for n in left_out(given)] + \
         [n for r in results for n in r.left_out]
@@ -87,6 +103,23 @@ def run(args) -> int:
     problems = [p for r in results for p in r.problems] + swarm_problems
     _print_notes(notes + problems)
     return 1 if problems else 0
+
+
+class _FileProgress:
+    """A bar of the files analysed, begun at the first one done: by then the processes that
+    analyse them are started (forked before any thread of the bar's)."""
+
+    def __init__(self, total: int):
+        self.total, self.bar = total, None
+
+    def step(self) -> None:
+        if self.bar is None:
+            self.bar = progress(None, "analysing", unit="file", total=self.total)
+        self.bar.update()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _print_notes(lines: list[str]) -> None:

@@ -71,10 +71,11 @@ def print_json(obj) -> None:
     sys.stdout.write(json_text(obj) + "\n")
 
 
-def progress(items, description: str, unit: str = "item"):
-    """A progress bar on stderr for loops that take more than a moment (silent when not a tty)."""
+def progress(items, description: str, unit: str = "item", total: int | None = None):
+    """A progress bar on stderr for loops that take more than a moment (silent when not a tty);
+    ``items`` None and a ``total``: a bar moved by its ``update()``."""
     from tqdm import tqdm
-    return tqdm(items, desc=description, unit=unit, leave=False,
+    return tqdm(items, desc=description, unit=unit, leave=False, total=total,
                 disable=not sys.stderr.isatty())
 
 

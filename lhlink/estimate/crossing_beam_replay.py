@@ -292,10 +292,16 @@ def free_running(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,
 
 def onboard_state(log: UsdLog, system: LighthouseSystem) -> tuple[np.ndarray, tuple[int, int]] | None:
     """:func:`oracle_state` of the log's own corrected angles: what the firmware held at each
-    logged ``lhCrossingBeam`` estimate (None: the log lacks the angles or the estimates)."""
+    logged ``lhCrossingBeam`` estimate (None: the log lacks the angles or the estimates). They
+    are the logged ``correctedAngle``, the values the firmware computed the estimate from
+    (those :func:`from_earlier_sweep0` names too), where the log has them; the replay's
+    :func:`correct_angles` where it does not."""
     if "lhAngle" not in log or "lhCrossingBeam" not in log:
         return None
-    return oracle_state(log, correct_angles(log, system), system)
+    a = log["lhAngle"]
+    held = np.asarray(a["correctedAngle"], np.float32) if "correctedAngle" in a.fields \
+        else correct_angles(log, system)
+    return oracle_state(log, held, system)
 
 
 def oracle_state(log: UsdLog, corrected: np.ndarray, system: LighthouseSystem,

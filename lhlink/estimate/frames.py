@@ -83,6 +83,15 @@ _SWEEP_SHIFT = np.array([np.pi / 3, -np.pi / 3], np.float32)
 third before (x - a + b and x - a - b are the same float32 sums)."""
 
 
+def _raw_angles(channel: int, first: list, second: list) -> np.ndarray:
+    """calculateAngles: a revolution's two blocks' offsets (ticks since the rotor's zero, per
+    sensor) as raw sweep angles ``(sensor, sweep)``, in float32 as onboard, each operation in
+    its order. Reckoned only for the angles read (a trigger, ``on_angles``): most pairs are
+    superseded unread."""
+    return np.array([first, second], np.float32).T * _TWO_PI \
+        / np.float32(CYCLE_PERIODS[channel]) - _PI + _SWEEP_SHIFT
+
+
 def _diff(a: int, b: int) -> int:
     return (a - b) & MASK
 
@@ -209,7 +218,8 @@ class PulseProcessor:
         self.slots: list[Frame] = []
         self.latest_ts = 0
         self.previous: dict[int, _Block] = {}  # per channel, the block waiting for its partner
-        self.angles: dict[int, np.ndarray] = {}  # per channel, raw (sensor, sweep) angles
+        self.angles: dict[int, tuple] = {}  # per channel, its revolution's two blocks' offsets
+        # (first, second): the raw angles are _raw_angles of them, reckoned when read
         self.angles_us: dict[int, int] = {}
         self.received: set[int] = set()  # pulseProcessorClearOutdated's stations of this cycle
         self.groups = self.groups_used = 0
@@ -355,15 +365,12 @@ class PulseProcessor:
                     _abs_diff_larger(block.ts0, first.ts0, MAX_TICKS_BETWEEN_SWEEP_STARTS):
                 self.previous[ch] = block
                 return
-        # calculateAngles, in float32 as onboard (each operation in its order), both sweeps at once
-        raw = np.array([first.offsets, block.offsets], np.float32).T * _TWO_PI \
-            / np.float32(CYCLE_PERIODS[ch]) - _PI + _SWEEP_SHIFT
-        self.angles[ch] = raw
+        self.angles[ch] = (first.offsets, block.offsets)
         self.angles_us[ch] = t_us
         self.sweep_ticks[ch] = (_sweep_tick(first), _sweep_tick(block))
         self.pairs[ch] = self.pairs.get(ch, 0) + 1
         if self.on_angles is not None:
-            self.on_angles(ch, t_us, raw)
+            self.on_angles(ch, t_us, _raw_angles(ch, *self.angles[ch]))
         self._second_sweep(ch, t_us)
 
     def _second_sweep(self, ch: int, t_us: int) -> None:
@@ -382,8 +389,8 @@ class PulseProcessor:
                 trigger = self.sweep_ticks[1][1]
                 sweep_s = np.array([[-_diff(trigger, tick) / TICKS_PER_S for tick in self.sweep_ticks[c]]
                                     for c in (0, 1)])
-                self.out.append((t_us, (0, 1), np.stack([self.angles[0], self.angles[1]], axis=1),
-                                 sweep_s))
+                raw = np.stack([_raw_angles(c, *self.angles[c]) for c in (0, 1)], axis=1)
+                self.out.append((t_us, (0, 1), raw, sweep_s))
             self.angles.pop(0, None)  # pulseProcessorProcessed: both consumed
             self.angles.pop(1, None)
 

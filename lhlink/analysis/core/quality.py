@@ -3,7 +3,6 @@ the worst tenth by it leaves."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import rankdata
 
 LARGE_ERROR_M = 0.05
 REJECT_SHARE = 0.10
@@ -15,8 +14,23 @@ def auc(score: np.ndarray, large: np.ndarray) -> float | None:
     n_small = len(large) - n_large
     if not n_large or not n_small:
         return None
-    ranks = rankdata(score)
+    ranks = average_ranks(score)
     return float((ranks[large].sum() - n_large * (n_large + 1) / 2) / (n_large * n_small))
+
+
+def average_ranks(values: np.ndarray) -> np.ndarray:
+    """1-based ranks, ties sharing their mean rank, all NaN if a value is (scipy's ``rankdata``,
+    whose module alone takes longer to import than an analysis of a moving log)."""
+    values = np.asarray(values, np.float64)
+    if np.isnan(values).any():
+        return np.full(len(values), np.nan)
+    order = np.argsort(values, kind="stable")
+    ordered = values[order]
+    first = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
+    counts = np.diff(np.append(first, len(values)))
+    ranks = np.empty(len(values))
+    ranks[order] = np.repeat(first + (counts + 1) / 2, counts)
+    return ranks
 
 
 def share_after_rejecting(score: np.ndarray, large: np.ndarray) -> float:
