@@ -70,7 +70,7 @@ from .analysis.core.alignment import Alignment, AlignmentInput, search_offsets  
 from .analysis.core.alignment import align as _align_at  # noqa: E402
 from .analysis.core.alignment import sync_events  # noqa: E402
 from .analysis.core.metrics import Accuracy, Precision, accuracy, precision  # noqa: E402
-from .analysis.folders import FileResult, FolderResult, analyze_folder, scenario_folders  # noqa: E402
+from .analysis.folders import FileResult, FolderResult, analyze_folders, scenario_folders  # noqa: E402
 from .device.link import Device  # noqa: E402
 from .device.link import connect as _connect  # noqa: E402
 from .errors import LhlinkError  # noqa: E402
@@ -165,18 +165,20 @@ def align(series: EstimateSeries, mocap: Mocap, log: UsdLog,
     return _align_at(pair, offsets)
 
 
-def analyze(*folders: PathLike,
-            estimator: str | Estimator = _registry.ONBOARD.name) -> list[FolderResult]:
+def analyze(*folders: PathLike, estimator: str | Estimator = _registry.ONBOARD.name,
+            jobs: int = 1) -> list[FolderResult]:
     """Tables II and III and the accuracy of recording folders, as ``lhlink analyze`` prints them.
 
     A folder without logs stands for its scenario sub-folders (or those of its
     ``data/``, as in the public dataset's repository). ``estimator`` is one of
     :data:`ESTIMATORS` (or its entry). Files that could not be analysed are named in each
     result's ``problems``; motion capture with no log beside it, in its ``left_out``
-    (sub-folders passed over: :func:`lhlink.analysis.folders.left_out`).
+    (sub-folders passed over: :func:`lhlink.analysis.folders.left_out`). ``jobs``: how many
+    files are analysed at once, each in its own process (the same results as one at a time).
     """
     chosen = _registry.estimator(estimator)
-    return [analyze_folder(f, chosen) for given in folders for f in scenario_folders(Path(given))]
+    return analyze_folders([f for given in folders for f in scenario_folders(Path(given))],
+                           chosen, jobs=jobs)
 
 
 def connect(uri: str, timeout_s: float = 10.0, op_timeout_s: float = 5.0):

@@ -343,3 +343,32 @@ def test_what_the_walk_leaves_out_is_named(tmp_path, capsys):
     assert f"lhlink analyze: left out 6 folders of {root} (mocap_only, more0, more1, more2, " \
            "more3, more4): motion capture but no logNN to compare it with" in err
     assert len(err) == 4
+
+
+def test_analyze_over_two_processes_prints_and_writes_what_one_at_a_time_does(swept_folder,
+                                                                            tmp_path, capsys):
+    """--jobs 2 spreads the files over two processes: the same tables, notes, JSON (quality
+    scores included) and exit status as --jobs 1, a malformed log among them named in its
+    place."""
+    from support import run
+    recorded = swept_folder[1]
+    for name, logs in (("a", ("log00", "log01", "log02")), ("b", ("log03",))):
+        folder = tmp_path / "data" / name
+        folder.mkdir(parents=True)
+        shutil.copy(recorded / "system-config.yaml", folder)
+        for log in logs:
+            shutil.copy(recorded / "log00", folder / log)
+            shutil.copy(recorded / "mocap00.npy", folder / f"mocap{log[3:]}.npy")
+    (tmp_path / "data" / "a" / "log01").write_bytes(b"not a log")
+    outputs = []
+    for jobs in ("1", "2"):
+        code, out, err = run(capsys, "analyze", tmp_path / "data", "--jobs", jobs,
+                             "--json", tmp_path / f"jobs{jobs}.json")
+        outputs.append((code, out, err, (tmp_path / f"jobs{jobs}.json").read_bytes()))
+    assert outputs[0] == outputs[1]
+    code, out, err, document = outputs[0]
+    assert code == 1 and "log01" in err and out.count("/log0") == 3
+    files = json.loads(document)["folders"]["a"]["files"]
+    assert set(files) == {"log00", "log02"} and files["log00"] == files["log02"]
+    assert "quality" in files["log00"]
+

@@ -118,6 +118,7 @@ CASES = [
     (["analyze", "{d}/nothing"], "nothing: not a folder"),
     (["analyze", "{d}/latin1.yaml"], "latin1.yaml: not a folder"),
     (["analyze", "{d}/nothing", "--report", "{d}/latin1.yaml"], "latin1.yaml exists; pass --force"),
+    (["analyze", "{d}", "--jobs", "0"], "lhlink analyze: --jobs 0: a number of processes, 1 or more"),
     # former spellings of the estimators (lhlink.estimate.registry), refused naming the new ones
     (["analyze", "{d}", "--estimator", "replay-frames-relaxed"],
      "lhlink analyze: --estimator replay-frames-relaxed is now --estimator frames-relaxed"),

@@ -228,7 +228,7 @@ def test_a_json_that_appears_while_analysing_is_not_replaced(recorded, tmp_path,
                                                               capsys, monkeypatch):
     """(5) --json was checked at the start and written at the end with force."""
     target = tmp_path / "results.json"
-    real = analyze_cli.analyze_folder
+    real = analyze_cli.analyze_folders
     appears = {"what": "file"}
 
     def meanwhile(*args, **kwargs):
@@ -239,7 +239,7 @@ def test_a_json_that_appears_while_analysing_is_not_replaced(recorded, tmp_path,
             target.symlink_to(outside / "victim")
         return result
 
-    monkeypatch.setattr(analyze_cli, "analyze_folder", meanwhile)
+    monkeypatch.setattr(analyze_cli, "analyze_folders", meanwhile)
     code, _, err = run(capsys, "analyze", recorded, "--json", target)
     assert code == 2 and err.strip().splitlines()[-1] == (
         f"lhlink analyze: {target} exists; pass --force to overwrite it")

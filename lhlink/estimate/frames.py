@@ -180,8 +180,12 @@ def _by_channel(slots: list[Frame], min_sensors: int) -> tuple[list[list[Frame]]
 def _sweep_tick(block: _Block) -> int:
     """When the sweep crossed the deck: its rotor zero plus its sensors' mean offset (plain
     Python: the mock's deck runs this per sweep pair)."""
-    seen = [o for o in block.offsets if o == o]  # a three-sensor block's missing one is NaN
-    return (block.ts0 + int(round(sum(seen) / len(seen)))) & MASK
+    seen = block.offsets
+    total = sum(seen)
+    if total != total:  # a three-sensor block's missing one is NaN
+        seen = [o for o in seen if o == o]
+        total = sum(seen)
+    return (block.ts0 + int(round(total / len(seen)))) & MASK
 
 
 def _rezero(block: _Block, ts0: int) -> _Block:

@@ -25,7 +25,7 @@ from lhlink.protocol.usdlog import UsdLog
 
 from ...errors import AnalysisInputError
 from ...estimate.series import CROSSING_BEAM, EKF, EstimateSeries
-from .metrics import Accuracy, accuracy
+from .metrics import Accuracy, accuracy, is_stationary
 
 DELTA_MAX_M = 0.1
 """Crossing beam: a point is valid only while the rays' delta is below this."""
@@ -57,6 +57,7 @@ class AlignmentInput:
                                      None if series.delta is None else series.delta[first:last],
                                      series.angle_t_ms)
         self.mocap_t_s = (mocap.t_ms - mocap.t_ms[0]) / 1000
+        self.stationary = is_stationary(mocap.position)
         self.mocap_duration_ms = self.mocap_t_s[-1] * 1000
         self.always_invalid = np.zeros(len(self.window), bool)
         if self.window.kind == CROSSING_BEAM and self.window.delta is not None:
@@ -261,8 +262,8 @@ COARSE_STEP_MS = 20.0
 COARSE_STRIDE = 4
 """The 20 ms map of the error surface uses every 4th estimate; every later stage uses all."""
 FLAT_SURFACE = 0.2
-"""When the median coarse error is within 20 % of the best, the offsets are not identifiable
-from the coarse grid (a stationary track): every pair of the published grid is tried."""
+"""When the median coarse error is within 20 % of the best and the track stands still, the
+offsets are not identifiable from the coarse grid: every pair of the published grid is tried."""
 
 
 def search_offsets(problem: AlignmentInput, resolution_ms: float = 0.25) -> tuple[tuple[float, float], float]:
@@ -274,9 +275,13 @@ def search_offsets(problem: AlignmentInput, resolution_ms: float = 0.25) -> tupl
     5 ms lattice within 10 ms of its three best points is evaluated: it holds
     the published grid's optimum whenever that optimum lies in the basin of
     one of them, which a smooth error surface ensures, but it is not a proof.
-    Where the map is flat (a stationary track) every pair of the published
-    grid is evaluated. Then 1 ms and finer lattices around the best refine it
-    up to the window's edges, without evaluating every 1 ms pair.
+    Where the map is flat and the track stands still (the offsets are not
+    identifiable) every pair of the published grid is evaluated. A moving track
+    whose error hardly depends on the offsets (a flow deck's drift dominates it)
+    keeps the basin's lattice: its surface is smooth too, and the whole grid
+    would be most of the analysis's time. Then 1 ms and finer lattices
+    around the best refine it up to the window's edges, without evaluating
+    every 1 ms pair.
     """
     lo, hi = OFFSET_RANGE_MS
     coarse_axis = np.arange(lo, hi + COARSE_STEP_MS / 2, COARSE_STEP_MS)
@@ -284,7 +289,8 @@ def search_offsets(problem: AlignmentInput, resolution_ms: float = 0.25) -> tupl
     err = mean_errors(problem.thinned(COARSE_STRIDE), coarse)
     finite = err[np.isfinite(err)]
     lattice = PUBLISHED_GRID_MS
-    if not len(finite) or np.median(finite) - finite.min() < FLAT_SURFACE * finite.min():
+    if not len(finite) or (np.median(finite) - finite.min() < FLAT_SURFACE * finite.min()
+                           and problem.stationary):
         near = _grid(lattice, lattice)
     else:
         seeds = coarse[np.argsort(err, kind="stable")[:3]]
