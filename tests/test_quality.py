@@ -77,6 +77,10 @@ def test_auc_and_rejection_on_known_labels():
     assert quality_core.auc(np.array([1, 2, 3, 10, 4, 9.0]), large) == 1.0
     assert quality_core.auc(np.array([10, 9, 8, 1, 7, 2.0]), large) == 0.0
     assert quality_core.auc(np.ones(3), np.zeros(3, bool)) is None
+    # ties share their mean rank (half of each tie across the classes counts)
+    assert quality_core.auc(np.array([1, 1, 1, 1.0]), np.array([True, False, True, False])) == 0.5
+    assert quality_core.average_ranks(np.array([3, 1, 3, 2.0])).tolist() == [3.5, 1.0, 3.5, 2.0]
+    assert np.isnan(quality_core.average_ranks(np.array([1, np.nan]))).all()
 
 
 def test_a_quality_gate_must_be_positive(capsys):
