@@ -59,7 +59,7 @@ def test_export_of_a_simulated_sweep_reads_as_evo_and_gives_lhlinks_accuracy(swe
     stem = f"{folder.name}_log00"
     assert sorted(p.name for p in (tmp_path / "tum").iterdir()) == sorted(
         f"{stem}_{kind}.tum" for kind in ("estimate", "groundtruth", "estimate_raw",
-                                          "groundtruth_raw"))
+                                          "groundtruth_raw", "estimate_raw_mocap_clock"))
     _, _, q = _check_aligned_pair(tmp_path, stem, files["log00"])
     # the deck was level and faced x of the Lighthouse frame: its yaw from the four sensors is
     # 0 there, and in the mocap frame the turn between the frames (the scene's 30 degrees)
@@ -72,7 +72,8 @@ def test_export_of_a_simulated_sweep_reads_as_evo_and_gives_lhlinks_accuracy(swe
     assert np.all(np.diff(t_raw) >= 0) and len(t_raw) > files["log00"]["n"]
     t_mc, p_mc, _ = read_as_evo(tmp_path / "tum" / f"{stem}_groundtruth_raw.tum")
     assert np.isfinite(p_mc).all() and len(t_mc) > 250 * 8 * 0.9  # 300 Hz, the dropouts left out
-    for kind in ("estimate", "estimate_raw", "groundtruth", "groundtruth_raw"):
+    for kind in ("estimate", "estimate_raw", "groundtruth", "groundtruth_raw",
+                 "estimate_raw_mocap_clock"):
         lines = header(tmp_path / "tum" / f"{stem}_{kind}.tum")
         assert any(line.startswith("clock:") for line in lines)
         assert any(line.startswith("attitude:") for line in lines)
@@ -86,16 +87,109 @@ def test_evo_itself_reads_the_export_and_reports_lhlinks_figures(swept_folder, t
     _, folder = swept_folder
     _, files = _export(folder, tmp_path)
     stem = f"{folder.name}_log00"
-    ref = file_interface.read_tum_trajectory_file(str(tmp_path / "tum" / f"{stem}_groundtruth.tum"))
-    est = file_interface.read_tum_trajectory_file(str(tmp_path / "tum" / f"{stem}_estimate.tum"))
-    ref, est = sync.associate_trajectories(ref, est)
-    ape = metrics.APE(metrics.PoseRelation.translation_part)
-    ape.process_data((ref, est))
-    stats = ape.get_all_statistics()
     figures = files["log00"]
-    for evo_name, ours in (("mean", "mean_m"), ("rmse", "rms_m"), ("median", "median_m"),
-                           ("max", "max_m")):
-        assert stats[evo_name] == pytest.approx(figures[ours], abs=1e-6)
+    for est_kind, align in (("estimate", False), ("estimate_raw_mocap_clock", True)):
+        ref = file_interface.read_tum_trajectory_file(str(tmp_path / "tum" / f"{stem}_groundtruth.tum"))
+        est = file_interface.read_tum_trajectory_file(str(tmp_path / "tum" / f"{stem}_{est_kind}.tum"))
+        ref, est = sync.associate_trajectories(ref, est)
+        if align:  # evo_ape --align: evo finds the frame transform itself
+            est.align(ref)
+        ape = metrics.APE(metrics.PoseRelation.translation_part)
+        ape.process_data((ref, est))
+        stats = ape.get_all_statistics()
+        for evo_name, ours in (("mean", "mean_m"), ("rmse", "rms_m"), ("median", "median_m"),
+                               ("max", "max_m")):
+            assert stats[evo_name] == pytest.approx(figures[ours], abs=1e-6)
+
+
+def associate_as_evo(t_ref, t_est, max_diff=0.01):
+    """evo's ``sync.associate_trajectories`` (nearest_time): the trajectory with fewer poses
+    leads, each of its stamps takes the other's nearest within ``max_diff`` (a tie: the
+    earlier); returns the matched indices (reference, estimate)."""
+    est_longer = len(t_est) > len(t_ref)
+    short, long = (t_ref, t_est) if est_longer else (t_est, t_ref)
+    mine, theirs = [], []
+    for k, stamp in enumerate(short):
+        if stamp < long[0] - max_diff or stamp > long[-1] + max_diff:
+            continue
+        j = min(int(np.searchsorted(long, stamp, side="right")), len(long) - 1)
+        above, below = long[j] - stamp, (stamp - long[j - 1] if j > 0 else np.inf)
+        if above <= max_diff and above < below:
+            best = j
+        elif below <= max_diff and below <= above:
+            best = j - 1
+        else:
+            continue
+        mine.append(k)
+        theirs.append(best)
+    return (np.array(mine), np.array(theirs)) if est_longer else (np.array(theirs), np.array(mine))
+
+
+def interpolated_as_evo(t_ref, p_ref, t_est):
+    """evo's ``--sync_method interpolation``: the denser trajectory (here the reference)
+    resampled at the other's stamps, positions linearly (clamped at the ends)."""
+    i = np.clip(np.searchsorted(t_ref, t_est, side="left"), 1, len(t_ref) - 1)
+    dt = t_ref[i] - t_ref[i - 1]
+    frac = np.clip(np.where(dt > 0, (t_est - t_ref[i - 1]) / np.where(dt > 0, dt, 1), 0), 0, 1)
+    return p_ref[i - 1] + frac[:, None] * (p_ref[i] - p_ref[i - 1])
+
+
+def umeyama_as_evo(x, y):
+    """evo's ``geometry.umeyama_alignment`` without scale (``evo_ape --align``): the rotation
+    and translation taking the points ``x`` (n, 3) onto ``y``."""
+    mx, my = x.mean(axis=0), y.mean(axis=0)
+    u, _, v = np.linalg.svd((y - my).T @ (x - mx) / len(x))
+    s = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(v) < 0:
+        s[2, 2] = -1
+    r = u @ s @ v
+    return r, my - r @ mx
+
+
+def ape_as_evo(ref_path, est_path, sync="nearest_time"):
+    """``evo_ape tum REF EST --align``: the translation errors (m) and the rotation angles (deg)
+    of the associated, aligned poses."""
+    t_ref, p_ref, q_ref = read_as_evo(ref_path)
+    t_est, p_est, q_est = read_as_evo(est_path)
+    if sync == "interpolation":
+        p_ref, q_ref = interpolated_as_evo(t_ref, p_ref, t_est), np.tile(IDENTITY_WXYZ, (len(t_est), 1))
+    else:
+        i, j = associate_as_evo(t_ref, t_est)
+        p_ref, q_ref, p_est, q_est = p_ref[i], q_ref[i], p_est[j], q_est[j]
+    r, t = umeyama_as_evo(p_est, p_ref)
+    err = np.linalg.norm(p_est @ r.T + t - p_ref, axis=1)
+    turned = Rotation.from_matrix(r) * Rotation.from_quat(np.roll(q_est, -1, axis=1))
+    angle = np.degrees((Rotation.from_quat(np.roll(q_ref, -1, axis=1)).inv() * turned).magnitude())
+    return err, angle
+
+
+def test_evo_aligns_the_raw_track_on_the_mocap_clock_itself_and_gets_lhlinks_error(swept_folder,
+                                                                                  tmp_path):
+    """The replayed EKF's estimates as given (Lighthouse frame, its attitude), on the motion
+    capture's clock: read, associated and aligned as evo does, they give lhlink's mean error,
+    with the motion capture interpolated at their times, or as recorded with evo's
+    interpolation; its nearest-frame association is within half a frame of it. The attitude is
+    the filter's, so evo's rotation error means something."""
+    _, folder = swept_folder
+    code, files = _export(folder, tmp_path, "--estimator", "ekf")
+    assert code == 0
+    figures, tum = files["log00"], tmp_path / "tum"
+    stem = f"{folder.name}_log00"
+    est = tum / f"{stem}_estimate_raw_mocap_clock.tum"
+    t, p, q = read_as_evo(est)
+    assert len(t) == figures["n"] and not np.allclose(q, IDENTITY_WXYZ, atol=1e-3)
+    # as estimated: the Lighthouse frame, the times those of lhlink's aligned pair
+    t_raw, p_raw, _ = read_as_evo(tum / f"{stem}_estimate_raw.tum")
+    assert np.isin(p, p_raw).all(axis=1).all()
+    assert np.array_equal(t, read_as_evo(tum / f"{stem}_groundtruth.tum")[0])
+    err, angle = ape_as_evo(tum / f"{stem}_groundtruth.tum", est)
+    assert err.mean() == pytest.approx(figures["mean_m"], rel=1e-4)
+    assert np.sqrt(np.mean(err ** 2)) == pytest.approx(figures["rms_m"], rel=1e-4)
+    assert angle.mean() > 1.0  # the mocap's centroid has no attitude: the filter's is all of it
+    err, _ = ape_as_evo(tum / f"{stem}_groundtruth_raw.tum", est, sync="interpolation")
+    assert err.mean() == pytest.approx(figures["mean_m"], rel=0.01)
+    err, _ = ape_as_evo(tum / f"{stem}_groundtruth_raw.tum", est)
+    assert len(err) == figures["n"] and err.mean() == pytest.approx(figures["mean_m"], rel=0.1)
 
 
 @pytest.mark.parametrize("method", ["crossing-beam", "ekf"])
@@ -145,9 +239,7 @@ def test_replayed_ekf_export_carries_the_filters_attitude_into_the_mocap_frame(t
     t_raw, _, q_raw = read_as_evo(tmp_path / "tum" / f"{stem}_estimate_raw.tum")
     line = next(h for h in header(tmp_path / "tum" / f"{stem}_estimate_raw.tum") if "puts" in h)
     a, b = (float(v) for v in re.search(r"at ([-\d.]+) \+ ([\d.]+) t", line).groups())
-    line = next(h for h in header(tmp_path / "tum" / f"{stem}_estimate.tum") if "clock:" in h)
-    t0 = float(re.search(r"first frame \(([-\d.]+) s", line).group(1))
-    at = (t + t0 - a) / b  # the aligned times on the Crazyflie's clock
+    at = (t - a) / b  # the aligned times (the motion capture's clock) on the Crazyflie's
     i = np.clip(np.searchsorted(t_raw, at), 1, len(t_raw) - 1)
     i = np.where(np.abs(t_raw[i - 1] - at) < np.abs(t_raw[i] - at), i - 1, i)
     assert np.abs(t_raw[i] - at).max() < 1e-5

@@ -1,17 +1,27 @@
 """``lhlink analyze --export-tum``: each analysed log's tracks as TUM files for evo, raw and
 aligned, each with a header comment that says what it holds.
 
-Per log ``FOLDER_LOG_*.tum``:
+Per log ``FOLDER_LOG_*.tum``, on two clocks: the Crazyflie's (``estimate_raw``) and the motion
+capture's own (every other file; its seconds as the file records them):
 
 - ``estimate_raw``: every estimate as the estimator gave it: the Crazyflie's clock (s), the
   Lighthouse frame, the attitude where it is known (:mod:`lhlink.estimate.attitude`);
-- ``groundtruth_raw``: the motion capture as recorded: its clock (s), its frame, the frames
+- ``groundtruth_raw``: the motion capture as recorded: its clock, its frame, the frames
   without a fix left out;
-- ``estimate`` and ``groundtruth``: the valid points of lhlink's alignment, those its accuracy
-  figures are computed from: the estimates' times rescaled onto the motion capture's clock (s
-  from its first frame), the estimates (and their attitude) moved into its frame by the fitted
-  rotation and translation, and the motion capture interpolated at those times, so that
-  ``evo_ape tum groundtruth estimate`` reports lhlink's mean, median, RMS and max.
+- ``estimate_raw_mocap_clock``: the valid points of lhlink's alignment (those its accuracy
+  figures are computed from) as the estimator gave them (Lighthouse frame, attitude), at
+  the times lhlink's time alignment puts them on the motion capture's clock: the spatial
+  alignment is left to evo (``--align``). The Crazyflie's clock runs about 1 % off the motion
+  capture's, so ``estimate_raw`` and ``groundtruth_raw`` cannot be associated by time;
+- ``estimate`` and ``groundtruth``: the same points aligned by lhlink: the estimates (and
+  their attitude) moved into the motion capture's frame by the fitted rotation and
+  translation, and the motion capture interpolated at their times.
+
+``evo_ape tum X_groundtruth.tum X_estimate_raw_mocap_clock.tum --align`` (evo finds the
+transform), and ``evo_ape tum X_groundtruth.tum X_estimate.tum`` (lhlink's), report lhlink's
+mean, median, RMS and max: the same points at the same times. Against ``groundtruth_raw``
+evo takes the motion-capture frame nearest in time (up to half a frame away) unless told
+``--sync_method interpolation``.
 """
 from __future__ import annotations
 
@@ -69,7 +79,8 @@ def files_of(folder: FolderResult, file: FileResult, estimator: Estimator, att: 
         header.append(f"lhlink's alignment puts a time t of this clock at {offset:.6f} + "
                       f"{scale:.9f} t on the motion capture's (LED sync events, offsets "
                       f"{a.offsets_ms[0]:+.2f} / {a.offsets_ms[1]:+.2f} ms): a drift that a "
-                      "constant time offset (evo's --t_offset) does not take out")
+                      "constant time offset (evo's --t_offset) does not take out; "
+                      f"{stem}_estimate_raw_mocap_clock.tum has it applied")
     out.append(TumFile(f"{stem}_estimate_raw.tum", tum.dumps(raw, header)))
     if file.mocap is not None:
         m = file.mocap
@@ -83,21 +94,31 @@ def files_of(folder: FolderResult, file: FileResult, estimator: Estimator, att: 
     if a is None:
         return out
     v = a.valid
-    t = a.t_s[v]
+    used = a.index[v]
+    t = file.mocap.t_ms[0] / 1000 + a.t_s[v]
     moved = None
     if q is not None:
-        moved = (Rotation.from_matrix(a.rotation) * Rotation.from_quat(q[a.index[v]])).as_quat()
+        moved = (Rotation.from_matrix(a.rotation) * Rotation.from_quat(q[used])).as_quat()
     acc = a.accuracy
-    common = [f"columns: {COLUMNS}",
-              f"clock: the motion capture's, s from its first frame ({file.mocap.t_ms[0] / 1000:.6f}"
-              " s on its own); the estimates' times rescaled onto it (LED sync events, offsets "
-              f"{a.offsets_ms[0]:+.2f} / {a.offsets_ms[1]:+.2f} ms)",
+    clock = (f"clock: the motion capture's (s), as groundtruth_raw's; the estimates' times put on "
+             f"it by lhlink's time alignment (LED sync events, offsets {a.offsets_ms[0]:+.2f} / "
+             f"{a.offsets_ms[1]:+.2f} ms, the clocks' rates told apart), the motion capture's "
+             f"first frame at {file.mocap.t_ms[0] / 1000:.6f} s")
+    points = (f"the {acc.n} valid points lhlink's accuracy is computed from: mean "
+              f"{acc.mean_m:.6f} m, RMS {acc.rms_m:.6f}, median {acc.median_m:.6f}, max "
+              f"{acc.max_m:.6f}")
+    out.append(TumFile(f"{stem}_estimate_raw_mocap_clock.tum", tum.dumps(
+        tum.Trajectory(t, s.position[used], None if q is None else q[used]),
+        [f"lhlink analyze --export-tum: {where}, the {estimator.name} estimates ({s.kind}) as "
+         "given, on the motion capture's clock: the spatial alignment is left to evo",
+         f"columns: {COLUMNS}", clock,
+         "frame: the Lighthouse system's, as estimated (evo_ape tum "
+         f"{stem}_groundtruth.tum {stem}_estimate_raw_mocap_clock.tum --align fits the "
+         "transform and reports lhlink's figures)", points, f"attitude: {att.source}"])))
+    common = [f"columns: {COLUMNS}", clock,
               "frame: the motion capture's; the estimates moved by rotation "
               f"{np.round(a.rotation, 9).tolist()} and translation "
-              f"{np.round(a.translation, 9).tolist()} m",
-              f"the {acc.n} valid points lhlink's accuracy is computed from: mean "
-              f"{acc.mean_m:.6f} m, RMS {acc.rms_m:.6f}, median {acc.median_m:.6f}, max "
-              f"{acc.max_m:.6f}"]
+              f"{np.round(a.translation, 9).tolist()} m", points]
     out.append(TumFile(f"{stem}_estimate.tum", tum.dumps(
         tum.Trajectory(t, a.estimate[v], moved),
         [f"lhlink analyze --export-tum: {where}, the {estimator.name} estimates ({s.kind}) aligned",
