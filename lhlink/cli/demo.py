@@ -1,8 +1,10 @@
 """``lhlink demo``: the whole workflow against the packaged mock, no hardware, no network.
 
-Starts the mock scene in-process, uploads its geometry with ``geometry
-upload``, records a stationary and a flight session with ``session``, then
-runs ``analyze`` on them: the tables on screen, the figures as PNG files.
+Starts the mock scene in-process, says in plain words what it simulates and what the demo
+measures, uploads its geometry with ``geometry upload``, records a stationary and a flight
+session with ``session``, then runs ``analyze`` on them: the tables on screen, one HTML page
+of tables and figures (its path printed), the figures as PNG files and the figures as JSON.
+The steps are one list (:func:`steps`), each a line and a command: a step is added there.
 """
 from __future__ import annotations
 
@@ -19,7 +21,9 @@ from lhlink.protocol import output
 
 from ..radio import air
 from ..radio.install import install, uninstall
-from ..mock.scene import SCENES
+from ..estimate.constants import LH1, LH2
+from ..mock.decks.lighthouse import Noise
+from ..mock.scene import SCENES, Scene
 from ..mock.scene import load as load_scene
 from ..mock.server import MockServer
 from . import analyze, geometry, session
@@ -31,7 +35,7 @@ measured noise, the card's stalls (so the demo's figures are the real deck's kin
 DEMO_SPEED = 3.0  # simulated seconds per wall second: the sessions wait on the Crazyflie's clock
 UNFINISHED = ".lhlink-demo-unfinished"
 """Marks a folder a demo is writing or failed in: the next demo may reuse it unasked."""
-OUTPUTS = ("stationary", "flight", "plots", "results.json")
+OUTPUTS = ("stationary", "flight", "plots", "results.json", "report.html")
 
 
 def add_parser(sub) -> None:
@@ -51,29 +55,89 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     out = args.out
     _prepare(out, args.force)
+    scene = load_scene(DEMO_SCENE)
+    for line in what_it_shows(scene):
+        print(line, flush=True)
     mock = _radio_mock(air.RadioAddress.parse("80/2M/E7E7E7E7E7")) if args.radio else _udp_mock()
-    print(f"== the mock: {load_scene(DEMO_SCENE).deck_model()}", flush=True)
     with mock as uri:
-        link = ["--timeout", "60", "--op-timeout", "30"]  # patient: the mock shares this process
-        steps = [
-            ("uploading the mock's base-station geometry",
-             ["geometry", "upload", uri, str(SCENES / "default-system-config.yaml"), *link]),
-            ("recording 10 s stationary",
-             ["session", uri, "--out", str(out / "stationary"), "--duration", "10", *link]),
-            ("recording a flight over the paper's sweeping pattern at 0.5 m/s",
-             ["session", uri, "--out", str(out / "flight"), "--fly", "sweep",
-              "--velocity", "0.5", *link]),
-        ]
-        for what, argv in steps:
+        for what, argv in steps(uri, out):
             print(f"== {what}", flush=True)
             code = _sub(argv)
             if code:
                 return code
-    print("== analysing", flush=True)
-    code = _sub(["analyze", str(out / "stationary"), str(out / "flight"), "--plots",
-                 str(out / "plots"), "--json", str(out / "results.json"), "--force"])
+    code = analyse(out)
     if not code:
         (out / UNFINISHED).unlink()
+    return code
+
+
+DECK_WORDS = {"lighthouse": "Lighthouse positioning", "usd": "micro-SD card",
+              "active_marker": "active-marker", "flow2": "flow", "zranger2": "z-ranger",
+              "multiranger": "multi-ranger"}
+
+
+def what_it_shows(scene: Scene) -> list[str]:
+    """The demo's first lines: what is simulated and what is measured, in plain words."""
+    version = {LH1: "V1", LH2: "V2"}.get(scene.system.system_type, "")
+    decks = [DECK_WORDS.get(d, d) for d in scene.decks]
+    m = scene.mocap
+    like_real = []
+    if scene.pulse_processor.frames:
+        like_real.append("the Lighthouse deck misses the sweeps the real one missed")
+    if scene.noise == Noise.measured(scene.system.system_type):
+        like_real.append("its angles are as noisy as the real one's")
+    if scene.card_stalls:
+        like_real.append("the SD card pauses now and then as the real card did")
+    if scene.pulse_processor.frames:
+        deck = "as in the paper's recordings: " + _listed(like_real)
+    else:
+        deck = "an ideal Lighthouse deck: every sweep a sensor sees gives an angle" + \
+            "".join(f"; {part}" for part in like_real)
+    return [
+        "lhlink demo: the whole workflow of the paper, on a simulated Crazyflie (no hardware, "
+        "no network)",
+        f"  simulated: a Crazyflie with {_listed(decks)} deck{'s' if len(decks) > 1 else ''}, "
+        f"{len(scene.system.geometries)} Lighthouse {version} base stations, and a "
+        f"motion-capture system ({m.rate_hz:g} frames a second, {m.latency_ms:g} ms late, its "
+        "own clock and axes, as a real one)",
+        f"  {deck}",
+        "  measured, as on real recordings: how often and how steadily the Crazyflie standing "
+        "still estimates its position (Table III), and how far its estimates in flight are from "
+        "the motion capture once lhlink has found the clock offset and the turn between their "
+        "axes (accuracy)",
+    ]
+
+
+def _listed(words: list[str]) -> str:
+    return ", ".join(words[:-1]) + (" and " if len(words) > 1 else "") + (words[-1] if words else "")
+
+
+def steps(uri: str, out: Path) -> list[tuple[str, list[str]]]:
+    """What the demo does against the mock at ``uri``, in order: a line saying it, and the
+    lhlink command that does it."""
+    link = ["--timeout", "60", "--op-timeout", "30"]  # patient: the mock shares this process
+    return [
+        ("uploading the base stations' positions to the Crazyflie",
+         ["geometry", "upload", uri, str(SCENES / "default-system-config.yaml"), *link]),
+        ("recording 10 s of the Crazyflie standing still",
+         ["session", uri, "--out", str(out / "stationary"), "--duration", "10", *link]),
+        ("recording a flight over the paper's sweeping pattern at 0.5 m/s",
+         ["session", uri, "--out", str(out / "flight"), "--fly", "sweep",
+          "--velocity", "0.5", *link]),
+    ]
+
+
+def analyse(out: Path) -> int:
+    """The two recordings' tables on screen, and where the page, figures and numbers went."""
+    print("== analysing both recordings against their motion capture", flush=True)
+    report = out / "report.html"
+    code = _sub(["analyze", str(out / "stationary"), str(out / "flight"), "--plots",
+                 str(out / "plots"), "--json", str(out / "results.json"), "--report", str(report),
+                 "--force"])
+    if report.is_file():
+        print(f"\n== the tables, figures and how each was obtained, on one page: {report} "
+              f"(open it in a browser); the figures also in {out / 'plots'}, the numbers in "
+              f"{out / 'results.json'}", flush=True)
     return code
 
 
