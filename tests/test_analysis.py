@@ -351,15 +351,7 @@ def test_analyze_over_two_processes_prints_and_writes_what_one_at_a_time_does(sw
     scores included) and exit status as --jobs 1, a malformed log among them named in its
     place."""
     from support import run
-    recorded = swept_folder[1]
-    for name, logs in (("a", ("log00", "log01", "log02")), ("b", ("log03",))):
-        folder = tmp_path / "data" / name
-        folder.mkdir(parents=True)
-        shutil.copy(recorded / "system-config.yaml", folder)
-        for log in logs:
-            shutil.copy(recorded / "log00", folder / log)
-            shutil.copy(recorded / "mocap00.npy", folder / f"mocap{log[3:]}.npy")
-    (tmp_path / "data" / "a" / "log01").write_bytes(b"not a log")
+    _two_folders(swept_folder[1], tmp_path)
     outputs = []
     for jobs in ("1", "2"):
         code, out, err = run(capsys, "analyze", tmp_path / "data", "--jobs", jobs,
@@ -372,3 +364,36 @@ def test_analyze_over_two_processes_prints_and_writes_what_one_at_a_time_does(sw
     assert set(files) == {"log00", "log02"} and files["log00"] == files["log02"]
     assert "quality" in files["log00"]
 
+
+
+def _two_folders(recorded, tmp_path):
+    """``tmp_path/data``: folders a (three copies of ``recorded``'s log, the second malformed)
+    and b (one copy)."""
+    for name, logs in (("a", ("log00", "log01", "log02")), ("b", ("log03",))):
+        folder = tmp_path / "data" / name
+        folder.mkdir(parents=True)
+        shutil.copy(recorded / "system-config.yaml", folder)
+        for log in logs:
+            shutil.copy(recorded / "log00", folder / log)
+            shutil.copy(recorded / "mocap00.npy", folder / f"mocap{log[3:]}.npy")
+    (tmp_path / "data" / "a" / "log01").write_bytes(b"not a log")
+
+
+def test_files_spread_over_processes_from_a_process_with_threads_give_the_same(swept_folder,
+                                                                             tmp_path):
+    """Beside another thread (a notebook's kernel has several) the processes are not forked
+    from this one but started afresh: the same results all the same."""
+    import threading
+    from lhlink.analysis.folders import analyze_folders, to_json
+    _two_folders(swept_folder[1], tmp_path)
+    folders = [tmp_path / "data" / "a", tmp_path / "data" / "b"]
+    alone = to_json(analyze_folders(folders))
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        spread = to_json(analyze_folders(folders, jobs=2))
+    finally:
+        stop.set()
+        other.join()
+    assert spread == alone and set(alone["folders"]["a"]["files"]) == {"log00", "log02"}

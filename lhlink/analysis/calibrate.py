@@ -71,11 +71,10 @@ def samples_from(paths: list[Path], system: LighthouseSystem) -> Samples:
     """Aligned crossing-beam estimates of every log (with its ``mocapNN.npy``) in ``paths``."""
     corrected, truth, first = [], [], None
     for path in paths:
-        result = analyze_file(path, system=system, report_quality=False)
-        al = result.alignment
+        log = usdlog.load(path)  # read once, for the alignment and the angles
+        al = analyze_file(path, system=system, report_quality=False, log=log).alignment
         if al is None:
             continue
-        log = usdlog.load(path)
         found = crossing_beam_replay.oracle_state(
             log, crossing_beam_replay.correct_angles(log, system), system)
         if found is None:

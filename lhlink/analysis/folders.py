@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing
 import sys
+import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -280,11 +281,17 @@ def _size(path: Path) -> int:
 
 
 def _context():
-    """Processes forked where that is safe and cheap (Linux: the children have lhlink and numpy
-    imported already), else the platform's default way of starting them."""
-    if sys.platform.startswith("linux"):
+    """Processes forked where that is safe and cheap: on Linux, from a process running one
+    thread (the children have lhlink and numpy imported already; a lock another thread held
+    would stay held in them, as in a notebook's kernel). Else each process starts a fresh
+    interpreter: forked from a server that imported lhlink once, where there is one."""
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
         return multiprocessing.get_context("fork")
-    return multiprocessing.get_context()
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload([__name__])
+        return context
+    return multiprocessing.get_context("spawn")
 
 
 def _finish(result: FolderResult, outcomes: list[FileResult | str]) -> FolderResult:
