@@ -47,6 +47,7 @@ class FileResult:
     duration_s: float
     problems: list[str] = field(default_factory=list)  # why it was not aligned, if it was not
     quality: dict | None = None  # crossing beam: how well the score and delta predict errors
+    still: bool = False  # the motion capture stands still: precision only, nothing to align
 
     @property
     def accuracy(self) -> Accuracy | None:
@@ -166,7 +167,8 @@ def analyze_file(path: Path, estimator: Estimator = ONBOARD, system: LighthouseS
     else:
         problems.append(f"{mocap_path}: missing; {path.name} is not aligned")
     # a stationary track pins no rotation down: its "accuracy" would measure only noise
-    aligns = start is not None and mocap is not None and not is_stationary(mocap.position)
+    still = mocap is not None and is_stationary(mocap.position)
+    aligns = start is not None and mocap is not None and not still
     scores = gated = None
     if estimator.onboard and series.kind == CROSSING_BEAM and system is not None and \
             (report_quality and aligns or quality_gate is not None):  # for the report or the gate
@@ -190,7 +192,7 @@ def analyze_file(path: Path, estimator: Estimator = ONBOARD, system: LighthouseS
         if alignment is not None:
             used = alignment.index[alignment.valid]
             quality.update(quality_core.report(scores[used], series.delta[used], alignment.error_m))
-    return FileResult(path.name, series, mocap, alignment, duration_s, problems, quality)
+    return FileResult(path.name, series, mocap, alignment, duration_s, problems, quality, still)
 
 
 def analyze_folder(folder: Path, estimator: Estimator = ONBOARD,
@@ -305,7 +307,7 @@ def _finish(result: FolderResult, outcomes: list[FileResult | str]) -> FolderRes
     if not result.files:
         return result
     mocaps = [f.mocap for f in result.files if f.mocap is not None]
-    result.stationary = bool(mocaps) and all(is_stationary(m.position) for m in mocaps)
+    result.stationary = bool(mocaps) and all(f.still for f in result.files if f.mocap is not None)
     result.precision = precision([f.series.t_ms for f in result.files],
                                  [f.series.position for f in result.files])
     if mocaps:
