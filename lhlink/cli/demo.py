@@ -1,8 +1,10 @@
 """``lhlink demo``: the whole workflow against the packaged mock, no hardware, no network.
 
 Starts the mock scene in-process, says in plain words what it simulates and what the demo
-measures, uploads its geometry with ``geometry upload``, records a stationary and a flight
-session with ``session``, then runs ``analyze`` on them: the tables on screen, one HTML page
+measures, starts from a room whose base stations the Crazyflie does not know (their geometry
+estimated with cflib's solver while the mock's hand carries the Crazyflie, uploaded, and
+compared with the scene's), records a stationary and a flight session with ``session``, then
+runs ``analyze`` on them: the tables on screen, one HTML page
 of tables and figures (its path printed), the figures as PNG files and the figures as JSON.
 The steps are one list (:func:`steps`), each a line and a command: a step is added there.
 """
@@ -26,22 +28,26 @@ from ..mock.decks.lighthouse import Noise
 from ..mock.scene import SCENES, Scene
 from ..mock.scene import load as load_scene
 from ..mock.server import MockServer
+from ..device.hand import HandClient
 from . import analyze, geometry, session
+from .room import start_from_unknown_room
 from .common import CliError
 
 DEMO_SCENE = SCENES / "default.yaml"
 """The packaged scene, its deck as the dataset's: frames, the 2021 pulse processor, the
 measured noise, the card's stalls (so the demo's figures are the real deck's kind)."""
+LINK = {"timeout_s": 60, "op_timeout_s": 30}  # patient: the mock may share this process
 DEMO_SPEED = 3.0  # simulated seconds per wall second: the sessions wait on the Crazyflie's clock
 UNFINISHED = ".lhlink-demo-unfinished"
 """Marks a folder a demo is writing or failed in: the next demo may reuse it unasked."""
-OUTPUTS = ("stationary", "flight", "plots", "results.json", "report.html")
+OUTPUTS = ("system-config.yaml", "stationary", "flight", "plots", "results.json", "report.html")
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("demo", help="record and analyse two sessions against the mock",
                        description="Run the whole workflow against the packaged mock Crazyflie: "
-                                   "upload geometry, record a stationary and a flight session, "
+                                   "estimate the base stations' geometry with the mock's hand and upload it, "
+                                   "record a stationary and a flight session, "
                                    "analyse them and write the figures.")
     p.add_argument("--out", type=Path, default=Path("lhlink-demo"), metavar="DIR",
                    help="where the sessions and figures go (default ./lhlink-demo)")
@@ -59,7 +65,15 @@ def run(args) -> int:
     for line in what_it_shows(scene):
         print(line, flush=True)
     mock = _radio_mock(air.RadioAddress.parse("80/2M/E7E7E7E7E7")) if args.radio else _udp_mock()
-    with mock as uri:
+    with mock as (uri, hand):
+        print("== finding where the base stations are: the Crazyflie forgets their positions, "
+              "then the mock's hand carries it through cfclient's geometry wizard (origin, x "
+              "axis, floor, flight space)", flush=True)
+        room = start_from_unknown_room(uri, hand, scene.system, out / "system-config.yaml",
+                                       force=True, say=lambda line: print(f"  {line}", flush=True),
+                                       **LINK)
+        for line in room.lines():
+            print(f"  {line}", flush=True)
         for what, argv in steps(uri, out):
             print(f"== {what}", flush=True)
             code = _sub(argv)
@@ -115,10 +129,8 @@ def _listed(words: list[str]) -> str:
 def steps(uri: str, out: Path) -> list[tuple[str, list[str]]]:
     """What the demo does against the mock at ``uri``, in order: a line saying it, and the
     lhlink command that does it."""
-    link = ["--timeout", "60", "--op-timeout", "30"]  # patient: the mock shares this process
+    link = ["--timeout", str(LINK["timeout_s"]), "--op-timeout", str(LINK["op_timeout_s"])]
     return [
-        ("uploading the base stations' positions to the Crazyflie",
-         ["geometry", "upload", uri, str(SCENES / "default-system-config.yaml"), *link]),
         ("recording 10 s of the Crazyflie standing still",
          ["session", uri, "--out", str(out / "stationary"), "--duration", "10", *link]),
         ("recording a flight over the paper's sweeping pattern at 0.5 m/s",
@@ -164,7 +176,7 @@ def _prepare(out: Path, force: bool) -> None:
 @contextmanager
 def _udp_mock():
     with MockServer(load_scene(DEMO_SCENE), port=0, speed=DEMO_SPEED) as mock:
-        yield mock.uri
+        yield mock.uri, mock  # in this process the mock is its own hand
 
 
 @contextmanager
@@ -175,15 +187,21 @@ def _radio_mock(radio: air.RadioAddress):
         os.environ[air.AIR_ENV] = str(Path(tmp) / "air")  # heard by nobody else
         process = subprocess.Popen(
             [sys.executable, "-m", "lhlink.cli.main", "mock", "--port", "0", "--radio", str(radio),
-             "--scene", str(DEMO_SCENE),
+             "--control", "0", "--scene", str(DEMO_SCENE),
              "--speed", str(DEMO_SPEED), "--card", str(Path(tmp) / "card")],
             stdout=subprocess.PIPE, text=True)
         try:
             ready = process.stdout.readline()  # printed once the mock listens
-            if not ready.startswith("mock Crazyflie"):
+            hand_line = process.stdout.readline()  # "  hand on tcp://127.0.0.1:PORT ..."
+            if not ready.startswith("mock Crazyflie") or "tcp://" not in hand_line:
                 raise CliError(f"the demo's mock did not start (exit {process.wait()})")
+            port = int(hand_line.split("tcp://", 1)[1].split()[0].rsplit(":", 1)[1])
             install(1)
-            yield radio.uri()
+            hand = HandClient("127.0.0.1", port)
+            try:
+                yield radio.uri(), hand
+            finally:
+                hand.close()
         finally:
             uninstall()
             process.terminate()

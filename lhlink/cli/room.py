@@ -50,10 +50,15 @@ def start_from_unknown_room(uri: str, hand, truth: SystemConfig, path: Path,
     each measurement; ``link`` goes to :func:`lhlink.device.link.connect` (timeouts)."""
     from lhlink.protocol import output
     output.check(path, force)
+    start = hand.where()
     with connect(uri, **link) as device:
         forgotten = base_stations.forget_geometries(device)
         say(f"the Crazyflie forgot the geometry of stations {forgotten}: an unknown room")
-        estimate, config = geometry_estimate.estimate(device, hand=hand, space=space, say=say)
+        try:
+            estimate, config = geometry_estimate.estimate(device, hand=hand, space=space, say=say)
+        finally:  # back where it stood, and let go: what comes next flies it
+            hand.place(start.position, start.yaw_deg)
+            hand.put_down()
         system_config.dump(config, path, force)
         base_stations.upload(device, config)
     return RoomSetUp(Path(path), estimate, config, geometry_errors(config, truth))
