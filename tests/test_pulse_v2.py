@@ -15,6 +15,7 @@ from lhlink.errors import EstimatorInputError
 from lhlink.estimate import calibration, frames, ootx, pulse_v2
 from lhlink.estimate.constants import LH2
 from lhlink.estimate.frames import CYCLE_PERIODS, MASK, Frame
+from lhlink.estimate.pulse_v2 import V1, V2
 from lhlink.estimate.registry import LH2_FIRMWARE, LH2_FIRMWARE_2026, RELAXED
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.mock.decks import fpga
@@ -389,23 +390,41 @@ def test_angles_go_stale_after_a_revolution_and_a_repeated_station_clears_the_un
     station used again before the others were clears those not seen since."""
     _, p, _ = _isolated(channels=(0, 1), revolutions=3, max_n_bs=4)
     # the closing frame, five slots later: station 0 stale, station 1 calculated at that frame
-    assert p.result.valid == [0, 2, 0, 0]
+    assert _stations(p.result.valid[V2]) == [0, 2, 0, 0]
     rng = np.random.default_rng(1)
     zeros, angles = one_at_a_time((0, 1), 3, 50_000, rng)
     frame_list, _ = schedule(zeros, angles)
     p = pulse_v2.PulseProcessorV2(SYSTEM, LH2_FIRMWARE_2026)
     seen = []
-    p.on_angles = lambda ch, t_us, raw: seen.append((ch, list(p.result.valid)))
+    p.on_angles = lambda ch, t_us, raw: seen.append((ch, _stations(p.result.valid[V2])))
     for f in frame_list:
         p.feed(f)
     assert [s[1][s[0]] for s in seen] == [2] * len(seen)
     assert all(v[1 - ch] == 0 for ch, v in seen)  # SLOT apart: the other went stale meanwhile
-    p.result.valid[:] = [2, 2, 2, 0]
+    p.result.valid[:, :3] = 2
+    received = np.zeros(4, bool)  # the core's receivedBsSweep
     for bs in (0, 1):
-        p.clear_outdated(bs)
-    assert p.result.valid == [2, 2, 2, 0]
-    p.clear_outdated(0)  # station 0 again: 2 was not seen since, it goes
-    assert p.result.valid == [2, 2, 0, 0] and p.received == [True, False, False, False]
+        pulse_v2.clear_outdated(received, p.result, bs)
+    assert _stations(p.result.valid[V2]) == _stations(p.result.valid[V1]) == [2, 2, 2, 0]
+    pulse_v2.clear_outdated(received, p.result, 0)  # station 0 again: 2 was not seen since, it goes
+    assert _stations(p.result.valid[V2]) == _stations(p.result.valid[V1]) == [2, 2, 0, 0]
+    assert received.tolist() == [True, False, False, False]
+
+
+def test_a_calculation_in_the_future_is_stale_too():
+    """clearStaleAnglesAfterTimeout takes the difference unsigned (uint64_t elapsed_us)."""
+    result = pulse_v2.PulseResult(2)
+    result.set_lh2(1, np.zeros((4, 2), np.float32), now_us=5000)
+    result.clear_stale(5000)
+    assert _stations(result.valid[V2]) == [0, 2]
+    result.clear_stale(4999)
+    assert _stations(result.valid[V2]) == [0, 0]
+
+
+def _stations(valid: np.ndarray) -> list[int]:
+    """Per station its sensors' valid count (the v2 processor writes all four together)."""
+    assert (valid == valid[:, :1]).all()
+    return valid[:, 0].tolist()
 
 
 def test_the_result_is_calibrated_and_converted_as_the_core_does():
@@ -414,18 +433,21 @@ def test_the_result_is_calibrated_and_converted_as_the_core_does():
     station with both sweeps."""
     result = pulse_v2.PulseResult(4)
     raw = np.array([[0.1, 0.3], [0.11, 0.31], [0.12, 0.29], [0.13, 0.30]], np.float32)
-    result.angles[1], result.valid[1] = raw, 2
+    result.set_lh2(1, raw, 0)
+    result.angles[V2, 2] = raw + 0.01
     calib = SYSTEM.calibrations[SYSTEM.stations[0]]
     assert result.apply_calibration(1, calib)
-    assert result.corrected[1].tobytes() == calibration.correct(
+    assert result.corrected[V2, 1].tobytes() == calibration.correct(
         raw, np.broadcast_to(calib, (4, 2, 7)), LH2).tobytes()
-    assert not result.apply_calibration(2, None) and result.corrected[2] is result.angles[2]
-    result.v1_valid[3] = 2
+    assert not result.apply_calibration(2, None)
+    assert result.corrected[V2, 2].tobytes() == result.angles[V2, 2].tobytes()
+    result.valid[V1, 3] = 2
     result.convert_v2_to_v1()
-    assert result.v1_valid == [0, 2, 0, 0]
-    assert result.v1_corrected[1].tobytes() == calibration.lh2_to_lh1(result.corrected[1]).tobytes()
+    assert _stations(result.valid[V1]) == [0, 2, 0, 0]
+    assert result.corrected[V1, 1].tobytes() == \
+        calibration.lh2_to_lh1(result.corrected[V2, 1]).tobytes()
     result.processed(1)
-    assert result.valid == result.v1_valid == [0, 0, 0, 0]
+    assert _stations(result.valid[V2]) == _stations(result.valid[V1]) == [0, 0, 0, 0]
 
 
 def test_lh2_processor_runs_the_builds_own():

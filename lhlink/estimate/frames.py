@@ -176,6 +176,20 @@ def _rezero(block: _Block, ts0: int) -> _Block:
     return _Block(block.channel, [o + shift for o in block.offsets], ts0, block.second)
 
 
+_TWO_PI = np.float32(2 * np.pi)  # 2 * M_PI_F: the same float32
+_PI = np.float32(np.pi)  # M_PI_F
+_SWEEP_SHIFT = np.array([np.pi / 3, -np.pi / 3], np.float32)  # +-(M_PI_F / 3.0f), the same float32s
+
+
+def calculate_angles(first_offsets, second_offsets, channel: int) -> np.ndarray:
+    """``calculateAngles`` (pulse_processor_v2.c, both builds): a revolution's two blocks'
+    offsets (ticks since the rotor's zero, per sensor; NaN where a relaxed block lacks one)
+    into raw sweep angles ``(sensor, sweep)``, float32 in the firmware's order of operations:
+    ``offset * 2 * M_PI_F / period - M_PI_F +- M_PI_F / 3.0f``."""
+    offsets = np.array((first_offsets, second_offsets), np.float32).T
+    return offsets * _TWO_PI / np.float32(CYCLE_PERIODS[channel]) - _PI + _SWEEP_SHIFT
+
+
 def _augment(slots: list[Frame]) -> list[Frame]:
     """augmentFramesInWorkspace: a frame without a channel takes that of a later frame."""
     out, channel = [], None
@@ -350,13 +364,7 @@ class PulseProcessor:
                     _abs_diff_larger(block.ts0, first.ts0, MAX_TICKS_BETWEEN_SWEEP_STARTS):
                 self.previous[ch] = block
                 return
-        period = CYCLE_PERIODS[ch]
-        raw = np.empty((N_SENSORS, 2), np.float32)
-        for s in range(N_SENSORS):  # calculateAngles, in float32 as onboard
-            raw[s, 0] = np.float32(first.offsets[s]) * np.float32(2 * np.pi) / np.float32(period) \
-                - np.float32(np.pi) + np.float32(np.pi / 3)
-            raw[s, 1] = np.float32(block.offsets[s]) * np.float32(2 * np.pi) / np.float32(period) \
-                - np.float32(np.pi) - np.float32(np.pi / 3)
+        raw = calculate_angles(first.offsets, block.offsets, ch)
         self.angles[ch] = raw
         self.angles_us[ch] = t_us
         self.sweep_ticks[ch] = (_sweep_tick(first), _sweep_tick(block))

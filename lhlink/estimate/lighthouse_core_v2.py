@@ -12,14 +12,18 @@ Ported from the tag 2026.08 of crazyflie-firmware, each function naming its orig
   (``estimatePositionCrossingBeams``), the sweeps (``estimatePositionSweepsLh1/Lh2``) and the yaw
   error (``estimateYaw``), each enqueued for the estimator;
 - ``src/modules/src/lighthouse/lighthouse_throttle.c``: ``throttleLh2Samples``;
-- ``src/utils/src/lighthouse/pulse_processor.c``: the result struct's clearing rules;
+- ``src/utils/src/lighthouse/pulse_processor.c``: the result struct and its calls (calibration,
+  clearing) are :class:`lhlink.estimate.pulse_v2.PulseResult`'s, the struct the v2 pulse
+  processor writes;
 - ``src/modules/src/estimator/estimator.c``: the trigger ``estimatorEnqueue`` fires for each
   measurement (:func:`trigger`).
 
-The pulse processor writes a station's raw angles into :class:`PulseResult` and says which
-station completed (:meth:`LighthouseCoreV2.pulse_result`); :meth:`LighthouseCoreV2.on_angles`
-does both for a processor that hands over a station's ``(sensor, sweep)`` raw angles, as
-:class:`lhlink.estimate.frames.PulseProcessor` does. Measurements leave through ``enqueue``;
+The pulse processor writes a station's raw angles into the core's :class:`PulseResult` and says
+which station completed (:meth:`LighthouseCoreV2.pulse_result`), as
+:class:`lhlink.estimate.pulse_v2.PulseProcessorV2` given ``result`` does;
+:meth:`LighthouseCoreV2.on_angles` does both for a source that hands over a station's
+``(sensor, sweep)`` raw angles (the mock's ideal deck, the 2021 port
+:class:`lhlink.estimate.frames.PulseProcessor`). Measurements leave through ``enqueue``;
 the Kalman filter's state for the yaw error comes in through ``kalman_pose``. Nothing here
 knows the mock or a link: the offline replays run the same code on a log.
 """
@@ -30,14 +34,11 @@ from typing import Callable
 
 import numpy as np
 
-from .calibration import correct, lh2_to_lh1
 from .constants import LH1, LH2, N_SENSORS, N_SWEEPS, SENSOR_POSITIONS_M, lh2_plane_tilt
-from .frames import CYCLE_PERIODS, TICKS_PER_US
+from .pulse_v2 import DEFAULT_MAX_N_BS, V1, V2, PulseResult, clear_outdated
 from .rays import intersect, ray_directions
 from .system import LighthouseSystem
 
-MAX_N_BS = 4
-"""``CONFIG_DECK_LIGHTHOUSE_MAX_N_BS``: the Kconfig's default (its range is 2-16)."""
 SYSTEM_STATUS_UPDATE_INTERVAL_MS = 200  # lighthouse_core.c: FIFTH_SECOND
 SYNC_FRAME_INTERVAL_MS = 1000
 """lighthouse_core.c: the deck sends a frame, a sync frame when it sees no light, at least
@@ -53,8 +54,6 @@ YAW_ERROR_STD = 0.01  # estimateYaw
 SWEEP_STD_LH1 = 0.0004  # lighthouse.sweepStd
 SWEEP_STD_LH2 = 0.001  # lighthouse.sweepStd2
 MIN_INTERSECTION_VECTOR_LENGTH = np.float32(0.0001)  # lighthouse_geometry.c: YawDelta
-V1, V2 = 0, 1
-"""Index of ``baseStationMeasurementsLh1`` / ``...Lh2`` in :class:`PulseResult`'s arrays."""
 F = np.float32
 
 
@@ -142,53 +141,6 @@ class Throttle:
             self.counter = 0
             self.next_ms = now_ms + THROTTLE_EVALUATION_MS
         return self.rand() > self.threshold
-
-
-class PulseResult:
-    """``pulseProcessorResult_t``: per station and sensor, the raw and the corrected angles and
-    how many sweeps are valid, for V1 (``[V1]``, LH2 converted there) and V2 (``[V2]``)."""
-
-    def __init__(self, n_bs: int = MAX_N_BS):
-        self.n_bs = n_bs
-        self.angles = np.zeros((2, n_bs, N_SENSORS, N_SWEEPS), F)
-        self.corrected = np.zeros((2, n_bs, N_SENSORS, N_SWEEPS), F)
-        self.valid = np.zeros((2, n_bs, N_SENSORS), np.int64)  # validCount
-        self.measurement_type = 0
-        self.last_us = np.zeros(n_bs, np.int64)  # lastUsecTimestamp (pulse_processor_v2.c)
-        self._period_us = np.array(CYCLE_PERIODS[:n_bs]) // TICKS_PER_US
-
-    def clear(self, bs: int) -> None:
-        """pulseProcessorClear, pulseProcessorProcessed (the V1 quality bookkeeping of
-        ``processValidAngles`` is the V1 processor's, not kept here)."""
-        self.valid[:, bs] = 0
-
-    def all_clear(self) -> None:
-        """pulseProcessorAllClear: two sync frames in a row, the deck sees no light."""
-        self.valid[:] = 0
-
-    def clear_stale(self, now_us: int) -> None:
-        """clearStaleAnglesAfterTimeout (pulse_processor_v2.c, on every frame): a station's
-        angles older than its rotor's period are cleared."""
-        stale = now_us - self.last_us > self._period_us
-        if stale.any():
-            self.valid[:, stale] = 0
-
-    def set_lh2(self, bs: int, raw: np.ndarray, now_us: int) -> None:
-        """calculateAngles (pulse_processor_v2.c) for a station's ``(sensor, sweep)`` raw angles,
-        NaN where a sweep was missed: a sensor with both sweeps gets them, valid 2; the others
-        keep their old angles, valid 0 (the v2 processor's blocks always hold all four)."""
-        both = ~np.isnan(raw).any(axis=1)
-        self.angles[V2, bs][both] = raw[both]
-        self.valid[V2, bs] = np.where(both, 2, 0)
-        self.last_us[bs] = now_us
-        self.measurement_type = LH2
-
-    def set_lh1(self, bs: int, raw: np.ndarray) -> None:
-        """A V1 station's angles: each sweep seen counts toward ``validCount``."""
-        seen = ~np.isnan(raw)
-        self.angles[V1, bs][seen] = raw[seen]
-        self.valid[V1, bs] = seen.sum(axis=1)
-        self.measurement_type = LH1
 
 
 def find_other_base_station(valid: np.ndarray, bs: int, n_bs: int) -> int | None:
@@ -283,7 +235,8 @@ class LighthouseCoreV2:
     without one (then no yaw error). ``set_system`` tells it what the Lighthouse memory holds.
     """
 
-    def __init__(self, n_bs: int = MAX_N_BS, enqueue: Callable[[Measurement], None] | None = None,
+    def __init__(self, n_bs: int = DEFAULT_MAX_N_BS,
+                 enqueue: Callable[[Measurement], None] | None = None,
                  kalman_pose: Callable[[], tuple | None] | None = None,
                  rand: Callable[[], int] | None = None):
         self.n_bs = n_bs
@@ -408,7 +361,7 @@ class LighthouseCoreV2:
             return
         if self._apply_calibration(bs):
             if self.result.measurement_type == LH2:
-                self._convert_v2_to_v1()
+                self.result.convert_v2_to_v1()  # convertV2AnglesToV1Angles
             # (locSrvSendLighthouseAngle: the angle stream, crtp_localization_service.c)
             if self.geo_valid & bit:
                 self.active_ws |= bit
@@ -421,41 +374,15 @@ class LighthouseCoreV2:
         self.status_ws = STATUS_TO_ESTIMATOR if self.active_ws else STATUS_MISSING_DATA
 
     def _apply_calibration(self, bs: int) -> bool:
-        """pulseProcessorApplyCalibration: all four sensors corrected (copied without
-        calibration data); whether there was any."""
-        r = self.result
-        which = V2 if r.measurement_type == LH2 else V1
+        """pulseProcessorApplyCalibration with the calibration the Crazyflie holds for ``bs``."""
         system = self.system
-        valid = bool(self.cal_valid >> bs & 1) and system is not None
-        if valid and system is not None:
-            calib = np.broadcast_to(system.calibrations[bs], (N_SENSORS, 2, 7))
-            r.corrected[which, bs] = correct(r.angles[which, bs], calib,
-                                             LH2 if which == V2 else LH1)
-        else:
-            r.corrected[which, bs] = r.angles[which, bs]
-        return valid
-
-    def _convert_v2_to_v1(self) -> None:
-        """convertV2AnglesToV1Angles: every station's sensors with both V2 sweeps."""
-        r = self.result
-        both = r.valid[V2] == 2
-        if both.any():
-            r.corrected[V1][both] = lh2_to_lh1(r.corrected[V2][both])
-        r.valid[V1] = np.where(both, r.valid[V2], 0)
-
-    def _clear_outdated(self, bs: int) -> None:
-        """pulseProcessorClearOutdated: a station seen again before all the others were clears
-        those not seen."""
-        if self.received_bs_sweep[bs]:
-            for other in range(self.n_bs):
-                if not self.received_bs_sweep[other]:
-                    self.result.clear(other)
-                self.received_bs_sweep[other] = False
-        self.received_bs_sweep[bs] = True
+        if system is None or not self.cal_valid >> bs & 1:
+            return self.result.apply_calibration(bs, None)
+        return self.result.apply_calibration(bs, system.calibrations[bs])
 
     def _crossing_beams(self, bs: int) -> None:
         """usePulseResultCrossingBeams (method 0)."""
-        self._clear_outdated(bs)
+        clear_outdated(self.received_bs_sweep, self.result, bs)
         if self.system_type == LH1:
             other = 0 if bs == 1 else None
         else:
@@ -491,7 +418,7 @@ class LighthouseCoreV2:
 
     def _sweeps(self, bs: int) -> None:
         """usePulseResultSweeps (method 1)."""
-        self._clear_outdated(bs)
+        clear_outdated(self.received_bs_sweep, self.result, bs)
         if self.geo_valid >> bs & 1:  # lighthousePositionEstimatePoseSweeps
             self._estimate_sweeps(bs)
             self._estimate_yaw(bs)

@@ -28,9 +28,11 @@ negative argument fails an ASSERT where 2021 read 0; finite angles never give on
 The interface is :class:`frames.PulseProcessor`'s, so the mock's deck runs either: built from
 the onboard :class:`~.system.LighthouseSystem`, a :class:`~.registry.PulseProcessorSpec` and
 ``on_angles(channel, t_us, raw)``; ``feed(frame)``; ``latest_ts``. ``on_angles`` is where the
-2026.08 core's ``usePulseResult`` runs (``raw``: the station's ``(sensor, sweep)`` float32 angles,
-which :attr:`PulseProcessorV2.result` holds too); ``out`` stays empty, for the 2021 crossing-beam
-trigger lives in the core now.
+2026.08 core's ``usePulseResult`` runs (``raw``: a copy of the station's ``(sensor, sweep)``
+float32 angles in :attr:`PulseProcessorV2.result`); ``out`` stays empty, for the 2021
+crossing-beam trigger lives in the core now. :class:`PulseResult` is the one result struct:
+the processor writes it (the core's, handed over as ``result``), the core
+(:mod:`.lighthouse_core_v2`) calibrates, converts and clears it.
 """
 from __future__ import annotations
 
@@ -40,12 +42,12 @@ from lhlink.protocol.firmware import FIRMWARE_RELEASE
 
 from ..errors import EstimatorInputError
 from .calibration import correct, lh2_to_lh1
-from .constants import LH2, N_SENSORS, N_SWEEPS
+from .constants import LH1, LH2, N_SENSORS, N_SWEEPS
 # the 2021 port's rules that 2026.08 kept: TS_DIFF, TS_ABS_DIFF_LARGER_THAN,
 # augmentFramesInWorkspace, pulseProcessorV2SweepBlock_t, processWorkspaceBlock
 from .frames import (CYCLE_PERIODS, MAX_TICKS_BETWEEN_SWEEP_STARTS, MAX_TICKS_SENSOR_TO_SENSOR,
                      TICKS_PER_US, WORKSPACE_SLOTS, Frame, PulseProcessor, _abs_diff_larger,
-                     _augment, _Block, _diff, _firmware_block)
+                     _augment, _Block, _diff, _firmware_block, calculate_angles)
 from .ootx import OotxDecoder
 from .registry import PulseProcessorSpec
 from .system import LighthouseSystem
@@ -56,97 +58,127 @@ MAX_N_BS_RANGE = (2, len(CYCLE_PERIODS))  # its Kconfig range, 2-16
 MIN_TICKS_BETWEEN_SLOW_BITS = (887000 // 2) * 8 // 10
 """80 % of the shortest revolution: a channel's rotor zeros this far apart carry a new OOTX bit."""
 
-_PERIOD_US = tuple(p // TICKS_PER_US for p in CYCLE_PERIODS)  # cyclePeriodToMicroseconds
-_TWO_PI = np.float32(2 * np.pi)  # 2 * M_PI_F: the same float32
-_PI = np.float32(np.pi)  # M_PI_F
-_SWEEP_SHIFT = np.array([np.pi / 3, -np.pi / 3], np.float32)  # +-(M_PI_F / 3.0f), the same float32s
-_NO_ANGLES = np.zeros((N_SENSORS, N_SWEEPS), np.float32)  # the result struct's zeroed memory
-
-
-def calculate_angles(first_offsets, second_offsets, channel: int) -> np.ndarray:
-    """``calculateAngles``: a revolution's two blocks' offsets (ticks since the rotor's zero, per
-    sensor) into raw sweep angles ``(sensor, sweep)``, float32 in the firmware's order of
-    operations: ``offset * 2 * M_PI_F / period - M_PI_F +- M_PI_F / 3.0f``."""
-    offsets = np.array((first_offsets, second_offsets), np.float32).T
-    return offsets * _TWO_PI / np.float32(CYCLE_PERIODS[channel]) - _PI + _SWEEP_SHIFT
+V1, V2 = 0, 1
+"""Index of ``baseStationMeasurementsLh1`` / ``...Lh2`` in :class:`PulseResult`'s arrays."""
+_PERIOD_US = np.array(CYCLE_PERIODS) // TICKS_PER_US  # cyclePeriodToMicroseconds
 
 
 class PulseResult:
-    """``pulseProcessorResult_t`` of an LH2 deck, per station (base station index = channel):
-    the raw ``angles`` the pulse processor writes, the ``corrected`` ones calibration writes,
-    ``valid`` (``validCount``: 2, both sweeps, or 0), the LH1-form ``v1_corrected``/``v1_valid``
-    the core's V2-to-V1 conversion writes (``baseStationMeasurementsLh1``: the crossing beam and
-    the ``lighthouse`` log group's ``angle0x`` ... read them; their raw ``angles`` stay zero on
-    LH2), and ``last_us``, when a station's angles were last calculated.
+    """``pulseProcessorResult_t`` (pulse_processor.h), the one struct the pulse processor writes
+    and the core reads (lighthouse_core.c's ``angles``), and the ``pulse_processor.c`` calls
+    on it: per station and sensor the raw ``angles`` and the ``corrected`` ones, and
+    ``valid`` (``validCount``), for V1 (``[V1]``: LH1 stations, LH2 ones once converted) and V2
+    (``[V2]``: LH2 as measured); ``last_us`` (``lastUsecTimestamp``), when a station's LH2
+    angles were last calculated; ``measurement_type``, the system the angles came from.
 
-    The firmware keeps a count per sensor; on LH2 all four are written together
-    (``calculateAngles``, ``pulseProcessorClear``, ``convertV2AnglesToV1Angles``), so one count
-    per station is the same. Arrays are replaced, never written in place: one handed out (to
-    ``on_angles``) keeps its values."""
+    Arrays are updated in place (the ``lighthouse`` log group reads them where they are); a
+    station's angles handed out are a copy."""
 
-    def __init__(self, n_bs: int):
+    def __init__(self, n_bs: int = DEFAULT_MAX_N_BS):
         self.n_bs = n_bs
-        self.angles = [_NO_ANGLES] * n_bs
-        self.corrected = [_NO_ANGLES] * n_bs
-        self.valid = [0] * n_bs
-        self.v1_corrected = [_NO_ANGLES] * n_bs
-        self.v1_valid = [0] * n_bs
-        self.last_us = [0] * n_bs
-        self.measurement_type = 0  # lighthouseBaseStationType_t: LH2 once angles were measured
+        self.angles = np.zeros((2, n_bs, N_SENSORS, N_SWEEPS), np.float32)
+        self.corrected = np.zeros((2, n_bs, N_SENSORS, N_SWEEPS), np.float32)
+        self.valid = np.zeros((2, n_bs, N_SENSORS), np.int64)
+        self.measurement_type = 0  # lighthouseBaseStationType_t: set once angles were measured
+        self.last_us = np.zeros(n_bs, np.int64)
+        self._period_us = _PERIOD_US[:n_bs]
 
     def clear(self, bs: int) -> None:
-        """``pulseProcessorClear`` (and ``pulseProcessorProcessed``, the same on LH2: its
-        ``processValidAngles`` does nothing for V2): the station's angles no longer valid."""
-        self.valid[bs] = self.v1_valid[bs] = 0
+        """``pulseProcessorClear`` and ``pulseProcessorProcessed`` (their ``processValidAngles``
+        is the V1 processor's quality bookkeeping, not kept here): the station's angles no
+        longer valid, V1 and V2."""
+        self.valid[:, bs] = 0
 
     processed = clear
 
     def all_clear(self) -> None:
-        """``pulseProcessorAllClear``: the core's answer to two sync frames in a row."""
-        for bs in range(self.n_bs):
-            self.clear(bs)
+        """``pulseProcessorAllClear``: two sync frames in a row, the deck sees no light."""
+        self.valid[:] = 0
+
+    def clear_stale(self, now_us: int) -> None:
+        """``clearStaleAnglesAfterTimeout`` (pulse_processor_v2.c, on every frame): a station
+        whose angles were not calculated within one revolution of its rotor (in us) is cleared;
+        the firmware's difference is unsigned, so a calculation in the future clears too."""
+        elapsed = now_us - self.last_us
+        stale = (elapsed > self._period_us) | (elapsed < 0)
+        if stale.any():
+            self.valid[:, stale] = 0
+
+    def set_lh2(self, bs: int, raw: np.ndarray, now_us: int) -> None:
+        """``calculateAngles``'s write for a station's ``(sensor, sweep)`` raw angles (NaN where a
+        sweep was missed, which the ideal deck's do and the v2 processor's never are): a sensor
+        with both sweeps gets them, valid 2; the others keep their old angles, valid 0."""
+        both = ~np.isnan(raw).any(axis=1)
+        self.angles[V2, bs][both] = raw[both]
+        self.valid[V2, bs] = np.where(both, N_SWEEPS, 0)
+        self.last_us[bs] = now_us
+        self.measurement_type = LH2
+
+    def set_lh1(self, bs: int, raw: np.ndarray) -> None:
+        """A V1 station's angles: each sweep seen counts toward ``validCount``."""
+        seen = ~np.isnan(raw)
+        self.angles[V1, bs][seen] = raw[seen]
+        self.valid[V1, bs] = seen.sum(axis=1)
+        self.measurement_type = LH1
 
     def apply_calibration(self, bs: int, calibration: np.ndarray | None) -> bool:
-        """``pulseProcessorApplyCalibration``: the station's raw angles corrected by its
-        calibration ``(sweep, field)`` (``lighthouseCalibrationApplyV2``), or copied when it
-        has none (``calibration`` None: ``bsCalibration[bs].valid`` false); whether it had."""
+        """``pulseProcessorApplyCalibration``: all four sensors' angles of the measured type
+        corrected by the station's calibration ``(sweep, field)`` (``lighthouseCalibrationApplyV2``
+        or ``...V1``), or copied when it has none (``calibration`` None: ``bsCalibration[bs]``
+        not valid; ``lighthouseCalibrationApplyNothing``); whether it had."""
+        which, system_type = (V2, LH2) if self.measurement_type == LH2 else (V1, LH1)
         if calibration is None:
-            self.corrected[bs] = self.angles[bs]  # lighthouseCalibrationApplyNothing
+            self.corrected[which, bs] = self.angles[which, bs]
             return False
-        calib = np.broadcast_to(np.asarray(calibration), (N_SENSORS,) + np.shape(calibration))
-        self.corrected[bs] = correct(self.angles[bs], calib, LH2)
+        calib = np.broadcast_to(calibration, (N_SENSORS,) + np.shape(calibration))
+        self.corrected[which, bs] = correct(self.angles[which, bs], calib, system_type)
         return True
 
     def convert_v2_to_v1(self) -> None:
-        """``convertV2AnglesToV1Angles`` (lighthouse_core.c): every station with both sweeps
-        gets its corrected angles in LH1 form (``pulseProcessorV2ConvertToV1Angles``), every
-        other one none."""
-        for bs in range(self.n_bs):
-            if self.valid[bs] == N_SWEEPS:
-                self.v1_corrected[bs] = lh2_to_lh1(self.corrected[bs])
-                self.v1_valid[bs] = N_SWEEPS
-            else:
-                self.v1_valid[bs] = 0
+        """``convertV2AnglesToV1Angles`` (lighthouse_core.c): every station's sensors with both
+        V2 sweeps get their corrected angles in LH1 form (``pulseProcessorV2ConvertToV1Angles``),
+        valid 2; every other sensor's V1 angles are not valid."""
+        both = self.valid[V2] == N_SWEEPS
+        if both.any():
+            self.corrected[V1][both] = lh2_to_lh1(self.corrected[V2][both])
+        self.valid[V1] = np.where(both, self.valid[V2], 0)
+
+
+def clear_outdated(received: np.ndarray, result: PulseResult, bs: int) -> None:
+    """``pulseProcessorClearOutdated`` on the core's ``receivedBsSweep`` (``received``, one flag
+    per station): a station used again before every other one was clears those not seen since."""
+    if received[bs]:
+        for other in range(result.n_bs):
+            if not received[other]:
+                result.clear(other)
+            received[other] = False
+    received[bs] = True
 
 
 class PulseProcessorV2:
     """Firmware 2026.08's LH2 pulse processor, frame by frame (see the module's docstring).
 
-    ``feed`` a frame as ``lighthouse_core.c``'s ``processFrame`` hands it over; when a station's
-    second sweep completes, ``on_angles(channel, t_us, raw)`` is called, at most once per frame
-    (``handleAngles`` reports the last block of the workspace that paired, though every pairing
-    writes its station's angles into :attr:`result`); after ``feed``, ``calibration_decoded``
-    says whether the frame completed a station's OOTX calibration frame (``calibDataIsDecoded``:
-    ``decoders[channel]`` holds it). ``max_n_bs``: ``CONFIG_DECK_LIGHTHOUSE_MAX_N_BS``."""
+    ``feed`` a frame as ``lighthouse_core.c``'s ``processFrame`` hands it over; every station
+    whose second sweep completes has its angles written into :attr:`result`, and the last of
+    them is reported, ``on_angles(channel, t_us, raw)``, at most once per frame
+    (``handleAngles``'s out-parameters: a workspace pairing two stations reports the later,
+    the other's angles wait in the struct); after ``feed``, ``calibration_decoded`` says
+    whether the frame completed a station's OOTX calibration frame (``calibDataIsDecoded``:
+    ``decoders[channel]`` holds it). ``max_n_bs``: ``CONFIG_DECK_LIGHTHOUSE_MAX_N_BS``;
+    ``result``: the struct it writes (``pulseProcessorProcessPulse``'s ``angles``: the core's),
+    a new one by default."""
 
     def __init__(self, system: LighthouseSystem, spec: PulseProcessorSpec, on_angles=None,
-                 max_n_bs: int = DEFAULT_MAX_N_BS):
+                 max_n_bs: int = DEFAULT_MAX_N_BS, result: PulseResult | None = None):
         if not MAX_N_BS_RANGE[0] <= max_n_bs <= MAX_N_BS_RANGE[1]:
             raise EstimatorInputError(f"max_n_bs {max_n_bs}: CONFIG_DECK_LIGHTHOUSE_MAX_N_BS is "
                                       f"{MAX_N_BS_RANGE[0]} to {MAX_N_BS_RANGE[1]}")
         if spec.relaxed or LH2 not in spec.system_types:
             raise EstimatorInputError(f"pulse processor {spec.name!r} (firmware {spec.build}): "
                                       "not firmware 2026.08's LH2 one")
+        if result is not None and result.n_bs != max_n_bs:
+            raise EstimatorInputError(f"a result struct of {result.n_bs} stations for a pulse "
+                                      f"processor of {max_n_bs}")
         self.system = system  # read by nothing here: the core holds calibration and geometry
         self.spec = spec
         self.on_angles = on_angles
@@ -157,11 +189,7 @@ class PulseProcessorV2:
         self.blocks = [_Block(0, [0] * N_SENSORS, 0) for _ in range(max_n_bs)]
         self.ootx_ts = [0] * max_n_bs  # v2.ootxTimestamps
         self.decoders = [OotxDecoder() for _ in range(max_n_bs)]
-        self.received = [False] * max_n_bs  # receivedBsSweep
-        self.result = PulseResult(max_n_bs)
-        self._holding: set[int] = set()  # stations whose angles the processor calculated since
-        # they were last cleared: only their valid counts (and the core's V1 ones, which follow
-        # them) can be non-zero
+        self.result = result if result is not None else PulseResult(max_n_bs)
         self.calibration_decoded = False
         self.out: list = []  # the 2021 interface's triggered estimates: none here (see above)
         self.groups = self.groups_used = 0  # workspaces processed, and those giving blocks
@@ -171,7 +199,7 @@ class PulseProcessorV2:
         """``pulseProcessorV2ProcessPulse`` on one frame, arriving at ``f.t_us``
         (``usecTimestamp()``)."""
         self.calibration_decoded = self._handle_calibration_data(f)
-        self._clear_stale_angles_after_timeout(f.t_us)
+        self.result.clear_stale(f.t_us)  # handleAngles: clearStaleAnglesAfterTimeout
         blocks: list[_Block] = []
         if _abs_diff_larger(f.ts, self.latest_ts, MAX_TICKS_SENSOR_TO_SENSOR):  # processFrame
             blocks = self._process_workspace(self.slots)
@@ -193,7 +221,7 @@ class PulseProcessorV2:
                 else:
                     self.blocks[ch] = block
         if reported is not None and self.on_angles is not None:
-            self.on_angles(reported, f.t_us, self.result.angles[reported])
+            self.on_angles(reported, f.t_us, self.result.angles[V2, reported].copy())
 
     def _handle_calibration_data(self, f: Frame) -> bool:
         """``handleCalibrationData``: a decoded frame with an offset whose rotor zero is a new
@@ -207,17 +235,6 @@ class PulseProcessorV2:
             full = self.decoders[ch].process_bit(f.slow_bit)
         self.ootx_ts[ch] = ts0
         return full
-
-    def _clear_stale_angles_after_timeout(self, now_us: int) -> None:
-        """``clearStaleAnglesAfterTimeout``: a station not calculated within one of its
-        revolutions is cleared (the firmware's unsigned difference: an earlier time too)."""
-        result = self.result
-        for bs in tuple(self._holding):  # the others hold nothing to clear
-            if not result.valid[bs] and not result.v1_valid[bs]:
-                self._holding.discard(bs)
-            elif not 0 <= now_us - result.last_us[bs] <= _PERIOD_US[bs]:
-                result.clear(bs)
-                self._holding.discard(bs)
 
     def _process_workspace(self, slots: list[Frame]) -> list[_Block]:
         """``processWorkspace``: one or two blocks of four frames, all good, or none."""
@@ -235,32 +252,19 @@ class PulseProcessorV2:
         return blocks
 
     def _calculate_angles(self, latest: _Block, previous: _Block, now_us: int) -> None:
+        """``calculateAngles``: the pair's angles into the result struct, all four sensors."""
         ch = latest.channel
-        result = self.result
-        result.angles[ch] = calculate_angles(previous.offsets, latest.offsets, ch)
-        result.valid[ch] = N_SWEEPS
-        result.last_us[ch] = now_us
-        self._holding.add(ch)
-        result.measurement_type = LH2
+        self.result.set_lh2(ch, calculate_angles(previous.offsets, latest.offsets, ch), now_us)
         self.pairs[ch] = self.pairs.get(ch, 0) + 1
-
-    def clear_outdated(self, bs: int) -> None:
-        """``pulseProcessorClearOutdated``, as the core calls it on a station it uses: a
-        station seen again before every other one was clears those not seen since."""
-        if self.received[bs]:
-            for other in range(self.max_n_bs):
-                if not self.received[other]:
-                    self.result.clear(other)
-                self.received[other] = False
-        self.received[bs] = True
 
 
 def lh2_processor(system: LighthouseSystem, spec: PulseProcessorSpec, on_angles=None,
-                  max_n_bs: int = DEFAULT_MAX_N_BS):
-    """The LH2 pulse processor ``spec`` stands for: firmware 2026.08's for its entries, else the
-    2021 port with its crossing-beam trigger (channels 0 and 1, whatever ``max_n_bs``)."""
+                  max_n_bs: int = DEFAULT_MAX_N_BS, result: PulseResult | None = None):
+    """The LH2 pulse processor ``spec`` stands for: firmware 2026.08's for its entries (writing
+    into ``result``, the core's struct, when given), else the 2021 port with its crossing-beam
+    trigger and angles of its own (channels 0 and 1, whatever ``max_n_bs``)."""
     if spec.build == FIRMWARE_RELEASE:
-        return PulseProcessorV2(system, spec, on_angles, max_n_bs)
+        return PulseProcessorV2(system, spec, on_angles, max_n_bs, result)
     return PulseProcessor(system, spec, on_angles)
 
 

@@ -36,9 +36,10 @@ from ...estimate.calibration import correct
 from ...estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from ...estimate.frames import (CYCLE_PERIODS, DIAGONAL_MEMORY_MS, MASK, TICKS_PER_US, Frame,
                                 PulseProcessor, estimate_triggered)
-from ...estimate.lighthouse_core_v2 import MAX_N_BS, LighthouseCoreV2, Measurement, trigger
+from ...estimate.lighthouse_core_v2 import LighthouseCoreV2, Measurement, trigger
 from ...estimate.live import LiveCrossingBeam
 from ...estimate.pulse_v1 import PulseProcessorV1, Sweep
+from ...estimate.pulse_v2 import DEFAULT_MAX_N_BS
 from ...estimate.registry import DATASET_BUILD, IDEAL, PulseProcessorSpec
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
@@ -95,7 +96,7 @@ MEASURED_SYNC_LOSS = {LH1: 0.0023, LH2: 0.0}  # LH2 stations send no sync pulse
 class LighthouseDeck:
     def __init__(self, truth: SystemConfig, memory: LighthouseMemory, noise: Noise,
                  rng: np.random.Generator, emit, on_estimate, build: str = DATASET_BUILD,
-                 max_n_bs: int = MAX_N_BS):
+                 max_n_bs: int = DEFAULT_MAX_N_BS):
         if build not in BUILDS:
             raise ChoiceError(f"firmware build {build!r}: one of {', '.join(BUILDS)}")
         self.build = build
