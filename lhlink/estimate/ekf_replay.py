@@ -124,7 +124,9 @@ class _Inputs:
         self.flying = flying_flags(self.acc_g)
         self.models = ekf_models(system)
         self.imu_ms = np.floor(t_imu).astype(np.int64)
-        self.angle_ms = np.floor(m.t_ms).astype(np.int64)
+        # estimatorEnqueue's measurements wait in the queue for the Kalman task's next 1 ms loop
+        # (estimator_kalman.c: updateQueuedMeasurements after that loop's prediction)
+        self.angle_ms = np.ceil(m.t_ms).astype(np.int64)
         self.cycle = np.zeros(len(m.t_ms), np.int64)  # no 2021 yaw cycles
         self.sensor, self.station, self.sweep, self.raw = m.sensor, m.station, m.sweep, m.angle
         self.rays = {}
