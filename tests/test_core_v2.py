@@ -1,6 +1,7 @@
 """Firmware 2026.08's Lighthouse core (lhlink.estimate.lighthouse_core_v2): its rules one by one
-against known truth, the mock's 2026.08 deck running it, and the offline replays of such a
-mock's log reproducing what it logged."""
+against known truth, the mock's 2026.08 deck running it (its FPGA frames through 2026.08's pulse
+processor, lhlink.estimate.pulse_v2, writing the core's result struct; or ideal sweeps), and the
+offline replays of such a mock's log reproducing what it logged."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -8,21 +9,24 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from support import make_system
+from support import make_config, make_system
 from lhlink.errors import EstimatorInputError
 from lhlink.estimate import measurement, replay_v2
-from lhlink.estimate.constants import LH2, SENSOR_POSITIONS_M, lh2_plane_tilt
+from lhlink.estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M, lh2_plane_tilt
 from lhlink.estimate.ekf import Ekf, EkfParams
 from lhlink.estimate.ekf_replay import replay_ekf
+from lhlink.estimate.frames import CYCLE_PERIODS, MASK, Frame, PulseProcessor
 from lhlink.estimate.lighthouse_core_v2 import (
-    RAND_MAX, STATUS_MISSING_DATA, STATUS_NOT_RECEIVING, STATUS_TO_ESTIMATOR, V1,
-    LighthouseCoreV2, NewlibRand, Position, PulseResult, SweepAngle, Throttle, YawError,
-    find_other_base_station, trigger, yaw_error)
-from lhlink.estimate.registry import DATASET_BUILD
+    RAND_MAX, STATUS_MISSING_DATA, STATUS_NOT_RECEIVING, STATUS_TO_ESTIMATOR, LighthouseCoreV2,
+    NewlibRand, Position, SweepAngle, Throttle, YawError, find_other_base_station, trigger,
+    yaw_error)
+from lhlink.estimate.pulse_v2 import V1, V2, PulseProcessorV2, PulseResult
+from lhlink.estimate.registry import (DATASET_BUILD, LH2_FIRMWARE, LH2_FIRMWARE_2026,
+                                      pulse_processor)
 from lhlink.estimate.series import onboard
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.mock.crazyflie import SimCrazyflie
-from lhlink.mock.scene import DEFAULT_SCENE, load
+from lhlink.mock.scene import DEFAULT_SCENE, load, standing
 from lhlink.protocol import usdlog
 from lhlink.protocol.firmware import FIRMWARE_RELEASE
 from lhlink.protocol.usdlog import EventType, Field, LogWriter
@@ -218,10 +222,16 @@ SECONDS = 6.0
 SETTLED_MS = 2000  # the filter's first seconds from reset, left out of the comparison
 
 
-def _record(tmp_path, build: str, method: int):
+LEVELS = ("firmware", "ideal")
+"""The deck's two levels: the FPGA's frames through the build's pulse processor (the scene's
+default), or every sweep a sensor sees as an angle."""
+
+
+def _record(tmp_path, build: str, method: int, processor: str = "firmware"):
     (tmp_path / "config.txt").write_text(CONFIG)
     scene = load(DEFAULT_SCENE)
     scene.gyro_std_dps = scene.acc_std_g = 0.0  # the log's IMU samples are then the filter's
+    scene.pulse_processor = pulse_processor(processor, LH2)
     cf = SimCrazyflie(scene, tmp_path, build=build)
     cf.usd.event_ids = {name: i for i, name in enumerate(TEST_EVENTS)}
     cf.usd.mount()
@@ -242,9 +252,9 @@ def _replay_vs_logged(log, system) -> tuple[float, float]:
     return float(np.median(d)), float(d.max())
 
 
-@pytest.fixture(scope="module")
-def method_1(tmp_path_factory):
-    return _record(tmp_path_factory.mktemp("m1"), FIRMWARE_RELEASE, 1)
+@pytest.fixture(scope="module", params=LEVELS)
+def method_1(request, tmp_path_factory):
+    return _record(tmp_path_factory.mktemp("m1"), FIRMWARE_RELEASE, 1, request.param)
 
 
 def test_a_2026_08_deck_logs_its_sweeps_and_none_of_the_2021_events(method_1):
@@ -267,14 +277,20 @@ def test_a_2026_08_deck_logs_its_sweeps_and_none_of_the_2021_events(method_1):
     assert np.linalg.norm(cf.estimate - cf.pose(cf.t)) < 2e-3
 
 
-def test_the_offline_ekf_reproduces_the_logged_estimates_as_closely_as_2021s(method_1, tmp_path):
+@pytest.fixture(scope="module")
+def replayed_2021(tmp_path_factory):
+    """How closely the offline EKF follows a 2021 mock's logged estimates (its lhAngle path)."""
+    _, log, _ = _record(tmp_path_factory.mktemp("m1-2021"), DATASET_BUILD, 1)
+    return _replay_vs_logged(log, LighthouseSystem.from_config(load(DEFAULT_SCENE).system))
+
+
+def test_the_offline_ekf_reproduces_the_logged_estimates_as_closely_as_2021s(method_1,
+                                                                              replayed_2021):
     _, log, _ = method_1
     system = LighthouseSystem.from_config(load(DEFAULT_SCENE).system)
     ours = _replay_vs_logged(log, system)
-    _, log_2021, _ = _record(tmp_path, DATASET_BUILD, 1)
-    theirs = _replay_vs_logged(log_2021, system)
-    for got in (ours, theirs):  # the same bound for both builds: 10 um median, 0.1 mm at most
-        assert got[0] < 1e-5 and got[1] < 1e-4, (ours, theirs)
+    for got in (ours, replayed_2021):  # the same bound for both builds: 10 um median, 0.1 mm max
+        assert got[0] < 1e-5 and got[1] < 1e-4, (ours, replayed_2021)
 
 
 def test_the_offline_ekf_works_the_yaw_errors_out_when_none_were_logged(method_1):
@@ -288,8 +304,9 @@ def test_the_offline_ekf_works_the_yaw_errors_out_when_none_were_logged(method_1
     assert median < 1e-5 and largest < 1e-4
 
 
-def test_method_0_logs_positions_the_replay_computes_again_exactly(tmp_path):
-    cf, log, values = _record(tmp_path, FIRMWARE_RELEASE, 0)
+@pytest.mark.parametrize("processor", LEVELS)
+def test_method_0_logs_positions_the_replay_computes_again_exactly(tmp_path, processor):
+    cf, log, values = _record(tmp_path, FIRMWARE_RELEASE, 0, processor)
     assert "estSweepAngle" not in log and "lhCrossingBeam" not in log
     e = log["estPosition"]
     assert set(e["source"]) == {1} and len(e) > 10 * SECONDS
@@ -301,6 +318,99 @@ def test_method_0_logs_positions_the_replay_computes_again_exactly(tmp_path):
     assert np.abs(logged - cf.pose(0.0)).max() < 1e-3
     # method 0 feeds the filter the positions: its estimate follows them
     assert np.linalg.norm(cf.estimate - cf.pose(cf.t)) < 2e-3
+
+
+@pytest.mark.parametrize("processor", LEVELS)
+def test_an_lh1_room_keeps_its_angles_for_the_crossing_beam(tmp_path, processor):
+    """clearStaleAnglesAfterTimeout is pulse_processor_v2.c's: LH1 angles (which never set
+    lastUsecTimestamp) are not cleared by it, so station 1's second sweep finds station 0's."""
+    scene = standing(make_config(LH1), [0.2, 0.1, 0.0],
+                     pulse_processor=pulse_processor(processor, LH1))
+    cf = SimCrazyflie(scene, tmp_path, build=FIRMWARE_RELEASE)
+    got = []
+    cf.lighthouse.measurement_sink = lambda t_us, m: got.append(m)
+    cf.set_param("lighthouse.method", 0)
+    cf.advance(2.0)
+    positions = [m.position for m in got if isinstance(m, Position)]
+    assert len(positions) > 20 * 2.0  # LH1's cycles come at 30/s
+    assert np.abs(np.array(positions) - [0.2, 0.1, 0.0]).max() < 0.01
+
+
+# the seam between the deck's pulse processor and the core
+def test_the_2026_08_frame_level_runs_its_own_pulse_processor_into_the_cores_struct(tmp_path):
+    """The deck's build picks the processor of the scene's name (pulse_processor_v2.c on
+    2026.08, for the core's stations); it writes the core's result struct, clears stale angles
+    there once a frame (handleAngles), and is kept across Lighthouse memory writes, as the
+    firmware keeps its pulse processor; the 2021 deck renews its own for the new memory."""
+    kept = {}
+    for build in (FIRMWARE_RELEASE, DATASET_BUILD):
+        cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path / build, build=build)
+        cf.advance(0.5)
+        deck, p = cf.lighthouse, cf.lighthouse._processor
+        if build == FIRMWARE_RELEASE:
+            assert type(p) is PulseProcessorV2 and p.spec is LH2_FIRMWARE_2026
+            assert p.result is deck.core.result and p.max_n_bs == deck.core.n_bs == 4
+            cleared, frames = [], []
+            deck.core.result.clear_stale = lambda now_us: cleared.append(now_us)
+            deck.core.frame_done = lambda now_ms: frames.append(now_ms)
+            cf.advance(0.7)
+            assert len(cleared) == len(frames) > 100  # once per frame, by the processor alone
+        else:
+            assert type(p) is PulseProcessor and p.spec is LH2_FIRMWARE
+        cf.lighthouse_memory.load({0: cf.scene.system.geometries[0]}, {})  # a geometry upload
+        cf.advance(cf.t + 0.1)
+        kept[build] = cf.lighthouse._processor is p
+    assert kept == {FIRMWARE_RELEASE: True, DATASET_BUILD: False}
+
+
+def test_a_2026_08_deck_keeps_the_2021_port_for_a_name_its_build_lacks(tmp_path):
+    scene = load(DEFAULT_SCENE)
+    scene.pulse_processor = pulse_processor("relaxed", LH2)
+    cf = SimCrazyflie(scene, tmp_path, build=FIRMWARE_RELEASE)
+    cf.advance(1.0)
+    assert type(cf.lighthouse._processor) is PulseProcessor
+    assert cf.lighthouse.core.received == 0b11  # its angles reach the core
+
+
+def _sweep(channel: int, ts0: int, first: bool, ticks_per_sensor: int = 300) -> list[Frame]:
+    """One sweep's four frames, as the FPGA reports them cleanly: every channel decoded, the
+    offset on the second frame, the rotor at zero at tick ``ts0``."""
+    base = (CYCLE_PERIODS[channel] // 3) * (1 if first else 2) + 1000  # (no angle exactly 0)
+    out = []
+    for k in range(N_SENSORS):
+        tick = ts0 + base + k * ticks_per_sensor
+        out.append(Frame(k, channel, base + k * ticks_per_sensor if k == 1 else 0, tick & MASK,
+                         tick // 24))
+    return out
+
+
+def test_two_stations_completing_in_one_workspace_reach_the_core_as_the_last_only(tmp_path):
+    """Station 0's and station 1's second sweeps one after the other in one workspace: both pair
+    and both angles land in the core's struct (calculateAngles), but handleAngles reports only
+    the last, so usePulseResult runs for station 1 alone; station 0's angles wait, valid."""
+    cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path, build=FIRMWARE_RELEASE)
+    deck, core = cf.lighthouse, cf.lighthouse.core
+    deck.method = 1
+    deck.lh2_max_rate_hz = 10_000  # not thinned
+    p = deck._processor = deck._new_processor()
+    got = []
+    deck.measurement_sink = lambda t_us, m: got.append(m)
+    # station 1's second sweep starts 2000 ticks after station 0's last frame (its first sweep,
+    # as far after station 0's, makes a workspace of two blocks too, stored unpaired)
+    zero0 = 5_000_000
+    zero1 = zero0 + CYCLE_PERIODS[0] // 3 * 2 - CYCLE_PERIODS[1] // 3 * 2 + 3 * 300 + 2000
+    frames = _sweep(0, zero0, True) + _sweep(0, zero0, False) + _sweep(1, zero1, True) \
+        + _sweep(1, zero1, False)
+    frames.sort(key=lambda f: f.t_us)
+    frames.append(Frame(0, None, 0, (frames[-1].ts + 1_000_000) & MASK, frames[-1].t_us + 40_000))
+    for f in frames:
+        p.feed(f)
+    assert p.pairs == {0: 1, 1: 1} and p.groups_used == 2
+    sweeps = [m for m in got if isinstance(m, SweepAngle)]
+    assert {m.base_station for m in sweeps} == {1} and len(sweeps) == 2 * N_SENSORS
+    assert all(isinstance(m, (SweepAngle, YawError)) for m in got)
+    assert core.received_ws == 0b10  # usePulseResult saw station 1 only
+    assert (core.result.valid[V2, 0] == 2).all() and (core.result.valid[:, 1] == 0).all()
 
 
 def test_the_crossing_beam_replay_refuses_what_the_log_cannot_tell(tmp_path):

@@ -16,7 +16,8 @@ angles to that firmware's Lighthouse core (:mod:`lhlink.estimate.lighthouse_core
 throttle, method 0's crossing beam or method 1's sweeps, enqueued for the estimator with their
 ``est*`` events, the ``lighthouse`` log group and status bitmaps as 2026.08 computes them; it
 logs none of the 2021 build's Lighthouse events. The build's pulse processor on the FPGA's
-frames comes from :meth:`LighthouseDeck._new_processor`.
+frames comes from :meth:`LighthouseDeck._new_processor`: on 2026.08 its own
+(:class:`lhlink.estimate.pulse_v2.PulseProcessorV2`), writing into the core's result struct.
 """
 from __future__ import annotations
 
@@ -31,15 +32,16 @@ from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 from lhlink.protocol.system_config import SystemConfig
 
 from ...errors import ChoiceError
-from ...estimate import crossing_beam, measurement
+from ...estimate import crossing_beam, measurement, registry
 from ...estimate.calibration import correct
 from ...estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from ...estimate.frames import (CYCLE_PERIODS, DIAGONAL_MEMORY_MS, MASK, TICKS_PER_US, Frame,
-                                PulseProcessor, estimate_triggered)
-from ...estimate.lighthouse_core_v2 import LighthouseCoreV2, Measurement, trigger
+                                estimate_triggered)
+from ...estimate.lighthouse_core_v2 import (SWEEP_ID_SECOND, LighthouseCoreV2, Measurement,
+                                            trigger)
 from ...estimate.live import LiveCrossingBeam
 from ...estimate.pulse_v1 import PulseProcessorV1, Sweep
-from ...estimate.pulse_v2 import DEFAULT_MAX_N_BS
+from ...estimate.pulse_v2 import DEFAULT_MAX_N_BS, PulseProcessorV2, lh2_processor
 from ...estimate.registry import DATASET_BUILD, IDEAL, PulseProcessorSpec
 from ...estimate.system import LighthouseSystem
 from ..memories import LighthouseMemory
@@ -57,6 +59,13 @@ BODY_RADIUS_M = 0.06  # a Crazyflie 2.1 with its decks, seen from a station: a s
 BUILDS = (DATASET_BUILD, FIRMWARE_RELEASE)
 """The firmware builds a deck runs: the dataset's (2021), whose Lighthouse path the code below
 follows, and 2026.08, whose core is :class:`LighthouseCoreV2`."""
+FPGA_TICK_AT_ZERO = {DATASET_BUILD: 0, FIRMWARE_RELEASE: 0x2715A3}
+"""The LH2 deck's FPGA counter (24 MHz ticks, unwrapped) at the simulation's zero, per build.
+It counts from the FPGA's boot, whatever the rotors' phases. The dataset build's deck starts it
+with station 0's rotor at zero, as its logs always had it; 2026.08's pulse processor boots with
+channel 0's stored block at rotor zero tick 0 (pulse_processor_v2.c's zeroed ``v2.blocks``) and
+pairs a first block whose rotor zero is within 10 ticks of it into angles of nothing, which a
+real deck meets in about one boot of 800000, so its counter starts elsewhere."""
 
 
 def shadowed(origin: np.ndarray, sensors: np.ndarray, others: list[np.ndarray],
@@ -100,6 +109,7 @@ class LighthouseDeck:
         if build not in BUILDS:
             raise ChoiceError(f"firmware build {build!r}: one of {', '.join(BUILDS)}")
         self.build = build
+        self._fpga_tick0 = FPGA_TICK_AT_ZERO[build]
         # 2026.08: its Lighthouse core; measurement_sink(t_us, m) takes what it enqueues (the
         # estimator), kalman_pose() the filter's (position, rotation) for its yaw error
         self.core = LighthouseCoreV2(max_n_bs, self._enqueue, lambda: self.kalman_pose()) \
@@ -219,7 +229,8 @@ class LighthouseDeck:
         if lh1:
             self._lh1_period(zero_s, part, station, raw, cf_us, sensors, others)
         else:
-            for frame in fpga.revolution_frames(raw, station, int(round(zero_s * 24e6)),
+            zero_tick = int(round(zero_s * 24e6)) + self._fpga_tick0
+            for frame in fpga.revolution_frames(raw, station, zero_tick,
                                                 cf_us(zero_s), self.rng, (part,)):
                 self._push_frame(frame, True)
         self._process_frames(cf_us(t_s))
@@ -292,17 +303,26 @@ class LighthouseDeck:
             self._push_frame(Frame(p.sensor, None, 0, p.tick & MASK, ends_us, p.width), p.logged)
 
     def _process_frames(self, now_us: int) -> None:
-        """The frames due by now, through the pulse processor (``pulse_processor``), logged as
-        ``lhUartFrame`` events; its angle sets are what the pipeline gets, and its crossing-beam
-        trigger (the dataset firmware's) makes the estimates."""
+        """The frames due by now, through the pulse processor (:meth:`_new_processor`). Build
+        2021: logged as ``lhUartFrame`` events, its angle sets are what the pipeline gets and
+        its crossing-beam trigger makes the estimates; 2026.08: each frame one pass of the
+        core's loop, the station the processor completes going to the core."""
         if self.truth.system_type == LH1:
             self._v1 = self._v1 or PulseProcessorV1()
-        elif self._processor is None or self._processor.system is not self.onboard():
-            previous = self._processor
-            self._processor = self._new_processor()
-            if previous is not None:
+        else:
+            onboard = self.onboard()  # (2026.08: the core learns of a memory write here)
+            if self._processor is None:
+                self._processor = self._new_processor()
+            elif self.core is None and self._processor.system is not onboard:
+                # 2021: renewed for what the memory holds now (its trigger reads it); 2026.08
+                # keeps its processor across memory writes, as the firmware does
+                previous = self._processor
+                self._processor = self._new_processor()
                 self._processor.latest_ts = previous.latest_ts
         p = self._processor
+        # clearStaleAnglesAfterTimeout, once a frame: 2026.08's processor does it itself
+        # (handleAngles); for a 2021 port feeding the core, the deck does it here
+        clear_stale = self.truth.system_type == LH2 and not isinstance(p, PulseProcessorV2)
         while self._frames and self._frames[0][0] <= now_us:  # hit by now: onto the UART
             _, _, frame, logged = heapq.heappop(self._frames)
             self._uart_free_us = max(frame.t_us, self._uart_free_us) + UART_FRAME_US
@@ -312,7 +332,8 @@ class LighthouseDeck:
             frame, logged = self._uart.popleft()
             if self.core is not None:  # 2026.08: no lhUartFrame; the core's loop around the frame
                 self.core.frame(frame.t_us // 1000, frame.sensor, frame.width)
-                self.core.result.clear_stale(frame.t_us)
+                if clear_stale:
+                    self.core.result.clear_stale(frame.t_us)
             elif logged:
                 self.emit("lhUartFrame", frame.t_us, fpga.uart_payload(frame))
             if self.truth.system_type == LH1:
@@ -330,13 +351,26 @@ class LighthouseDeck:
                 self.core.frame_done(frame.t_us // 1000)
 
     def _new_processor(self):
-        """The pulse processor on the FPGA's frames, handing each completed station's raw angles
-        to :meth:`feed`. Build 2021: :class:`~lhlink.estimate.frames.PulseProcessor` (its own
-        crossing-beam trigger drives method 0). Build 2026.08 takes the same class for now;
-        2026.08's pulse_processor_v2.c port (``lhlink.estimate.pulse_v2``, same interface)
-        replaces it here, its angles going to the core through ``feed`` as these do."""
-        return PulseProcessor(self.onboard(), self.pulse_processor,
-                              on_angles=lambda ch, t_us, raw: self.feed(t_us, ch, raw, live=False))
+        """The pulse processor on the FPGA's frames (``pulse_v2.lh2_processor``): the deck's
+        build's entry of the scene's processor's name (the registry), handing each
+        completed station's raw angles to :meth:`feed`. Build 2021:
+        :class:`~lhlink.estimate.frames.PulseProcessor` (its own crossing-beam trigger drives
+        method 0). Build 2026.08: :class:`~lhlink.estimate.pulse_v2.PulseProcessorV2` for the
+        core's ``n_bs`` stations, writing every station it completes into the core's result
+        struct and reporting the last of a frame's; a name 2026.08 has no entry of
+        (``relaxed``, ``three-sensor``) keeps its 2021 port, whose angles reach the core through
+        :meth:`feed`."""
+        spec = self.pulse_processor
+        if not spec.applies_to(LH2, self.build):
+            try:
+                spec = registry.pulse_processor(spec.name, LH2, self.build)
+            except ChoiceError:
+                pass  # no such reading of this build's frames: the 2021 port, as named
+        core = self.core
+        return lh2_processor(self.onboard(), spec,
+                             lambda ch, t_us, raw: self.feed(t_us, ch, raw, live=False),
+                             core.n_bs if core is not None else DEFAULT_MAX_N_BS,
+                             core.result if core is not None else None)
 
     def _lh1_sweep(self, sweep: Sweep, t_us: int) -> None:
         """A sweep from the LH1 pulse processor: a station's angles go on when its second axis
@@ -435,10 +469,14 @@ class LighthouseDeck:
         core.system_type = self.system_type
         self._now_us = t_us
         if frames:
-            core.on_angles(station, t_us, raw)
+            if isinstance(self._processor, PulseProcessorV2):  # its angles are in core.result
+                core.pulse_result(station, SWEEP_ID_SECOND, t_us // 1000)
+            else:
+                core.on_angles(station, t_us, raw)
             return
         core.frame(t_us // 1000)
-        core.result.clear_stale(t_us)
+        if self.system_type == LH2:  # pulse_processor_v2.c's rule (LH1's processor has none)
+            core.result.clear_stale(t_us)
         if (~np.isnan(raw).any(axis=1)).any():  # a station no sensor saw whole gives no result
             core.on_angles(station, t_us, raw)
         core.frame_done(t_us // 1000)
