@@ -60,7 +60,7 @@ MIN_TICKS_BETWEEN_SLOW_BITS = (887000 // 2) * 8 // 10
 
 V1, V2 = 0, 1
 """Index of ``baseStationMeasurementsLh1`` / ``...Lh2`` in :class:`PulseResult`'s arrays."""
-_PERIOD_US = np.array(CYCLE_PERIODS) // TICKS_PER_US  # cyclePeriodToMicroseconds
+_PERIOD_US = tuple(p // TICKS_PER_US for p in CYCLE_PERIODS)  # cyclePeriodToMicroseconds
 
 
 class PulseResult:
@@ -80,7 +80,7 @@ class PulseResult:
         self.corrected = np.zeros((2, n_bs, N_SENSORS, N_SWEEPS), np.float32)
         self.valid = np.zeros((2, n_bs, N_SENSORS), np.int64)
         self.measurement_type = 0  # lighthouseBaseStationType_t: set once angles were measured
-        self.last_us = np.zeros(n_bs, np.int64)
+        self.last_us = [0] * n_bs
         self._period_us = _PERIOD_US[:n_bs]
 
     def clear(self, bs: int) -> None:
@@ -99,10 +99,9 @@ class PulseResult:
         """``clearStaleAnglesAfterTimeout`` (pulse_processor_v2.c, on every frame): a station
         whose angles were not calculated within one revolution of its rotor (in us) is cleared;
         the firmware's difference is unsigned, so a calculation in the future clears too."""
-        elapsed = now_us - self.last_us
-        stale = (elapsed > self._period_us) | (elapsed < 0)
-        if stale.any():
-            self.valid[:, stale] = 0
+        for bs, (last_us, period_us) in enumerate(zip(self.last_us, self._period_us)):
+            if not 0 <= now_us - last_us <= period_us:  # (on every frame: no numpy here)
+                self.valid[:, bs] = 0
 
     def set_lh2(self, bs: int, raw: np.ndarray, now_us: int) -> None:
         """``calculateAngles``'s write for a station's ``(sensor, sweep)`` raw angles (NaN where a
