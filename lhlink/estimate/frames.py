@@ -83,15 +83,6 @@ _SWEEP_SHIFT = np.array([np.pi / 3, -np.pi / 3], np.float32)
 third before (x - a + b and x - a - b are the same float32 sums)."""
 
 
-def _raw_angles(channel: int, first: list, second: list) -> np.ndarray:
-    """calculateAngles: a revolution's two blocks' offsets (ticks since the rotor's zero, per
-    sensor) as raw sweep angles ``(sensor, sweep)``, in float32 as onboard, each operation in
-    its order. Reckoned only for the angles read (a trigger, ``on_angles``): most pairs are
-    superseded unread."""
-    return np.array([first, second], np.float32).T * _TWO_PI \
-        / np.float32(CYCLE_PERIODS[channel]) - _PI + _SWEEP_SHIFT
-
-
 def _diff(a: int, b: int) -> int:
     return (a - b) & MASK
 
@@ -195,6 +186,20 @@ def _rezero(block: _Block, ts0: int) -> _Block:
     return _Block(block.channel, [o + shift for o in block.offsets], ts0, block.second)
 
 
+_TWO_PI = np.float32(2 * np.pi)  # 2 * M_PI_F: the same float32
+_PI = np.float32(np.pi)  # M_PI_F
+_SWEEP_SHIFT = np.array([np.pi / 3, -np.pi / 3], np.float32)  # +-(M_PI_F / 3.0f), the same float32s
+
+
+def calculate_angles(first_offsets, second_offsets, channel: int) -> np.ndarray:
+    """``calculateAngles`` (pulse_processor_v2.c, both builds): a revolution's two blocks'
+    offsets (ticks since the rotor's zero, per sensor; NaN where a relaxed block lacks one)
+    into raw sweep angles ``(sensor, sweep)``, float32 in the firmware's order of operations:
+    ``offset * 2 * M_PI_F / period - M_PI_F +- M_PI_F / 3.0f``."""
+    offsets = np.array((first_offsets, second_offsets), np.float32).T
+    return offsets * _TWO_PI / np.float32(CYCLE_PERIODS[channel]) - _PI + _SWEEP_SHIFT
+
+
 def _augment(slots: list[Frame]) -> list[Frame]:
     """augmentFramesInWorkspace: a frame without a channel takes that of a later frame."""
     out, channel = [], None
@@ -224,7 +229,7 @@ class PulseProcessor:
         self.latest_ts = 0
         self.previous: dict[int, _Block] = {}  # per channel, the block waiting for its partner
         self.angles: dict[int, tuple] = {}  # per channel, its revolution's two blocks' offsets
-        # (first, second): the raw angles are _raw_angles of them, reckoned when read
+        # (first, second): their raw angles (calculate_angles) reckoned only when read
         self.angles_us: dict[int, int] = {}
         self.received: set[int] = set()  # pulseProcessorClearOutdated's stations of this cycle
         self.groups = self.groups_used = 0
@@ -375,7 +380,7 @@ class PulseProcessor:
         self.sweep_ticks[ch] = (_sweep_tick(first), _sweep_tick(block))
         self.pairs[ch] = self.pairs.get(ch, 0) + 1
         if self.on_angles is not None:
-            self.on_angles(ch, t_us, _raw_angles(ch, *self.angles[ch]))
+            self.on_angles(ch, t_us, calculate_angles(*self.angles[ch], ch))
         self._second_sweep(ch, t_us)
 
     def _second_sweep(self, ch: int, t_us: int) -> None:
@@ -394,7 +399,7 @@ class PulseProcessor:
                 trigger = self.sweep_ticks[1][1]
                 sweep_s = np.array([[-_diff(trigger, tick) / TICKS_PER_S for tick in self.sweep_ticks[c]]
                                     for c in (0, 1)])
-                raw = np.stack([_raw_angles(c, *self.angles[c]) for c in (0, 1)], axis=1)
+                raw = np.stack([calculate_angles(*self.angles[c], c) for c in (0, 1)], axis=1)
                 self.out.append((t_us, (0, 1), raw, sweep_s))
             self.angles.pop(0, None)  # pulseProcessorProcessed: both consumed
             self.angles.pop(1, None)
