@@ -30,7 +30,39 @@ ACTIVE_MARKER_OFF, ACTIVE_MARKER_ON = 0, 1
 
 
 FIRMWARE_RELEASE = "2026.08"
-"""The crazyflie-firmware release whose parameter and log table ``firmware_toc.csv`` holds."""
+"""The crazyflie-firmware release whose parameter and log table ``firmware_toc.csv`` holds: a
+Crazyflie bought today runs it, and so does the mock unless told otherwise."""
+
+DATASET_BUILD = "2021"
+"""The firmware build the public dataset was recorded with (a 2021 development build whose
+Lighthouse deck logs ``lhAngle``, ``lhUartFrame`` and ``lhCrossingBeam``), whose pulse
+processors lhlink follows rule for rule."""
+
+BUILDS = (FIRMWARE_RELEASE, DATASET_BUILD)
+"""The firmware builds lhlink knows, by the names ``--firmware`` and a scene's ``firmware``
+take: each has its triggers (:mod:`.events`) and its Lighthouse path."""
+
+BUILD_TAGS = {FIRMWARE_RELEASE: FIRMWARE_RELEASE, DATASET_BUILD: "2021.06"}
+"""The version tag (the firmware's ``V_STAG``) a Crazyflie of each build reports, as the mock
+answers it: 2021.06 is the first release with ``estimator.c``'s triggers, which the 2021 build's
+card links beside the deck's own."""
+
+
+def build_of_tag(tag: str) -> str | None:
+    """The build a Crazyflie's version tag names, None for a release lhlink has no build of.
+
+    The tag is what the platform port's version channel answers (``platformservice.c``,
+    ``getFirmwareVersion``: ``V_STAG``), as ``tools/make/versionTemplate.py`` makes it from
+    ``git describe``: the release (``2026.08``), then `` +N`` for a build N commits after it;
+    a release candidate (``2026.08-rc1``) counts as its release.
+    """
+    words = tag.replace("\0", " ").split()
+    release = words[0].split("-")[0] if words else ""
+    if release == BUILD_TAGS[FIRMWARE_RELEASE]:
+        return FIRMWARE_RELEASE
+    if release.split(".")[0] == DATASET_BUILD:
+        return DATASET_BUILD
+    return None
 
 
 @dataclass(frozen=True)

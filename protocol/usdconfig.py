@@ -8,6 +8,7 @@ frequency, mode and variables, or ``on:<event>`` with extra variables.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from . import output
@@ -20,6 +21,7 @@ MAX_EVENTS = 20
 MAX_VARIABLES = 20
 FIXED_FREQUENCY_MODES = {0: "disabled", 1: "synchronous with the stabilizer loop", 2: "asynchronous"}
 KNOWN_EVENTS = frozenset(TRIGGERS)
+"""Every event some firmware build links: what :func:`validate` knows unless told a build's."""
 
 
 @dataclass
@@ -177,6 +179,15 @@ def validate(config: UsdConfig, known_events=KNOWN_EVENTS,
                 problems.append(Problem(at, f"unknown variable {excerpt(var)!r} "
                                             "(skipped by the firmware)"))
     return problems
+
+
+def skipped(config: UsdConfig, linked: Iterable[str]) -> list[EventBlock]:
+    """The ``on:<event>`` blocks a firmware linking the triggers ``linked`` (a build's:
+    :data:`~.events.BUILD_TRIGGERS`) skips, their variables with them: ``usddeck.c``
+    (usdLogTask, 2021 and 2026.08 alike) finds no trigger of that name, prints
+    ``Unknown event <name>`` and reads on to the next ``on:`` line."""
+    names = set(linked)
+    return [b for b in config.blocks if b.event != FIXED_FREQUENCY and b.event not in names]
 
 
 def _int(text: str, line: int, what: str) -> int:

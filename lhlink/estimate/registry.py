@@ -17,14 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from lhlink.protocol.errors import excerpt
-from lhlink.protocol.firmware import CROSSING_BEAM, EKF, FIRMWARE_RELEASE
+# DATASET_BUILD: the dataset's build, named in protocol.firmware; importable from here as well
+from lhlink.protocol.firmware import CROSSING_BEAM, DATASET_BUILD, EKF, FIRMWARE_RELEASE
 
 from ..errors import ChoiceError
 from .constants import LH1, LH2, N_SENSORS
-
-DATASET_BUILD = "2021"
-"""The firmware build the public dataset was recorded with, whose pulse processors lhlink
-follows rule for rule."""
 
 
 @dataclass(frozen=True)
@@ -121,7 +118,8 @@ class Estimator:
     compensate_motion: bool = False  # each moved back by the deck's motion between its sweeps
 
 
-ONBOARD = Estimator("onboard", "the estimates the Crazyflie logged (lhCrossingBeam, else the "
+ONBOARD = Estimator("onboard", "the estimates the Crazyflie logged (the crossing beam's: "
+                    f"lhCrossingBeam, or estPosition on firmware {FIRMWARE_RELEASE}; else the "
                     "EKF's stateEstimate)", None, onboard=True)
 CROSSING_BEAM_REPLAY = Estimator(CROSSING_BEAM, "the crossing beam from the logged sweep angles "
                                  "(lhAngle), bit-faithful to the firmware's float32 pipeline",
