@@ -43,9 +43,8 @@ def swept_folder(tmp_path_factory):
     sweep with the onboard crossing beam, level and facing the Lighthouse frame's x, its motion
     capture and its stations' system-config.yaml (:func:`support.record`)."""
     from lhlink.mock.motion import Sweep
-    from lhlink.mock.scene import DEFAULT_SCENE, load
-    from support import record
-    scene = load(DEFAULT_SCENE)
+    from support import dataset_scene, record
+    scene = dataset_scene()  # the 2021 build: the crossing beam logged as lhCrossingBeam
     scene.motion = Sweep([0.0, 0.0, 1.0], [0.7, 0.6, 0.4], start_s=0.0)
     folder = tmp_path_factory.mktemp("swept") / "sweep"
     record(folder, scene, 8.0)

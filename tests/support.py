@@ -16,6 +16,7 @@ import shutil
 import sys
 import threading
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import cflib.crtp
@@ -29,8 +30,9 @@ from lhlink.estimate import calibration
 from lhlink.estimate.constants import LH1
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.mock.crazyflie import SimCrazyflie
-from lhlink.mock.scene import DEFAULT_SCENE, SCENES, Scene, looking_at
-from lhlink.mock.server import LinkSettings, MockServer
+from lhlink.mock.scene import DEFAULT_SCENE, SCENES, Scene, load, looking_at
+from lhlink.mock.server import CARD_CONFIGS, LinkSettings, MockServer
+from lhlink.protocol.firmware import DATASET_BUILD
 from lhlink.protocol import system_config, usdlog
 from lhlink.protocol.lighthouse_mem import Calibration, SweepCalibration
 from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
@@ -199,6 +201,13 @@ def correct_pair(a0: float, a1: float, calib: np.ndarray) -> np.ndarray:
     return calibration.correct(np.array([[a0, a1]], np.float32), calib, LH1)[0]
 
 
+def dataset_scene(path: Path = DEFAULT_SCENE) -> Scene:
+    """A scene (the packaged one by default, loaded afresh) on the dataset's firmware build,
+    2021: its card links lhAngle, lhUartFrame and lhCrossingBeam, which the tests of that
+    build's Lighthouse pipeline read (the mock's default build, 2026.08, has none of them)."""
+    return replace(load(path), firmware=DATASET_BUILD)
+
+
 LED_MARGIN_S = 0.5
 """The log runs this long before the LEDs go on and after they go off, as in the dataset."""
 
@@ -209,11 +218,11 @@ def record(folder: Path, scene: Scene, seconds: float, method: int = 0,
     """``folder`` as the room leaves it: ``log00`` with the LEDs lit for ``seconds``, the motion
     capture's ``mocap00.npy`` and the scene's stations as ``system-config.yaml``. ``method`` is
     ``lighthouse.method`` (0 crossing beam, 1 EKF); ``config`` the card's ``config.txt`` text
-    (default: the packaged scene's); ``onboard`` the stations the Crazyflie knows, if not the
-    scene's true ones (an estimated geometry uploaded)."""
+    (default: a fresh mock card's for the scene's build); ``onboard`` the stations the Crazyflie
+    knows, if not the scene's true ones (an estimated geometry uploaded)."""
     folder.mkdir(parents=True)
     if config is None:
-        shutil.copy(DEFAULT_SCENE.parent / "config.txt", folder)
+        shutil.copy(CARD_CONFIGS[scene.firmware], folder / "config.txt")
     else:
         (folder / "config.txt").write_text(config)
     system_config.dump(scene.system, folder / "system-config.yaml")

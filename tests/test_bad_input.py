@@ -96,7 +96,8 @@ SCENE_VALUES = {"imu": "imu: 5", "motion": "motion: [1, 2]", "seed": "seed: .inf
                 "rate": "mocap: {rate_hz: 0}", "negative-rate": "mocap: {rate_hz: -5}",
                 "drift": "clock_drift_ppm: .nan", "battery": "battery_v: .nan",
                 "max-n-bs": "max_n_bs: 17", "one-station": "max_n_bs: 1",
-                "stations-text": "max_n_bs: four"}
+                "stations-text": "max_n_bs: four",
+                "firmware": "firmware: 2024.10"}
 
 
 def scene(line: str) -> bytes:
@@ -181,6 +182,8 @@ CASES = [
     (["mock", "--scene", "{d}/scene-stations-text.yaml"], "max_n_bs 'four': the firmware's"),
     (["mock", "--scene", "no-such-room"],
      "lhlink mock: no-such-room: no such scene file, nor a packaged scene (one of default, "),
+    (["mock", "--scene", "{d}/scene-firmware.yaml"],
+     "scene-firmware.yaml: firmware 2024.1: one of 2026.08, 2021"),
     (["session", "--swarm", "{d}/long.txt", "--out", "{d}/out"],
      f"long.txt:1: '{LONG[:60]}...' is not a URI"),
     (["config", "check", "{d}/long-config.txt"],

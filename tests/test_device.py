@@ -13,7 +13,7 @@ import pytest
 
 from lhlink.mock.server import LinkSettings, MockServer
 from lhlink.protocol import system_config, usdlog
-from support import SCENE_CONFIG, big_log, mock_server, run
+from support import SCENE_CONFIG, big_log, dataset_scene, mock_server, run
 
 # link timeouts for sessions run as processes: a loaded machine fetches the TOC slowly, and these
 # tests are about what an interrupt or a lost link does, not about how fast a connection is
@@ -22,8 +22,9 @@ PATIENT = ("--timeout", "60", "--op-timeout", "30")
 
 @pytest.fixture
 def mock(tmp_path, monkeypatch):
+    """A mock on the dataset's build: the sessions here record and analyse its Lighthouse events."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    with mock_server(tmp_path, speed=4.0) as server:
+    with mock_server(tmp_path, speed=4.0, scene=dataset_scene()) as server:
         yield server
 
 
@@ -295,7 +296,7 @@ def test_a_motion_commander_square_is_recorded_and_accurate(tmp_path, capsys, mo
                     errors.append(float(np.linalg.norm(np.subtract(est, truth))))
                     path.append(truth)
 
-    with MockServer(port=0, card=tmp_path / "card") as mock:
+    with MockServer(dataset_scene(), port=0, card=tmp_path / "card") as mock:
         stop = threading.Event()
         watcher = threading.Thread(target=watch, args=(mock, stop), daemon=True)
         watcher.start()

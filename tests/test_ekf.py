@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 import pytest
 
-from support import DATASET, folder_of_files, present
+from support import DATASET, dataset_scene, folder_of_files, present
 from lhlink.analysis.core.metrics import precision
 from lhlink.estimate.series import onboard
 from lhlink.cli.main import main
@@ -26,7 +26,7 @@ def _system(folder):
 
 
 def test_converges_to_the_simulated_truth_from_reset(tmp_path):
-    scene = load(DEFAULT_SCENE)
+    scene = dataset_scene()  # its card logs lhAngle, which the replay reads
     scene.noise.angle_std_rad = scene.noise.occlusion_prob = 0.0
     scene.gyro_std_dps = scene.acc_std_g = 0.0
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)

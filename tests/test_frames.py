@@ -17,6 +17,7 @@ from lhlink.estimate.constants import N_SENSORS
 from lhlink.estimate.registry import LH1_FIRMWARE, LH2_FIRMWARE, RELAXED, THREE_SENSOR
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.protocol import system_config, usdlog
+from lhlink.protocol.firmware import DATASET_BUILD
 from lhlink.protocol.usdlog import EventType, Field, LogWriter
 
 UART = EventType(3, "lhUartFrame", (Field("sensor", "B"), Field("basestation", "B"),
@@ -280,7 +281,7 @@ def test_the_mocks_fpga_frames_give_the_same_estimates_onboard_and_replayed(tmp_
     from lhlink.mock.server import MockServer
     still = {"kind": "stationary", "position": [0.1, -0.2, 0.0]}
     scene = replace(load(SCENES / "default.yaml"), pulse_processor=processor,
-                    motion=_motion(still), motion_spec=still,
+                    motion=_motion(still), motion_spec=still, firmware=DATASET_BUILD,
                     card_stalls=False)  # every frame logged: the replay sees what the deck saw
     card = tmp_path / "card"
     card.mkdir()

@@ -14,7 +14,8 @@ from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, L
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 
-from support import ManualClock, connected, dataset_logs, read_memory, refresh_memories, set_param
+from support import (ManualClock, connected, dataset_logs, dataset_scene, read_memory,
+                     refresh_memories, set_param)
 from lhlink.estimate.registry import IDEAL, LH2_FIRMWARE
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.flight.stabilizer import RATE_HZ
@@ -120,7 +121,7 @@ def test_lighthouse_memory_helper_round_trip_and_persist(tmp_path):
 
 
 def test_usd_log_read_over_memory_holds_the_configured_events(tmp_path):
-    with connected(tmp_path, speed=4.0) as (mock, scf):
+    with connected(tmp_path, speed=4.0, scene=dataset_scene()) as (mock, scf):
         cf = scf.cf
         assert cf.param.get_value("usd.canLog") == "1"
         set_param(cf, "lighthouse.method", 0)  # the crossing beam (the firmware's default is the EKF)
@@ -179,7 +180,7 @@ def _run(cf: SimCrazyflie, seconds: float) -> None:
 
 
 def test_crossing_beam_matches_truth_without_noise(tmp_path):
-    scene = load(DEFAULT_SCENE)
+    scene = dataset_scene()  # the 2021 deck's estimates, as on_estimate gives them
     scene.noise.angle_std_rad = 0.0
     scene.noise.occlusion_prob = 0.0
     scene.pulse_processor = IDEAL  # ideal sweeps: every estimate from one instant's angles
@@ -220,7 +221,7 @@ def _simulated_session(folder, latency_ms: float):
     from lhlink.analysis.core.alignment import sync_events
     from lhlink.mock.motion import Sweep
     from support import last_log, record
-    scene = load(DEFAULT_SCENE)
+    scene = dataset_scene()  # its crossing beam logged as lhCrossingBeam
     scene.pulse_processor = IDEAL  # ideal sweeps: a known truth to align with, nothing lost
     scene.mocap.latency_ms = latency_ms
     scene.clock_drift_ppm, scene.mocap.clock_drift_ppm = 2000.0, -500.0  # drift worth finding
@@ -267,7 +268,7 @@ def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
         pytest.skip("no lh2_crossingBeam_jitter in this dataset")
     path = min(logs, key=lambda p: p.stat().st_size)
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
-    cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
+    cf = SimCrazyflie(dataset_scene(), tmp_path)  # the recording's build
     cf.set_param("lighthouse.method", 0)
     deck = attach_replay(cf, path, path.parent / "system-config.yaml")
     cf.usd.set_logging(1, cf.cf_us(0))
@@ -328,7 +329,7 @@ def test_the_mock_never_replaces_a_file_on_its_card(tmp_path):
 def test_ring_buffer_drops_events_when_the_card_is_slow(tmp_path):
     import shutil
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
-    cf = SimCrazyflie(load(DEFAULT_SCENE), tmp_path)
+    cf = SimCrazyflie(dataset_scene(), tmp_path)  # a 2021 card: the deck's angles fill it
     cf.usd.write_rate = 5_000  # bytes/s: far below what the events need
     cf.usd.set_logging(1, cf.cf_us(0))
     _run(cf, 2.0)
@@ -339,7 +340,7 @@ def test_ring_buffer_drops_events_when_the_card_is_slow(tmp_path):
 
 def test_uploaded_geometry_takes_effect(tmp_path):
     from lhlink.protocol.lighthouse_mem import geometry_address
-    scene = load(DEFAULT_SCENE)
+    scene = dataset_scene()  # the 2021 deck's estimates, as on_estimate gives them
     scene.noise.angle_std_rad = 0.0
     cf = SimCrazyflie(scene, tmp_path)
     cf.set_param("lighthouse.method", 0)
@@ -392,11 +393,13 @@ def test_the_packaged_scene_simulates_the_frames_and_says_so(tmp_path):
     """lhlink demo's and lhlink mock's scene: the packaged room with the dataset deck's frames,
     its 2021 pulse processor, the noise measured for LH2 and the card's stalls, each the default
     of a scene that names none; ``pulse_processor: ideal`` gives ideal sweeps. The line the demo
-    and ``lhlink mock`` print names them."""
-    from lhlink.cli.demo import DEMO_SCENE
+    and ``lhlink mock`` print names them. The scene runs firmware 2026.08 unless told otherwise;
+    the demo runs it on the dataset's build, whose card logs the deck's frames."""
+    from dataclasses import replace
+    from lhlink.cli.demo import DEMO_FIRMWARE, DEMO_SCENE
     from lhlink.mock.decks.lighthouse import MEASURED_ANGLE_STD_RAD
     demo = load(DEMO_SCENE)
-    assert DEMO_SCENE == DEFAULT_SCENE
+    assert DEMO_SCENE == DEFAULT_SCENE and demo.firmware == "2026.08" and DEMO_FIRMWARE == "2021"
     assert demo.pulse_processor is LH2_FIRMWARE and demo.card_stalls
     assert demo.noise.angle_std_rad == MEASURED_ANGLE_STD_RAD[2] and demo.noise.occlusion_prob == 0
     assert "'firmware' pulse processor" in demo.deck_model()
@@ -407,7 +410,7 @@ def test_the_packaged_scene_simulates_the_frames_and_says_so(tmp_path):
     assert load(ideal).pulse_processor is IDEAL and "ideal sweeps" in load(ideal).deck_model()
     # the frames are what the deck logs: a few simulated seconds give lhUartFrame events
     (tmp_path / "config.txt").write_text("1\n4096\nlog\n0\non:lhUartFrame\non:lhCrossingBeam\n")
-    cf = SimCrazyflie(demo, tmp_path)
+    cf = SimCrazyflie(replace(demo, firmware=DEMO_FIRMWARE), tmp_path)  # as the demo runs it
     cf.set_param("lighthouse.method", 0)
     cf.set_param("usd.logging", 1)
     cf.advance(3.0)

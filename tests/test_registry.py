@@ -20,7 +20,9 @@ NAMES = {*registry.ESTIMATORS, *registry.PULSE_PROCESSOR_NAMES, *registry.RENAME
 
 def _name_literals(path) -> list[int]:
     """Lines where a registry name is written as a string in code: not a docstring, a report's
-    dict key or subscript (a JSON field such as "frames", the count), or an ``__all__`` entry."""
+    dict key, subscript or ``.get`` key (a JSON field such as "frames", the count; a scene's
+    setting such as ``firmware``, the build), a scene's list of settings, or an ``__all__``
+    entry."""
     tree = ast.parse(path.read_text())
     skip = set()
     for node in ast.walk(tree):
@@ -28,7 +30,9 @@ def _name_literals(path) -> list[int]:
             skip.update(id(k) for k in node.keys if k is not None)
         elif isinstance(node, ast.Subscript):
             skip.add(id(node.slice))
-        elif isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__all__"
+        elif isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "get" and node.args:
+            skip.add(id(node.args[0]))
+        elif isinstance(node, ast.Assign) and any(getattr(t, "id", None) in ("__all__", "SETTINGS")
                                                   for t in node.targets):
             skip.update(id(n) for n in ast.walk(node.value))
     return [(node.value, node.lineno) for node in ast.walk(tree)

@@ -20,6 +20,7 @@ from lhlink.estimate.frames import CYCLE_PERIODS, TICKS_PER_S
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.scene import DEFAULT_SCENE, SCENES, SceneError, find, load, packaged, standing
 from lhlink.protocol import system_config
+from lhlink.protocol.firmware import DATASET_BUILD
 from lhlink.protocol.crtp import Localization, Packet, Port
 from lhlink.protocol.lighthouse_mem import (CALIBRATION_SIZE, GEOMETRY_SIZE, calibration_address,
                                             geometry_address, memory_size, stations_of)
@@ -64,7 +65,7 @@ def test_a_station_past_max_n_bs_sweeps_the_deck_unused(tmp_path):
     with stations 0 and 1 only, and a persist request for all sixteen stores those two and
     succeeds (lhPersistDataWorker's loop ends at the build's count)."""
     room = load(ROOM).system
-    cf = SimCrazyflie(scene_of(room, 2), tmp_path)
+    cf = SimCrazyflie(scene_of(room, 2, firmware=DATASET_BUILD), tmp_path)  # its deck's path
     cf.set_param("lighthouse.method", 0)
     estimates = []
     cf.lighthouse.on_estimate = lambda p, d: estimates.append(p)
@@ -82,7 +83,7 @@ def test_a_station_past_max_n_bs_sweeps_the_deck_unused(tmp_path):
 def test_every_channel_sweeps_at_its_rotor_rate(tmp_path):
     """Sixteen stations, each at its channel's rate (pulse_processor_v2.c CYCLE_PERIODS: 50.05
     revolutions a second on channel 1 to 54.1 on channel 16)."""
-    cf = SimCrazyflie(scene_of(ring_config(16), 16), tmp_path)
+    cf = SimCrazyflie(scene_of(ring_config(16), 16, firmware=DATASET_BUILD), tmp_path)
     counts = np.zeros(16, int)
     feed = cf.lighthouse.feed
 

@@ -28,6 +28,7 @@ from lhlink.radio.air import AIR_ENV, AirConditions, RadioAddress
 from lhlink.radio.install import environment
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.swarm import Swarm
+from lhlink.protocol.firmware import DATASET_BUILD
 from lhlink.protocol import swarm as swarm_file
 from lhlink.protocol import usdlog
 
@@ -112,7 +113,8 @@ def swarm(tmp_path_factory):
         (base / "cards" / f"cf{k}").mkdir(parents=True)
         (base / "cards" / f"cf{k}" / "config.txt").write_text(CARD_CONFIG)
     scene = load(DEFAULT_SCENE)  # motion capture at 100 Hz: a third of the bytes to download
-    scene = replace(scene, mocap=replace(scene.mocap, rate_hz=100.0))
+    # the dataset's build, whose card logs the crossing beam as lhCrossingBeam
+    scene = replace(scene, mocap=replace(scene.mocap, rate_hz=100.0), firmware=DATASET_BUILD)
     with Swarm(4, scene=scene, card=base / "cards", port=0, radio=FIRST,
                conditions=AirConditions(rtt_ms=0.5)) as mocks:
         yield mocks

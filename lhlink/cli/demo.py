@@ -17,9 +17,11 @@ import subprocess
 import sys
 import tempfile
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 from lhlink.protocol import output
+from lhlink.protocol.firmware import DATASET_BUILD
 
 from ..radio import air
 from ..radio.install import install, uninstall
@@ -37,6 +39,7 @@ DEMO_SCENE = SCENES / "default.yaml"
 """The packaged scene, its deck as the dataset's: frames, the 2021 pulse processor, the
 measured noise, the card's stalls (so the demo's figures are the real deck's kind)."""
 LINK = {"timeout_s": 60, "op_timeout_s": 30}  # patient: the mock may share this process
+DEMO_FIRMWARE = DATASET_BUILD  # the dataset's build: its card logs what the demo analyses
 DEMO_SPEED = 3.0  # simulated seconds per wall second: the sessions wait on the Crazyflie's clock
 UNFINISHED = ".lhlink-demo-unfinished"
 """Marks a folder a demo is writing or failed in: the next demo may reuse it unasked."""
@@ -61,7 +64,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     out = args.out
     _prepare(out, args.force)
-    scene = load_scene(DEMO_SCENE)
+    scene = _demo_scene()
     for line in what_it_shows(scene):
         print(line, flush=True)
     mock = _radio_mock(air.RadioAddress.parse("80/2M/E7E7E7E7E7")) if args.radio else _udp_mock()
@@ -173,9 +176,13 @@ def _prepare(out: Path, force: bool) -> None:
     output.write(out / UNFINISHED, b"", force=True)  # never through a symlink
 
 
+def _demo_scene():
+    return replace(load_scene(DEMO_SCENE), firmware=DEMO_FIRMWARE)
+
+
 @contextmanager
 def _udp_mock():
-    with MockServer(load_scene(DEMO_SCENE), port=0, speed=DEMO_SPEED) as mock:
+    with MockServer(_demo_scene(), port=0, speed=DEMO_SPEED) as mock:
         yield mock.uri, mock  # in this process the mock is its own hand
 
 
@@ -187,7 +194,7 @@ def _radio_mock(radio: air.RadioAddress):
         os.environ[air.AIR_ENV] = str(Path(tmp) / "air")  # heard by nobody else
         process = subprocess.Popen(
             [sys.executable, "-m", "lhlink.cli.main", "mock", "--port", "0", "--radio", str(radio),
-             "--control", "0", "--scene", str(DEMO_SCENE),
+             "--control", "0", "--scene", str(DEMO_SCENE), "--firmware", DEMO_FIRMWARE,
              "--speed", str(DEMO_SPEED), "--card", str(Path(tmp) / "card")],
             stdout=subprocess.PIPE, text=True)
         try:

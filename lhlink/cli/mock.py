@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+from lhlink.protocol.firmware import BUILDS, DATASET_BUILD, FIRMWARE_RELEASE
+
 from ..estimate import registry
 from ..mock.decks import CATALOG
 from ..radio import air, install
@@ -48,6 +50,12 @@ def add_parser(sub) -> None:
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
                    help="probability of losing a memory-read reply")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
+    p.add_argument("--firmware", choices=BUILDS, metavar="|".join(BUILDS),
+                   help=f"the firmware build it runs: {FIRMWARE_RELEASE}, as a Crazyflie bought "
+                        f"today, or {DATASET_BUILD}, the dataset's (its card logs lhAngle, "
+                        "lhUartFrame and lhCrossingBeam); it decides the triggers the card links, "
+                        "the Lighthouse path and the version the Crazyflie reports (default: the "
+                        f"scene's firmware, else {FIRMWARE_RELEASE})")
     names = registry.PULSE_PROCESSOR_NAMES
     p.add_argument("--pulse-processor", choices=names, metavar="|".join(names),
                    help="simulate the deck's FPGA frames (logged as lhUartFrame when the card "
@@ -118,6 +126,10 @@ def run(args) -> int:
     scene = load(args.scene or DEFAULT_SCENE)
     if args.seed is not None:
         scene.seed = args.seed
+    if args.firmware is not None:
+        scene.firmware = args.firmware
+    elif args.replay:  # it plays a log's lhAngle cycles: the dataset build's pipeline and card
+        scene.firmware = DATASET_BUILD
     if args.pulse_processor is not None:
         scene.pulse_processor = registry.pulse_processor(args.pulse_processor,
                                                          scene.system.system_type)
@@ -171,6 +183,8 @@ def run(args) -> int:
                       flush=True)
         if "lighthouse" in scene.decks:
             print(f"  {scene.deck_model()}", flush=True)
+        else:
+            print(f"  firmware {scene.firmware}", flush=True)
     try:
         if not command:
             threads = served._threads  # serve until interrupted, or until a thread fails

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import cflib.crtp
 from cflib.crazyflie import Crazyflie
+from cflib.crtp.crtpstack import CRTPPacket
 
-from lhlink.protocol.crtp import LINK_TAKEN
+from lhlink.protocol.crtp import LINK_TAKEN, Platform, Port
 
 from ..errors import LhlinkError
 from .timeouts import CONNECT_TIMEOUT_S, OPERATION_TIMEOUT_S
@@ -103,6 +104,29 @@ class Device:
             self.check_link()
             raise DeviceError(f"{self.uri}: no answer {what} within "
                               f"{self.timeout_s if timeout_s is None else timeout_s:g} s")
+
+    def firmware_tag(self) -> str | None:
+        """The firmware's version tag (``V_STAG``: ``2026.08``, ``2021.03 +12``) as the platform
+        port's version channel reports it (``platformservice.c``; cflib does not ask), None
+        when no answer comes in time (a firmware without the command)."""
+        self.check_link()
+        done, found = threading.Event(), {}
+
+        def received(pk) -> None:
+            if pk.data and pk.data[0] == Platform.VERSION_GET_FIRMWARE:
+                found["tag"] = bytes(pk.data[1:]).split(b"\0")[0].decode("ascii", "replace")
+                done.set()
+
+        self.cf.add_header_callback(received, Port.PLATFORM, Platform.VERSION)
+        try:
+            pk = CRTPPacket()
+            pk.set_header(Port.PLATFORM, Platform.VERSION)
+            pk.data = (Platform.VERSION_GET_FIRMWARE,)
+            self.cf.send_packet(pk, expected_reply=(Platform.VERSION_GET_FIRMWARE,))
+            done.wait(self.timeout_s)
+        finally:
+            self.cf.remove_header_callback(received, Port.PLATFORM, Platform.VERSION)
+        return found.get("tag")
 
     def refresh_memories(self) -> None:
         done = threading.Event()

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from lhlink.protocol.crtp import Mem
-from lhlink.protocol.firmware import DECK_PARAMS, LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS
+from lhlink.protocol.firmware import (DECK_PARAMS, LIGHTHOUSE_METHODS, LIGHTHOUSE_STATUS,
+                                     build_of_tag)
 from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 
 from .link import Device
@@ -24,8 +25,12 @@ def read_status(device: Device) -> dict:
     param = lambda n: int(device.get(n)) if device.has_param(n) else None  # noqa: E731
     geo, cal = values.get("lighthouse.bsGeoVal"), values.get("lighthouse.bsCalVal")
     status = values.get("lighthouse.status")
+    tag = device.firmware_tag()
     return {
         "uri": device.uri,
+        # the build from the version tag, as a real Crazyflie tells it (its tables do not: the
+        # mock presents 2026.08's for both builds); None: a release lhlink has no build of
+        "firmware": {"tag": tag, "build": None if tag is None else build_of_tag(tag)},
         "protocol_version": cf.platform.get_protocol_version(),
         "decks": decks,
         "usd": {"can_log": param("usd.canLog"), "logging": param("usd.logging")},

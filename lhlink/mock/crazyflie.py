@@ -24,13 +24,12 @@ import numpy as np
 from lhlink.protocol import mocap as mocap_format
 from lhlink.protocol import output, recording
 from lhlink.protocol.crtp import Localization, Packet, Port
-from lhlink.protocol.firmware import ACTIVE_MARKER_OFF, FIRMWARE_RELEASE
+from lhlink.protocol.firmware import ACTIVE_MARKER_OFF, BUILD_TAGS
 from lhlink.protocol.lighthouse_mem import Calibration, Geometry
 
 from ..estimate.constants import GRAVITY
 from ..estimate.ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models
 from ..estimate.lighthouse_core_v2 import Measurement, Position, SweepAngle, YawError
-from ..estimate.registry import DATASET_BUILD
 from .decks import CATALOG
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
@@ -91,9 +90,10 @@ def _storage_key_warning(max_n_bs: int) -> str:
 
 class SimCrazyflie:
     def __init__(self, scene: Scene, card: Path, state: Path | None = None,
-                 health: Health | None = None, build: str = DATASET_BUILD):
+                 health: Health | None = None, build: str | None = None):
         self.scene = scene
-        self.build = build  # the Lighthouse deck's firmware build (decks.lighthouse.BUILDS)
+        # the firmware build it runs (protocol.firmware.BUILDS): its scene's, unless told
+        self.build = build or scene.firmware
         self.health = health or Health()
         self.card = Path(card)
         self.storage = Storage(state)
@@ -124,13 +124,6 @@ class SimCrazyflie:
     def pose(self, t_s: float) -> np.ndarray:
         return self.body.position(t_s)
 
-    @property
-    def firmware_build(self) -> str:
-        """The firmware build whose rules it follows where builds differ: its ``build`` (or its
-        scene's ``firmware``) when set, else the release it presents (``FIRMWARE_RELEASE``)."""
-        return getattr(self, "build", None) or getattr(self.scene, "firmware", None) \
-            or FIRMWARE_RELEASE
-
     def console(self, text: str) -> None:
         self.outbox.extend(link.console_lines(text))
 
@@ -146,16 +139,17 @@ class SimCrazyflie:
         self._load_lighthouse()
         self.usd = UsdDeck(self.card, self.logvars, self.console, mounted="usd" in self.scene.decks,
                            stalls_rng=np.random.default_rng([self.scene.seed, 1])
-                           if self.scene.card_stalls else None)
+                           if self.scene.card_stalls else None, build=self.build)
         self.lighthouse = LighthouseDeck(self.scene.system, self.lighthouse_memory, self.scene.noise,
-                                         self.rng, self._emit, self._on_estimate, self.build)
+                                         self.rng, self._emit, self._on_estimate, self.build,
+                                         self.scene.max_n_bs)
         if self.lighthouse.core is not None:
             self.lighthouse.measurement_sink = self._ekf_enqueue
             self.lighthouse.kalman_pose = lambda: (self._ekf.S[:3], self._ekf.R)
         self.lighthouse.logs = self.usd.logs
         self.lighthouse.angle_stream = AngleStreams(
             self.params, self.lighthouse_memory, lambda: self.lighthouse.system_type, self.outbox,
-            self.firmware_build).send
+            self.build).send
         # the scene's processor by name for its room (the firmware's differs between LH1 and LH2)
         self.lighthouse.pulse_processor = self.scene.pulse_processor.for_system(
             self.scene.system.system_type)
@@ -193,7 +187,7 @@ class SimCrazyflie:
         self._boot_console = (
             "SYS: ----------------------------\n"
             "SYS: Crazyflie 2.1 is up and running!\n"
-            f"SYS: Build {FIRMWARE_RELEASE} (lhlink mock) CLEAN\n"
+            f"SYS: Build {BUILD_TAGS[self.build]} (lhlink mock) CLEAN\n"
             f"SYS: I am 0x{self.cpu_id.hex().upper()} and I have 1024KB of flash!\n"
             f"DECK_CORE: {len(decks)} deck(s) found\n"
             + "".join(f"DECK_CORE: Calling INIT on driver {d.driver} for deck {k}\n"
@@ -423,7 +417,8 @@ class SimCrazyflie:
             return link.handle_linkctrl(pk)
         replies = self._boot_console_lines()
         if pk.port == Port.PLATFORM:
-            return replies + link.handle_platform(pk, self.stabilizer.supervisor)
+            return replies + link.handle_platform(pk, self.stabilizer.supervisor,
+                                                  BUILD_TAGS[self.build])
         if pk.port == Port.PARAM:
             return replies + self.param_service.handle(pk)
         if pk.port == Port.LOGGING:

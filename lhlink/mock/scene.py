@@ -18,6 +18,8 @@ battery_v: 4.1
 seed: 1
 decks: [active_marker, lighthouse, usd]   # top to bottom; any of the catalogue, [] for a bare one
 max_n_bs: 4                 # the build's CONFIG_DECK_LIGHTHOUSE_MAX_N_BS (2-16): stations it keeps
+firmware: "2026.08"         # the build it runs (or "2021", the dataset's): its card's triggers,
+                            # its Lighthouse path, the version it reports
 ```
 
 ``max_n_bs`` is the Kconfig setting a Crazyflie's firmware was built with: its Lighthouse
@@ -38,6 +40,7 @@ from scipy.spatial.transform import Rotation
 from lhlink.protocol import safe_yaml, system_config
 from lhlink.protocol.errors import excerpt
 from lhlink.protocol.lighthouse_mem import DEFAULT_STATIONS, MAX_STATIONS, MIN_STATIONS, Geometry
+from lhlink.protocol.firmware import BUILDS, DATASET_BUILD, FIRMWARE_RELEASE
 from lhlink.protocol.mocap import Mocap
 from lhlink.protocol.system_config import SystemConfig
 
@@ -90,6 +93,7 @@ class Scene:
     pulse_processor: PulseProcessorSpec = LH2_FIRMWARE
     card_stalls: bool = True  # the uSD card stalls as the dataset's did (decks.usd.CardStalls)
     max_n_bs: int = DEFAULT_STATIONS  # the build's CONFIG_DECK_LIGHTHOUSE_MAX_N_BS
+    firmware: str = FIRMWARE_RELEASE  # the build it runs (protocol.firmware.BUILDS)
 
     def deck_model(self) -> str:
         """One line saying how the Lighthouse deck is simulated (processor and noise): a rate,
@@ -113,7 +117,7 @@ class Scene:
         if noise.sync_loss_prob and system == LH1:
             told += f", {noise.sync_loss_prob:.2g} of a station's sweeps lost to every sensor"
         card = "; the uSD card stalls as the dataset's did" if self.card_stalls else ""
-        return f"{deck}; {told}{card}"
+        return f"firmware {self.firmware}: {deck}; {told}{card}"
 
     def moved(self, offset, seed: int) -> "Scene":
         """The same scene with its own body (started ``offset`` metres away) and random seed: one
@@ -143,12 +147,13 @@ def standing(system: SystemConfig, position, yaw_deg: float = 0.0,
     """A Crazyflie standing still at ``position``, turned ``yaw_deg``, in the room ``system``
     (the measured sweep noise of that system, the packaged scene's IMU and motion capture): a
     stationary recording re-staged, as
-    :func:`lhlink.estimate.pose.stationary_pose` finds it in a real log. The pulse processor
-    is the one of ``pulse_processor``'s name for the room's system."""
+    :func:`lhlink.estimate.pose.stationary_pose` finds it in a real log, on the dataset's
+    firmware build. The pulse processor is the one of ``pulse_processor``'s name for the
+    room's system."""
     base = load(DEFAULT_SCENE)
     spec = {"kind": "stationary", "position": [float(v) for v in position], "yaw_deg": float(yaw_deg)}
     return replace(base, system=system, motion=_motion(spec), motion_spec=spec, seed=seed,
-                   noise=Noise.measured(system.system_type),
+                   noise=Noise.measured(system.system_type), firmware=DATASET_BUILD,
                    pulse_processor=pulse_processor.for_system(system.system_type))
 
 
@@ -178,9 +183,19 @@ def _max_n_bs(value) -> int:
     return value
 
 
+def firmware(value) -> str:
+    """A build by name (a scene's ``firmware``, ``--firmware``); YAML reads an unquoted
+    ``2026.08`` or ``2021`` as a number, taken as written."""
+    name = value if isinstance(value, str) else repr(value) \
+        if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+    if name not in BUILDS:
+        raise ValueError(f"firmware {excerpt(repr(value))}: one of {', '.join(BUILDS)}")
+    return name
+
+
 SETTINGS = ("like", "system_config", "preload_geometry", "motion", "noise", "clock_drift_ppm",
             "mocap", "imu", "battery_v", "seed", "decks", "pulse_processor", "card_stalls",
-            "max_n_bs")
+            "max_n_bs", "firmware")
 MOCAP_SETTINGS = tuple(f.name for f in fields(MocapSettings))
 DRIFT = (lambda v: abs(v) < 1e5, "parts per million, between -100000 and 100000")
 SPREAD = (lambda v: 0 <= v < 1e3, "a standard deviation, 0 or more (below 1000)")
@@ -248,7 +263,8 @@ def load(path: str | Path = DEFAULT_SCENE, over: dict | None = None) -> Scene:
                      pulse_processor=registry.pulse_processor(
                          _text(data, "pulse_processor", registry.FIRMWARE), system.system_type),
                      card_stalls=_card_stalls(data.get("card_stalls", "measured")),
-                     max_n_bs=_max_n_bs(data.get("max_n_bs", DEFAULT_STATIONS)))
+                     max_n_bs=_max_n_bs(data.get("max_n_bs", DEFAULT_STATIONS)),
+                     firmware=firmware(data.get("firmware", FIRMWARE_RELEASE)))
     except (TypeError, ValueError, KeyError) as e:
         raise SceneError(f"{path}: {e}") from None
 

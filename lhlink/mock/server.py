@@ -44,6 +44,7 @@ import numpy as np
 from lhlink.protocol import output
 from lhlink.protocol.crtp import LINK_TAKEN, Mem, Packet, Port
 from lhlink.protocol.errors import FormatError
+from lhlink.protocol.firmware import DATASET_BUILD, FIRMWARE_RELEASE
 
 from .crazyflie import OFF, SimCrazyflie
 from .hand import ControlChannel, Hand, HandError
@@ -55,7 +56,11 @@ from .services import link as link_service
 from ..radio.uart import VirtualUart
 
 BASE_PORT = 19850
-DEFAULT_CARD_CONFIG = SCENES / "config.txt"
+CARD_CONFIGS = {DATASET_BUILD: SCENES / "config.txt",
+                FIRMWARE_RELEASE: SCENES / f"config-{FIRMWARE_RELEASE}.txt"}
+"""A fresh card's config.txt, by build: what both Lighthouse methods log there (2021: the
+dataset's crossing-beam set-up without the raw frames; 2026.08: the crossing beam's estimates
+in estPosition and the EKF's sweeps in estSweepAngle), in a 4096-byte ring."""
 LINK_BURST = 4  # packets the rate-capped link may send back to back after a pause
 IDLE_WAKE_S = 0.005  # simulated time moves on at least this often (requests wake it at once)
 SLICE_S = 0.002  # simulated seconds between two looks at the sockets
@@ -136,7 +141,7 @@ class MockServer:
         self.card = Path(card)
         self.card.mkdir(parents=True, exist_ok=True)
         if not os.path.lexists(self.card / "config.txt"):  # a fresh card, ready to log
-            output.write(self.card / "config.txt", DEFAULT_CARD_CONFIG.read_bytes())
+            output.write(self.card / "config.txt", CARD_CONFIGS[self.scene.firmware].read_bytes())
         self.clock = clock
         self.health = health or Health()
         self.cf = SimCrazyflie(self.scene, self.card, state, self.health)

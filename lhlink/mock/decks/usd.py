@@ -4,7 +4,11 @@
 then every configured event into a ring buffer of the configured size, which
 drains to the card at the card's write rate (with the card's stalls, when the
 scene asks for them): an event that does not fit is dropped, as onboard.
-``usd.logging`` 0 flushes the buffer and writes the CRC.
+``usd.logging`` 0 flushes the buffer and writes the CRC. The card links the
+firmware build's triggers (:data:`lhlink.protocol.events.BUILD_TRIGGERS`,
+their ids in its link order); a ``config.txt`` event the build lacks is
+skipped with its variables, and told on the console, as ``usddeck.c`` reads
+the file.
 """
 from __future__ import annotations
 
@@ -12,17 +16,13 @@ import os
 from pathlib import Path
 
 from lhlink.protocol import output, usdconfig
-from lhlink.protocol.events import TRIGGERS
+from lhlink.protocol.events import TRIGGERS, event_ids
 from lhlink.protocol.errors import ConfigFormatError
+from lhlink.protocol.firmware import FIRMWARE_RELEASE
 from lhlink.protocol.usdlog import FIXED_FREQUENCY_ID, EventType, Field, LogWriter
 
 from ..variables import USD_LETTER, Registry
 
-BUILD_EVENTS = ("activeMarkerModeChanged", "lhAngle", "lhUartFrame", "lhCrossingBeam",
-                "estSweepAngle")
-"""The triggers this mock's firmware build links, in its order: their ids (as in the dataset's
-crossing-beam logs, where these first four are 0-3)."""
-EVENT_IDS = {name: i for i, name in enumerate(BUILD_EVENTS)}
 CARD_WRITE_BYTES_PER_S = 150_000
 VERSION = 2
 
@@ -68,8 +68,9 @@ class CardStalls:
 
 class UsdDeck:
     def __init__(self, card: Path, logvars: Registry, console, write_rate=CARD_WRITE_BYTES_PER_S,
-                 mounted: bool = True, stalls_rng=None):
+                 mounted: bool = True, stalls_rng=None, build: str = FIRMWARE_RELEASE):
         self.card = Path(card)
+        self.event_ids = event_ids(build)  # the build's triggers by name, with their ids: what it logs
         self.mounted = mounted  # no deck, no card: usd.canLog stays 0 and logging never starts
         self.logvars = logvars
         self.console = console
@@ -82,7 +83,6 @@ class UsdDeck:
         self.opened: list[str] = []  # every file this deck created on the card, in order
         self.dropped = 0
         self._types: dict[str, tuple[EventType, list]] = {}
-        self.event_ids = EVENT_IDS  # the triggers the build links, by name: their ids
         self.mount()
 
     @property
@@ -104,11 +104,24 @@ class UsdDeck:
         except ConfigFormatError as e:
             self.console(f"uSD: config.txt line {e.line}: {e.reason}\n")
             return None
-        for problem in usdconfig.validate(config):
+        for problem in usdconfig.validate(config, known_events=None):  # told below, as onboard
             self.console(f"uSD: config.txt {problem}\n")
+        skipped = usdconfig.skipped(config, self.event_ids)
+        for block in config.blocks:  # usddeck.c, usdLogTask, as it reads each block
+            if block in skipped:  # eventtriggerGetByName found none: the block is skipped
+                self.console(f"uSD: Unknown event {block.event}\n")
+                continue
+            for name in block.variables:
+                if self._variable(name) is None:  # logGetVarId found none: line skipped
+                    self.console(f"uSD: Unknown log variable {name}\n")
         # a stem that is no plain name (``../x``) would put the logs off the card: not logging
         usable = config.version == usdconfig.VERSION and output.is_safe_name(config.file_stem)
         return config if usable else None
+
+    def _variable(self, name: str):
+        """The log variable of this name the card can write, None if the firmware lacks it."""
+        var = self.logvars.by_name(name)
+        return var if var is not None and var.ctype in USD_LETTER else None
 
     def set_logging(self, value: int, now_us: int) -> None:
         if value and not self.logging and self.can_log:
@@ -128,23 +141,20 @@ class UsdDeck:
             return
         types = []
         self._types = {}
+        skipped = usdconfig.skipped(self.config, self.event_ids)
         for block in self.config.blocks:
-            extra = [(v, self.logvars.by_name(v)) for v in block.variables]
-            for name, var in extra:
-                if var is None or var.ctype not in USD_LETTER:
-                    self.console(f"uSD: unknown log variable {name}, skipped\n")
-            extra = [(n, v) for n, v in extra if v is not None and v.ctype in USD_LETTER]
+            if block in skipped:
+                continue  # with its variables, told when the card was read
+            extra = [(n, self._variable(n)) for n in block.variables]
+            extra = [(n, v) for n, v in extra if v is not None]
             if block.event == usdconfig.FIXED_FREQUENCY:
                 if block.mode == 0:
                     continue
                 event_id, payload = FIXED_FREQUENCY_ID, ()
                 self.period_us = int(1e6 / max(block.frequency_hz, 1))
                 self.next_sample_us = now_us
-            elif block.event in self.event_ids:
-                event_id, payload = self.event_ids[block.event], TRIGGERS[block.event]
             else:
-                self.console(f"uSD: unknown event {block.event}, skipped\n")
-                continue
+                event_id, payload = self.event_ids[block.event], TRIGGERS[block.event]
             fields = tuple(Field(n, t) for n, t in payload)
             fields += tuple(Field(n, USD_LETTER[v.ctype]) for n, v in extra)
             et = EventType(event_id, block.event, fields)

@@ -5,7 +5,7 @@ whose payload starts 0xFE or 0xFF is for the nRF51 radio chip or its
 bootloader (what cflib's ``PowerSwitch`` and ``Bootloader`` send): power the
 STM32 off and on, everything off, reboot to firmware or bootloader, and the
 bootloader's info query. The platform port reports protocol version 12, the
-firmware's release and the device type, and takes the platform commands.
+firmware build's version tag and the device type, and takes the platform commands.
 """
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from lhlink.protocol.crtp import LinkCtrl, Packet, Platform, Port
 
 PROTOCOL_VERSION = 12
 """CRTP protocol of firmware 2026.08 (supervisor port, unambiguous v2 parameter replies)."""
-FIRMWARE_VERSION = "2026.08"
 DEVICE_TYPE = "CF21"
 NRF51, STM32 = 0xFE, 0xFF
 ALL_OFF, SYS_OFF, SYS_ON, RESET_INIT, RESET = 0x01, 0x02, 0x03, 0xFF, 0xF0
@@ -52,7 +51,14 @@ def bootloader_info(target: int, cpu_id: bytes) -> Packet:
     return radio_reply(target, BOOTLOADER_GET_INFO, body)
 
 
-def handle_platform(pk: Packet, supervisor) -> list[Packet]:
+def version_reply(command: int, text: str) -> Packet:
+    """``platformservice.c``, ``versionCommandProcess``: the command, then the text as strncpy
+    leaves it in a 30-byte packet (no terminator, at most 29 characters)."""
+    return Packet(Port.PLATFORM, Platform.VERSION, bytes([command]) + text.encode()[:29])
+
+
+def handle_platform(pk: Packet, supervisor, firmware_tag: str) -> list[Packet]:
+    """The platform port; ``firmware_tag`` is the build's version tag (``V_STAG``)."""
     d = pk.data
     if not d:
         return []
@@ -60,9 +66,9 @@ def handle_platform(pk: Packet, supervisor) -> list[Packet]:
         if d[0] == Platform.VERSION_GET_PROTOCOL:
             return [Packet(Port.PLATFORM, Platform.VERSION, bytes([0]) + struct.pack("<i", PROTOCOL_VERSION))]
         if d[0] == Platform.VERSION_GET_FIRMWARE:
-            return [Packet(Port.PLATFORM, Platform.VERSION, bytes([1]) + FIRMWARE_VERSION.encode() + b"\0")]
+            return [version_reply(d[0], firmware_tag)]
         if d[0] == Platform.VERSION_GET_DEVICE_TYPE:
-            return [Packet(Port.PLATFORM, Platform.VERSION, bytes([2]) + DEVICE_TYPE.encode() + b"\0")]
+            return [version_reply(d[0], DEVICE_TYPE)]
         return []
     if pk.channel == Platform.COMMAND:
         if d[0] == Platform.REQUEST_ARMING:  # deprecated path, still answered
