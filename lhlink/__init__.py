@@ -77,7 +77,7 @@ from .errors import LhlinkError  # noqa: E402
 from .estimate import registry as _registry  # noqa: E402
 from .estimate.registry import ESTIMATORS, REPLAYS, Estimator  # noqa: E402
 from .estimate.replays import estimates  # noqa: E402
-from .estimate.series import EstimateSeries, onboard  # noqa: E402
+from .estimate.series import EstimateSeries, log_build, onboard  # noqa: E402
 from .estimate.system import LighthouseSystem  # noqa: E402
 from .mock.scene import DEFAULT_SCENE, Scene  # noqa: E402
 from .mock.scene import load as _load_scene  # noqa: E402
@@ -95,7 +95,8 @@ from .protocol.usdlog import UsdLog  # noqa: E402
 PathLike = str | os.PathLike
 
 __all__ = [
-    "decode", "load_mocap", "load_system_config", "onboard", "replay", "align", "analyze",
+    "decode", "load_mocap", "load_system_config", "onboard", "log_build", "replay", "align",
+    "analyze",
     "precision", "accuracy", "connect", "Device", "run_swarm", "MockServer", "Swarm", "load_scene", "Scene",
     "UsdLog", "Mocap", "SystemConfig", "EstimateSeries", "Alignment", "FolderResult",
     "FileResult", "Accuracy", "Precision", "ESTIMATORS", "REPLAYS", "Estimator", "LhlinkError",

@@ -26,7 +26,8 @@ def test_json_report_and_exports(tmp_path, capsys):
     out = tmp_path / "est.npz"
     assert main(["replay", str(log), "--config", str(config), "--json", "--out", str(out)]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert set(report) == {"corrected_angle", "crossing_beam"}
+    assert set(report) == {"firmware", "corrected_angle", "crossing_beam"}
+    assert report["firmware"] == "2021"  # the header's triggers are the dataset build's
     assert set(report["corrected_angle"]) == {"n", "max_abs_err_rad", "frac_within_1e-6", "pairs",
                                               "lone", "not_comparable"}
     assert report["corrected_angle"]["pairs"]["reproduced"] == report["corrected_angle"]["n"]

@@ -28,7 +28,7 @@ from ..errors import LhlinkError
 from ..estimate import quality as estimate_quality
 from ..estimate.registry import ONBOARD, Estimator
 from ..estimate.replays import estimates
-from ..estimate.series import CROSSING_BEAM, EstimateSeries
+from ..estimate.series import CROSSING_BEAM, EstimateSeries, log_build
 from ..estimate.system import LighthouseSystem
 from .core import quality as quality_core
 from .core.alignment import Alignment, AlignmentInput, align, search_offsets, sync_events
@@ -48,6 +48,7 @@ class FileResult:
     problems: list[str] = field(default_factory=list)  # why it was not aligned, if it was not
     quality: dict | None = None  # crossing beam: how well the score and delta predict errors
     still: bool = False  # the motion capture stands still: precision only, nothing to align
+    build: str | None = None  # the firmware build that wrote it (from its header; None: unknown)
 
     @property
     def accuracy(self) -> Accuracy | None:
@@ -69,6 +70,11 @@ class FolderResult:
     @property
     def duration_s(self) -> float:
         return float(sum(f.duration_s for f in self.files))
+
+    @property
+    def builds(self) -> list[str]:
+        """The firmware builds its files were written by, as far as their headers tell."""
+        return sorted({f.build for f in self.files if f.build is not None})
 
 
 def scenario_folders(path: Path) -> list[Path]:
@@ -192,7 +198,8 @@ def analyze_file(path: Path, estimator: Estimator = ONBOARD, system: LighthouseS
         if alignment is not None:
             used = alignment.index[alignment.valid]
             quality.update(quality_core.report(scores[used], series.delta[used], alignment.error_m))
-    return FileResult(path.name, series, mocap, alignment, duration_s, problems, quality, still)
+    return FileResult(path.name, series, mocap, alignment, duration_s, problems, quality, still,
+                      log_build(log))
 
 
 def analyze_folder(folder: Path, estimator: Estimator = ONBOARD,
@@ -338,7 +345,8 @@ def to_json(results: list[FolderResult]) -> dict:
             if f.quality is not None:
                 files[f.name]["quality"] = f.quality
         folders[r.name] = {"stationary": r.stationary,
-                           "table2": {"files": len(r.files), "duration_s": r.duration_s},
+                           "table2": {"files": len(r.files), "duration_s": r.duration_s,
+                                      "firmware": r.builds},
                            "table3": table3,
                            "accuracy": r.accuracy.as_dict() if r.accuracy else None,
                            "files": files}

@@ -146,9 +146,9 @@ def _fmt(value, spec: str) -> str:
 
 def _print_tables(results: list[FolderResult]) -> None:
     print("Table II: recordings")
-    print(f"  {'folder':<28}{'files':>6}{'duration [s]':>14}")
+    print(f"  {'folder':<28}{'files':>6}{'duration [s]':>14}  firmware (from the logs' headers)")
     for r in results:
-        print(f"  {r.name:<28}{len(r.files):>6}{r.duration_s:>14.1f}")
+        print(f"  {r.name:<28}{len(r.files):>6}{r.duration_s:>14.1f}  {', '.join(r.builds) or '-'}")
     print("\nTable III: sample frequency (the paper's mean ± std of 1/dt, and estimates per second)"
           " and precision (jitter), every estimate of each whole log")
     print(f"  {'folder':<28}{'freq [Hz]':>16}{'per s':>8}{'jitter [mm]':>13}{'samples':>9}"

@@ -14,7 +14,7 @@ from ..estimate import registry
 from ..estimate.crossing_beam_replay import check_system_type, compare, replay
 from ..estimate.ekf_replay import compare_to_onboard, replay_ekf
 from ..estimate.frames import replay_frames
-from ..estimate.series import EKF
+from ..estimate.series import EKF, log_build
 from ..estimate.system import LighthouseSystem
 from .common import CliError, EstimatorOption, Retired, print_json
 
@@ -78,7 +78,7 @@ def _run(args, log, system) -> int:
     if args.estimator.kind == EKF:
         return _run_ekf(args, log, system, dtype)
     result = replay(log, system, dtype)
-    report = compare(result, log, system)
+    report = {"firmware": log_build(log), **compare(result, log, system)}
     agreement = report.get("corrected_angle", {}).get("frac_within_1e-6", 1.0)
     if agreement < 0.5:
         print(f"lhlink replay: warning: {args.config}'s calibration reproduces only "
@@ -97,13 +97,14 @@ def _run_frames(args, log, system, dtype) -> int:
     chosen = args.estimator
     check_system_type(log, system)
     result = replay_frames(log, system, chosen.pulse_processor, dtype, chosen.compensate_motion)
-    report = frames_versus_onboard(result, log)
+    report = {"firmware": log_build(log), **frames_versus_onboard(result, log)}
     report["motion_compensated"] = chosen.compensate_motion
     if args.json:
         print_json(report)
     else:
-        print(f"{args.log}: crossing beam from {report['frames']} raw frames, pulse processor "
-              f"{report['processor']}{', motion compensated' if chosen.compensate_motion else ''}: "
+        compensated = ", motion compensated" if chosen.compensate_motion else ""
+        print(f"{args.log}{_built(report)}: crossing beam from {report['frames']} raw frames, "
+              f"pulse processor {report['processor']}{compensated}: "
               f"{report['groups_used']} of {report['groups']} frame groups used")
         for name in ("from_frames", registry.ONBOARD.name):
             if name in report:
@@ -119,21 +120,26 @@ def _run_frames(args, log, system, dtype) -> int:
 def _run_ekf(args, log, system, dtype) -> int:
     check_system_type(log, system)
     est = replay_ekf(log, system, dtype=dtype)
-    report = compare_to_onboard(est, log)
+    report = {"firmware": log_build(log), **compare_to_onboard(est, log)}
     if args.json:
         print_json(report)
     else:
         r = report[EKF]
-        print(f"{args.log}: offline EKF, {r['n']} estimates at 100 Hz; against the logged "
-              f"stateEstimate ({r['onboard_kind']}): median {r['median_diff_to_onboard_m']:.2e} m, "
+        print(f"{args.log}{_built(report)}: offline EKF, {r['n']} estimates at 100 Hz; against "
+              f"the logged stateEstimate ({r['onboard_kind']}): median {r['median_diff_to_onboard_m']:.2e} m, "
               f"max {r['max_diff_to_onboard_m']:.2e} m")
     if args.out:
         output.write(args.out, est.dumps(args.out.suffix), args.force)
     return 0
 
 
+def _built(report: dict) -> str:
+    """`` (firmware 2021)``: the build the log's header names, as the report's first line says it."""
+    return f" (firmware {report['firmware']})" if report["firmware"] else " (firmware unknown)"
+
+
 def _print_report(path: Path, report: dict) -> None:
-    print(f"{path}: replay of the onboard crossing-beam pipeline")
+    print(f"{path}{_built(report)}: replay of the onboard crossing-beam pipeline")
     ca = report.get("corrected_angle")
     if ca:
         print(f"  corrected angles  {ca['n']} events, {ca['frac_within_1e-6']:.4%} within 1e-6 rad "
