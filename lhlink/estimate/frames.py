@@ -228,7 +228,7 @@ class PulseProcessor:
         self.slots: list[Frame] = []
         self.latest_ts = 0
         self.previous: dict[int, _Block] = {}  # per channel, the block waiting for its partner
-        self.angles: dict[int, tuple] = {}  # per channel, its revolution's two blocks' offsets
+        self.angles: dict[int, tuple[list, list]] = {}  # per channel, its revolution's two blocks' offsets
         # (first, second): their raw angles (calculate_angles) reckoned only when read
         self.angles_us: dict[int, int] = {}
         self.received: set[int] = set()  # pulseProcessorClearOutdated's stations of this cycle

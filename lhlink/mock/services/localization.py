@@ -73,7 +73,7 @@ class AngleStreams:
 
     def send(self, t_us: int, station: int, raw: np.ndarray) -> None:
         """``usePulseResult`` at a station's second sweep: corrected, converted, sent."""
-        if not self.active or not 0 <= station < MAX_STATIONS:
+        if not self.active or not 0 <= station < self.memory.stations:  # past the build's: dropped
             return
         if not np.isfinite(raw[:, 1]).any():
             return  # no second sweep: usePulseResult goes no further
