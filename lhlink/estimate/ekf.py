@@ -30,6 +30,7 @@ SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
 MAX_POSITION_M = 100.0  # kalman_supervisor.c's kalman.maxPos
 MAX_VELOCITY_MPS = 10.0  # kalman_supervisor.c's kalman.maxVel
 EPS = 1e-6
+_STATE_LIMITS = np.array([MAX_POSITION_M] * 3 + [MAX_VELOCITY_MPS] * 3)
 
 
 @dataclass
@@ -193,7 +194,7 @@ class Ekf:
         hphr = f(std) * f(std) + h @ ph
         gain = ph / hphr
         self.S += gain * f(error)
-        self.P -= np.outer(ph, gain)
+        self.P -= ph[:, None] * gain[None, :]  # np.outer's product, without its wrapper
         self._bound()
         self.updated = True
 
@@ -221,9 +222,8 @@ class Ekf:
     def within_bounds(self) -> bool:
         """``kalmanSupervisorIsStateWithinBounds``: position and velocity inside the
         supervisor's limits. Each is compared as C compares, so a NaN state passes."""
-        pos, vel = self.S[[X, Y, Z]], self.S[[PX, PY, PZ]]
-        return not (np.any(pos > MAX_POSITION_M) or np.any(pos < -MAX_POSITION_M)
-                    or np.any(vel > MAX_VELOCITY_MPS) or np.any(vel < -MAX_VELOCITY_MPS))
+        state = self.S[X:PZ + 1]  # position, then velocity
+        return not ((state > _STATE_LIMITS) | (state < -_STATE_LIMITS)).any()
 
     def finalize_supervised(self) -> bool:
         """The end of one pass of the Kalman task: finalize, and reset the filter if the
@@ -241,12 +241,13 @@ class Ekf:
         The geometry of one point is done in Python floats (numpy's per-call
         cost dominates at this size); the update itself in the filter's dtype.
         """
-        R = self.R
+        (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = self.R.tolist()
         sx, sy, sz = sensor_body
         ox, oy, oz = origin
-        px = float(self.S[X]) + float(R[0, 0]) * sx + float(R[0, 1]) * sy + float(R[0, 2]) * sz - ox
-        py = float(self.S[Y]) + float(R[1, 0]) * sx + float(R[1, 1]) * sy + float(R[1, 2]) * sz - oy
-        pz = float(self.S[Z]) + float(R[2, 0]) * sx + float(R[2, 1]) * sy + float(R[2, 2]) * sz - oz
+        x0, y0, z0 = self.S[:3].tolist()
+        px = x0 + R00 * sx + R01 * sy + R02 * sz - ox
+        py = y0 + R10 * sx + R11 * sy + R12 * sz - oy
+        pz = z0 + R20 * sx + R21 * sy + R22 * sz - oz
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotor_rotation
         x = r00 * px + r10 * py + r20 * pz  # R_rotor^T (p - origin)
         y = r01 * px + r11 * py + r21 * pz

@@ -212,13 +212,18 @@ class SimCrazyflie:
 
     # simulation
     def advance(self, t_end: float) -> None:
+        t_lh = t_mc = None  # when the deck and the motion capture are due: asked again only
+        # after they fired (nothing else inside this call moves them) or the Crazyflie booted
         while True:
             if self.power == BOOTING and self.t >= self._powered_at + BOOT_S:
                 self._finish_boot()
+                t_lh = t_mc = None
             on = self.power == ON
-            t_lh = self.lighthouse.next_time() \
-                if on and "lighthouse" in self.scene.decks and LH_DECK not in self._stalled else math.inf
-            t_mc = self.mocap.next_time() if MOCAP not in self._stalled else math.inf
+            if t_lh is None:
+                t_lh = self.lighthouse.next_time() if on and "lighthouse" in self.scene.decks \
+                    and LH_DECK not in self._stalled else math.inf
+            if t_mc is None:
+                t_mc = self.mocap.next_time() if MOCAP not in self._stalled else math.inf
             t_tick = self._next_tick if on else math.inf
             t_step = self._next_step
             t_next = min(t_lh, t_mc, t_tick, t_step)
@@ -228,9 +233,11 @@ class SimCrazyflie:
             if t_next == t_step:
                 self._guarded(FLIGHT, self._step, t_next, on)
             elif t_next == t_lh:
+                t_lh = None
                 if not self._guarded(LH_DECK, self.lighthouse.fire, t_next, self.cf_us, self.body):
                     self._stall_if_stuck(LH_DECK, self.lighthouse.next_time())
             elif t_next == t_mc:
+                t_mc = None
                 if not self._guarded(MOCAP, self.mocap.fire, t_next, self.pose):
                     self._stall_if_stuck(MOCAP, self.mocap.next_time())
             else:

@@ -328,6 +328,7 @@ class MocapRecorder:
         self.clock_offset_ms = 7.0e6
         self._rotation = settings.rotation  # the room's frame, fixed: computed once
         self._translation = np.asarray(settings.translation_m, float)
+        self._seen = None  # the last true position, and where the room's frame puts it
 
     def leds(self, on: bool, t_s: float) -> None:
         if on and not self.lit:
@@ -343,7 +344,10 @@ class MocapRecorder:
     def fire(self, t_s: float, pose) -> None:
         self._next = t_s + 1 / self.s.rate_hz  # first: a frame that fails is lost, not retried
         truth = pose(t_s - self.s.latency_ms / 1000)
-        p = self._rotation @ truth + self._translation
+        key = truth.tobytes()
+        if self._seen is None or key != self._seen[0]:  # a body at rest: computed once
+            self._seen = (key, self._rotation @ truth + self._translation)
+        p = self._seen[1]
         p = p + self.rng.normal(0, self.s.noise_std_m, 3) if self.s.noise_std_m else p
         if self.rng.random() < self.s.dropout_prob:
             p = np.full(3, np.nan)

@@ -20,6 +20,8 @@ the FPGA loses and decodes is taken from the dataset's LH2 stationary logs
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ...estimate.frames import CYCLE_PERIODS, MASK, NO_CHANNEL, TICKS_PER_US, Frame
@@ -39,26 +41,53 @@ def sweep_offsets(angles: np.ndarray, channel: int) -> np.ndarray:
     return (np.asarray(angles, np.float64) + shift) * period / (2 * np.pi)
 
 
+def drop_chance(gap: float) -> float:
+    """:data:`DROP_CURVE` at ``gap`` ticks, computed as ``np.interp`` computes it (the same
+    double, without numpy's cost for one value)."""
+    xs, ys = DROP_X, DROP_Y
+    if gap > xs[-1]:
+        return ys[-1]
+    if gap < xs[0]:
+        return ys[0]
+    j = 0
+    while j + 1 < len(xs) and xs[j + 1] <= gap:
+        j += 1
+    if j == len(xs) - 1 or xs[j] == gap:
+        return ys[j]
+    slope = (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j])
+    return slope * (gap - xs[j]) + ys[j]
+
+
+DROP_X = tuple(float(x) for x, _ in DROP_CURVE)
+DROP_Y = tuple(float(y) for _, y in DROP_CURVE)
+
+
 def revolution_frames(angles: np.ndarray, channel: int, zero_tick: int, zero_us: float,
                       rng: np.random.Generator, sweeps=(0, 1)) -> list[Frame]:
     """The frames of one revolution of ``channel``'s rotor (of its ``sweeps``): ``angles``
     ``(sensor, 2)`` are the sweep angles at the sensors (NaN: not hit), the rotor at zero at
-    ``zero_tick`` (the FPGA's clock, unwrapped) and ``zero_us`` (the Crazyflie's)."""
+    ``zero_tick`` (the FPGA's clock, unwrapped) and ``zero_us`` (the Crazyflie's).
+
+    Each hit after a sweep's first draws whether it is lost; each kept frame after the first
+    whether its channel decoded, the second and fourth whether they carry the offset: the
+    same draws, in the same order, as one call per kind (the generator's stream is the same
+    whether drawn one at a time or in a batch)."""
     frames = []
-    offsets = sweep_offsets(angles, channel)
+    offsets = sweep_offsets(angles, channel).tolist()
     for sweep in sweeps:
-        hits = [(offsets[s, sweep], s) for s in range(len(offsets)) if np.isfinite(offsets[s, sweep])]
-        hits.sort()
-        kept, last = [], None
-        for offset, sensor in hits:
-            if last is not None and rng.random() < np.interp(offset - last, *zip(*DROP_CURVE)):
+        hits = sorted((row[sweep], s) for s, row in enumerate(offsets) if math.isfinite(row[sweep]))
+        lost = rng.random(len(hits) - 1).tolist() if len(hits) > 1 else []
+        kept = hits[:1]
+        for (offset, sensor), u in zip(hits[1:], lost):
+            if u < drop_chance(offset - kept[-1][0]):
                 continue  # lost behind the previous hit
             kept.append((offset, sensor))
-            last = offset
+        n = len(kept)
+        draws = iter(rng.random(n - 1 + (n > 1) + (n > 3)).tolist() if n > 1 else ())
         for k, (offset, sensor) in enumerate(kept):
-            decoded = k > 0 and rng.random() < CHANNEL_DECODED
-            carries = (k == 1 and rng.random() < OFFSET_ON_SECOND) or \
-                (k == 3 and rng.random() < OFFSET_ON_FOURTH)
+            decoded = k > 0 and next(draws) < CHANNEL_DECODED
+            carries = (k == 1 and next(draws) < OFFSET_ON_SECOND) or \
+                (k == 3 and next(draws) < OFFSET_ON_FOURTH)
             ticks = int(round(zero_tick + offset))
             reported = int(round(offset / OFFSET_UNIT)) * OFFSET_UNIT if carries else 0
             frames.append(Frame(sensor, channel if decoded else None, reported, ticks & MASK,

@@ -18,6 +18,7 @@ POSITION_RATE_HZ, ATTITUDE_RATE_HZ = 100, 500
 THRUST_SCALE = 1000.0
 UINT16_MAX = 65535
 INT16_MAX = 32767
+STOPPED = (0.0, 0.0, 0.0, 0.0)
 RP_LIMIT_OVERHEAD, VEL_MAX_OVERHEAD = 1.10, 1.10
 DEFAULT_INTEGRATION_LIMIT = 5000.0
 INTEGRATION_LIMITS = {"roll_rate": 33.3, "pitch_rate": 33.3, "yaw_rate": 166.7,
@@ -65,6 +66,7 @@ class PidController:
         self.thrust = 0.0
         self.command = (0.0, 0.0, 0.0)  # roll, pitch, yaw int16 outputs
         self._previous_mode = None
+        self._idle_state = None  # the state the last idle step reset the loops to
 
     def _gains(self, group: str, prefix: str):
         p = self.param
@@ -87,7 +89,10 @@ class PidController:
             self._reinitialize(state)
             self._previous_mode = mode
         if setpoint.mode["z"] == DISABLE and setpoint.thrust == 0:
+            if state is self._idle_state:  # reset to this very state already: nothing changes
+                return STOPPED
             return self._idle(state)  # what the loops below end in without thrust, uncomputed
+        self._idle_state = None
         attitude_step = True
         if attitude_step:
             if setpoint.mode["yaw"] == VELOCITY:
@@ -129,7 +134,8 @@ class PidController:
         self._reinitialize(state)
         self.attitude_desired[2] = state.yaw_deg
         self.command = (0.0, 0.0, 0.0)
-        return (0.0, 0.0, 0.0, 0.0)
+        self._idle_state = state
+        return STOPPED
 
     def _position(self, setpoint: Setpoint, state) -> None:
         p = self.param

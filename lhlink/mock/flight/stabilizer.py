@@ -52,13 +52,22 @@ class Stabilizer:
         self.controller = PidController(param)
         self.motors = (0.0, 0.0, 0.0, 0.0)
         self.steps = 0
+        self._state_key, self._state = None, None
 
     def state(self) -> StateView:
+        """The state the modules read; the same view (not to be changed) while the body's state
+        holds the same values, as it does at rest: a Crazyflie on the floor costs its
+        conversions once, not 500 times a second."""
         s = self.body.state
-        roll, pitch, yaw = euler(s.q)
-        return StateView(list(s.position), list(s.velocity), math.degrees(roll), -math.degrees(pitch),
-                         math.degrees(yaw), tuple(math.degrees(w) for w in s.omega),
-                         self.body.accelerometer_g())
+        key = (*s.position, *s.velocity, *s.q, *s.omega, *s.acceleration)
+        if key != self._state_key:
+            roll, pitch, yaw = euler(s.q)
+            self._state = StateView(list(s.position), list(s.velocity), math.degrees(roll),
+                                    -math.degrees(pitch), math.degrees(yaw),
+                                    tuple(math.degrees(w) for w in s.omega),
+                                    self.body.accelerometer_g())
+            self._state_key = key
+        return self._state
 
     def step(self, t: float) -> None:
         state = self.state()
