@@ -480,15 +480,37 @@ class MockServer:
                 pass
 
 
-def catch_up(servers: list[MockServer], between: Callable[[], None] = lambda: None) -> None:
+def catch_up(servers: list[MockServer], between: Callable[..., None] = lambda timeout=0.0: None,
+             room=None) -> None:
     """Simulated time up to now, or :data:`ROUND_S` on, every Crazyflie a slice at a time in
     turn, ``between()`` (a look at the sockets) after each slice: a request never waits for
     more than a round of slices, and the Crazyflies of a swarm stay within a slice of each
     other however far the machine lets the simulation fall behind (one catching up alone
     would fly ahead). Behind real time, the rounds stay short, so what the Crazyflie sends
     leaves as it is made rather than in a burst its client would drop. Then how far behind
-    real time each is left (:meth:`MockServer.check_pace`)."""
-    due = [(server, min(server.sim_time(), server.cf.t + ROUND_S)) for server in servers]
+    real time each is left (:meth:`MockServer.check_pace`).
+
+    A swarm's ``room`` (:class:`~.swarm.Room`) has its members meet at its sync points: none
+    passes one before every member, in this process or another, has reached it and told the
+    room where its body is; ``between(timeout)`` answers the sockets while it waits."""
+    if room is None:
+        _advance_together([(s, min(s.sim_time(), s.cf.t + ROUND_S)) for s in servers], between)
+    else:
+        room.begin(servers, between)
+        target = min(min(s.sim_time(), s.cf.t + ROUND_S) for s in servers)
+        while True:
+            sync_at = room.next_sync()
+            _advance_together([(s, min(target, sync_at)) for s in servers], between)
+            if target < sync_at or not room.sync(servers, between):
+                break
+    for server in servers:
+        server.check_pace()
+    if room is not None:
+        room.report(servers)
+
+
+def _advance_together(due: list, between) -> None:
+    """Each server to its target, a slice at a time in turn, ``between()`` after each slice."""
     while due:
         still = []
         for server, target in due:
@@ -496,21 +518,22 @@ def catch_up(servers: list[MockServer], between: Callable[[], None] = lambda: No
                 still.append((server, target))
             between()
         due = still
-    for server in servers:
-        server.check_pace()
 
 
-def serve(servers: list[MockServer], stop: threading.Event) -> None:
+def serve(servers: list[MockServer], stop: threading.Event, room=None) -> None:
     """One thread for several simulated Crazyflies: requests answered as they come, each
     Crazyflie's time moved on in turn and in slices, and the sockets looked at between slices,
     so a radio chip answers within a round trip however many Crazyflies share the thread
     (threads of their own would wait for each other's turn at the interpreter). The servers
-    hold their own failures; one that escapes them costs a round, never the thread."""
+    hold their own failures; one that escapes them costs a round, never the thread. A swarm's
+    ``room`` keeps its members, here and in other processes, on one clock (:func:`catch_up`)."""
     sel = selectors.DefaultSelector()
     owner = {}
 
     def listen() -> None:  # a serial port is listened to only while a client holds it
         wanted = {sock: server for server in servers for sock in server.sockets()}
+        if room is not None:
+            wanted.update({sock: room for sock in room.sockets()})
         for sock in set(owner) - set(wanted):
             sel.unregister(sock)
             del owner[sock]
@@ -530,7 +553,7 @@ def serve(servers: list[MockServer], stop: threading.Event) -> None:
             try:
                 listen()
                 answer(min(server.wake_in() for server in servers))
-                catch_up(servers, answer)
+                catch_up(servers, answer, room)
                 for server in servers:
                     server.flush()
             except Exception as e:  # noqa: BLE001 - the loop outlives any failure
@@ -558,8 +581,9 @@ def air_loop(servers: list[MockServer], stop: threading.Event) -> None:
         sel.close()
 
 
-def start_threads(servers: list[MockServer], stop: threading.Event, name: str) -> list:
-    threads = [threading.Thread(target=serve, args=(servers, stop), name=name, daemon=True)]
+def start_threads(servers: list[MockServer], stop: threading.Event, name: str,
+                  room=None) -> list:
+    threads = [threading.Thread(target=serve, args=(servers, stop, room), name=name, daemon=True)]
     radios = [s for s in servers if s._air_sock is not None]
     if radios:
         threads.append(threading.Thread(target=air_loop, args=(radios, stop), name=f"{name}-radio",
@@ -570,27 +594,50 @@ def start_threads(servers: list[MockServer], stop: threading.Event, name: str) -
 
 
 class MockGroup:
-    """Several :class:`MockServer` served by one thread (a swarm in one room, or many mocks)."""
+    """Several :class:`MockServer` served by one thread (a swarm in one room, or many mocks);
+    a ``room`` (:class:`~.swarm.Room`) keeps them on one clock with a swarm's other members."""
 
-    def __init__(self, servers: list[MockServer]):
+    def __init__(self, servers: list[MockServer], room=None):
         self.servers = list(servers)
+        self.room = room
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
-    def __enter__(self) -> "MockGroup":
+    def open(self, t0: float | None = None) -> None:
+        """Bind every server's sockets, on one simulated clock (started at ``t0``, by default now)."""
         for server in self.servers:
             server.open()
-        t0 = self.servers[0].clock()
+        t0 = self.servers[0].clock() if t0 is None else t0
         for server in self.servers:  # one simulated clock for all
             server._t0 = t0
-        self._threads = start_threads(self.servers, self._stop, "lhlink-mock-group")
+
+    def __enter__(self) -> "MockGroup":
+        self._start()
         return self
 
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        for thread in self._threads:
-            thread.join(timeout=5)
+    def _start(self) -> None:
+        self.open()
+        self._threads = start_threads(self.servers, self._stop, "lhlink-mock-group", self.room)
+
+    @property
+    def behind_count(self) -> int:
+        """Episodes of the group falling behind real time (as the servers' health tells them:
+        a group sharing one :class:`~.health.Health` counts each episode once)."""
+        return max((server.behind_count for server in self.servers), default=0)
+
+    def close(self) -> None:
         for server in self.servers:
             server.close()
             if server._tmp:
                 server._tmp.cleanup()
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._finish()
+
+    def _finish(self) -> None:
+        if self.room is not None:
+            self.room.stopping.set()
+        for thread in self._threads:
+            thread.join(timeout=5)
+        self.close()
