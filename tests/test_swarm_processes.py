@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 
+from lhlink.mock.health import Health
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.swarm import SYNC_S, Room, SharedClock, Swarm
 from lhlink.mock.variables import Registry
@@ -61,10 +62,14 @@ def _run_to(swarm: Swarm, clock: SharedClock, t_s: float) -> None:
     while clock.t < t_s - 1e-9:
         k += 1
         clock.t = k * STEP_S
-        deadline = time.monotonic() + CAUGHT_UP_S
-        while min(swarm.sim_times()) < clock.t:
-            assert swarm.alive() and time.monotonic() < deadline, swarm.sim_times()
-            time.sleep(0.002)
+        _caught_up(swarm, clock.t)
+
+
+def _caught_up(swarm: Swarm, t_s: float) -> None:
+    deadline = time.monotonic() + CAUGHT_UP_S
+    while min(swarm.sim_times()) < t_s:
+        assert swarm.alive() and time.monotonic() < deadline, swarm.sim_times()
+        time.sleep(0.002)
 
 
 def _record(tmp_path, processes: int) -> dict:
@@ -123,3 +128,21 @@ def test_the_room_tells_a_deck_where_the_others_were_at_the_last_sync_point():
     assert np.allclose(others, [[0.005, 0, 1], [0, 3, 0.995]])
     with pytest.raises(ValueError, match="1 to 2 processes"):
         Swarm(2, processes=3)
+
+
+@pytest.mark.parametrize("processes", [1, 2])
+def test_a_swarm_behind_real_time_counts_each_episode_once(tmp_path, processes):
+    """The clock jumps a second ahead, twice: each time the members are behind until they have
+    caught up (one episode for the swarm, however many members and processes), and say so
+    (one line in one process; a line per process, naming its members, in several)."""
+    clock, lines = SharedClock(), []
+    options = {"health": Health(lines.append)} if processes == 1 else {}
+    with Swarm(3, card=tmp_path / "cards", port=0, processes=processes, clock=clock,
+               **options) as swarm:
+        _run_to(swarm, clock, STEP_S)
+        assert swarm.behind_count == 0
+        for episode in (1, 2):
+            clock.t = round(clock.t + 1.0, 6)
+            _caught_up(swarm, clock.t)
+            assert swarm.behind_count == episode
+        assert lines == [] if processes > 1 else len(lines) == 2 and "behind real time" in lines[0]

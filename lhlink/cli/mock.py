@@ -56,6 +56,9 @@ def add_parser(sub) -> None:
     p.add_argument("--swarm", type=int, default=1, metavar="N",
                    help="N Crazyflies in one room, at consecutive UDP ports and radio addresses, "
                         f"{SPACING_M} m apart along x (--spacing), cards CARD/cf0 ... (default 1)")
+    p.add_argument("--processes", type=int, default=1, metavar="K",
+                   help="spread a --swarm over K processes, to use the machine's cores (one room "
+                        "and one clock still: the same recordings however it is split; default 1)")
     p.add_argument("--spacing", type=float, default=SPACING_M, metavar="M",
                    help=f"a swarm's distance between neighbours at the start (default {SPACING_M})")
     radio = p.add_argument_group("radio")
@@ -127,16 +130,17 @@ def run(args) -> int:
         raise CliError(f"--swarm {args.swarm}: at least 1")
     if args.swarm > 1 and (args.serial or args.replay or args.state):
         raise CliError("--serial, --replay and --state are for one Crazyflie, not a --swarm")
+    if not 1 <= args.processes <= args.swarm:
+        raise CliError(f"--processes {args.processes}: 1 to the --swarm's {args.swarm}")
     link = LinkSettings(args.rate, args.latency_ms, args.loss, seed=scene.seed)
     conditions = air.AirConditions(args.air_rtt_ms, args.air_loss, args.air_loss)
     if args.swarm > 1:
         served = Swarm(args.swarm, scene, args.card, args.port, args.radio, args.spacing,
-                       host=args.host, link=link, speed=args.speed, conditions=conditions)
-        servers = served.servers
+                       processes=args.processes, host=args.host, link=link, speed=args.speed,
+                       conditions=conditions)
     else:
         served = MockServer(scene, args.card, args.port, args.host, link, args.speed, args.state,
                             args.radio, conditions, serial=args.serial)
-        servers = [served]
         if args.replay:
             from ..mock.playback import attach_replay
             try:
@@ -148,18 +152,28 @@ def run(args) -> int:
         served.__enter__()
     except OSError as e:
         raise CliError(f"cannot listen on {args.host}:{args.port}: {e.strerror}") from None
+    except RuntimeError as e:  # a swarm's process that did not start
+        raise CliError(str(e)) from None
     if not command:
-        for server in servers:
-            where = ", ".join([server.uri] + ([server.radio_uri] if server.radio else [])
-                              + ([f"serial://{args.serial} ({server.uart.device})"]
-                                 if server.uart else []))
-            print(f"mock Crazyflie on {where} (card {server.card}); Ctrl-C to stop", flush=True)
+        if args.swarm > 1:
+            places = [([m.uri] + ([m.radio_uri] if m.radio_uri else []), m.card)
+                      for m in served.members]
+        else:
+            places = [([served.uri] + ([served.radio_uri] if served.radio else [])
+                       + ([f"serial://{args.serial} ({served.uart.device})"] if served.uart else []),
+                       served.card)]
+        for where, card in places:
+            print(f"mock Crazyflie on {', '.join(where)} (card {card}); Ctrl-C to stop", flush=True)
+        if args.swarm > 1 and args.processes > 1:
+            print(f"  the swarm in {args.processes} processes, one room and one clock", flush=True)
         if "lighthouse" in scene.decks:
             print(f"  {scene.deck_model()}", flush=True)
     try:
         if not command:
-            threads = served._threads  # serve until interrupted, or until a thread fails
-            while all(thread.is_alive() for thread in threads):
+            # serve until interrupted, or until a thread (a swarm's process) fails
+            alive = served.alive if args.swarm > 1 else \
+                lambda: all(thread.is_alive() for thread in served._threads)
+            while alive():
                 # not join(): a Ctrl-C inside Thread.join can leave the thread's state wrong for
                 # the shutdown that follows (CPython 3.9-3.11, python/cpython#90882)
                 time.sleep(0.5)

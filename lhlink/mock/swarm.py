@@ -23,6 +23,7 @@ seed and on what its clients did when, never on how the swarm was split.
 from __future__ import annotations
 
 import multiprocessing
+import signal
 import socket
 import tempfile
 import threading
@@ -324,6 +325,7 @@ def _serve_members(worker: int, workers: int, n: int, specs: list, options: dict
                    pipe) -> None:
     """A swarm process: its members' servers, on the parent's clock, in the shared room, until
     the parent says stop (or is gone)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the parent's, which stops us
     names = f"cf{specs[0][0]}" + (f"-cf{specs[-1][0]}" if len(specs) > 1 else "")
     health = Health(lambda line: to_stderr(line.replace("lhlink mock:", f"lhlink mock ({names}):", 1)))
     try:
