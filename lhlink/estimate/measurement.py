@@ -43,6 +43,30 @@ def predict(position, sensor_body, system: LighthouseSystem, station: int, sweep
     world rotation ``(..., 3, 3)`` (identity if None). Returns ``(angle (...),
     jacobian (..., 3), ok (...))``; the Jacobian is zero where not ok.
     """
+    angle, (x, y, z), rot, t = _angle(position, sensor_body, system, station, sweep, attitude,
+                                      dtype)
+    tan_t = np.tan(t)
+    r2 = x * x + y * y
+    z_tan_t = z * tan_t
+    q_num = r2 - z_tan_t * z_tan_t
+    ok = q_num > dtype(JACOBIAN_SINGULARITY)
+    qq = tan_t / np.sqrt(np.where(ok, q_num, dtype(1)))
+    g_rotor = np.stack([(-y - x * z * qq) / r2, (x - y * z * qq) / r2, np.broadcast_to(qq, x.shape)],
+                       axis=-1)
+    jac = g_rotor @ rot.T  # = R_rotor g
+    return angle, np.where(ok[..., None], jac, dtype(0)), ok
+
+
+def angle(position, sensor_body, system: LighthouseSystem, station: int, sweep: int,
+          attitude=None, dtype=np.float32):
+    """:func:`predict`'s angle alone (the same numbers): what a sensor sees, without the
+    Jacobian a simulated deck does not need."""
+    return _angle(position, sensor_body, system, station, sweep, attitude, dtype)[0]
+
+
+def _angle(position, sensor_body, system: LighthouseSystem, station: int, sweep: int, attitude,
+           dtype):
+    """The predicted angle, the point in the rotor frame, the rotor's rotation, the plane tilt."""
     pos = np.asarray(position, dtype)
     s = np.asarray(sensor_body, dtype)
     if attitude is not None:
@@ -58,16 +82,7 @@ def predict(position, sensor_body, system: LighthouseSystem, station: int, sweep
         angle = model_lh2(x, y, z, t, calib, dtype)
     else:
         angle = model_lh1(x, y, z, calib, dtype)
-    tan_t = np.tan(t)
-    r2 = x * x + y * y
-    z_tan_t = z * tan_t
-    q_num = r2 - z_tan_t * z_tan_t
-    ok = q_num > dtype(JACOBIAN_SINGULARITY)
-    qq = tan_t / np.sqrt(np.where(ok, q_num, dtype(1)))
-    g_rotor = np.stack([(-y - x * z * qq) / r2, (x - y * z * qq) / r2, np.broadcast_to(qq, x.shape)],
-                       axis=-1)
-    jac = g_rotor @ rot.T  # = R_rotor g
-    return angle, np.where(ok[..., None], jac, dtype(0)), ok
+    return angle, (x, y, z), rot, t
 
 
 def ideal_angles(point_rotor, system_type: int, sweep: int):

@@ -86,7 +86,7 @@ class LighthouseDeck:
         self.memory = memory
         self.noise = noise
         self.rng = rng
-        self._angles_cache: dict = {}  # station -> (pose key, true angles of both sweeps)
+        self._angles_cache: dict = {}  # (station, sweep) -> (pose key, true angles)
         self.emit = emit  # emit(event name, t_us, payload)
         self.logs = lambda event: True  # whether an emitted event is kept (the uSD deck's config)
         self.on_estimate = on_estimate  # on_estimate(position, delta)
@@ -162,7 +162,7 @@ class LighthouseDeck:
         # at the frame level, the pose when the sweep is due to reach the deck (fired earlier)
         due_s = self._due_s(station, zero_s, part) if frame_level else t_s
         position, attitude = body.position(due_s), body.attitude(due_s)
-        true = self._true_angles(station, position, attitude)
+        true = self._true_angles(station, position, attitude, (part,) if frame_level else (0, 1))
         for sweep in (part,) if frame_level else (0, 1):
             angle = self._at_hits(true[sweep], station, zero_s, sweep, body) \
                 if frame_level else true[sweep]
@@ -222,8 +222,7 @@ class LighthouseDeck:
         hit_s = np.where(np.isfinite(hit_s), hit_s, self._due_s(station, zero_s, sweep))
         sensors = np.array([body.position(t) + body.attitude(t) @ SENSOR_POSITIONS_M[k].astype(float)
                             for k, t in enumerate(hit_s)])
-        return measurement.predict(sensors, np.zeros(3), self.truth, station, sweep,
-                                   dtype=np.float64)[0]
+        return measurement.angle(sensors, np.zeros(3), self.truth, station, sweep, dtype=np.float64)
 
     def _due_s(self, station: int, zero_s: float, sweep: int) -> float:
         """When a sweep mostly reaches the deck: LH2 a third or two thirds into its rotor's
@@ -323,15 +322,20 @@ class LighthouseDeck:
         if len(est.t_ms) and est.t_ms[-1] == t_us / 1000:
             self._estimate(t_us, est.position[-1], float(est.delta[-1]))
 
-    def _true_angles(self, station: int, position: np.ndarray, attitude: np.ndarray) -> tuple:
-        """The station's two sweep angles at each sensor; a pose held still reuses the last ones."""
-        key = (station, position.tobytes(), attitude.tobytes())
-        if self._angles_cache.get(station, (None,))[0] != key:
-            sensors = position + SENSOR_POSITIONS_M.astype(float) @ attitude.T
-            angles = tuple(measurement.predict(sensors, np.zeros(3), self.truth, station, sweep,
-                                               dtype=np.float64)[0] for sweep in (0, 1))
-            self._angles_cache[station] = (key, angles)
-        return self._angles_cache[station][1]
+    def _true_angles(self, station: int, position: np.ndarray, attitude: np.ndarray,
+                     sweeps=(0, 1)) -> dict:
+        """The station's angles of ``sweeps`` at each sensor (by sweep); a pose held still
+        reuses the last ones."""
+        key = (position.tobytes(), attitude.tobytes())
+        angles = {}
+        for sweep in sweeps:
+            seen = self._angles_cache.get((station, sweep))
+            if seen is None or seen[0] != key:
+                sensors = position + SENSOR_POSITIONS_M.astype(float) @ attitude.T
+                seen = self._angles_cache[station, sweep] = (key, measurement.angle(
+                    sensors, np.zeros(3), self.truth, station, sweep, dtype=np.float64))
+            angles[sweep] = seen[1]
+        return angles
 
     def feed(self, t_us: int, station: int, raw: np.ndarray, live: bool = True,
              returns: bool = False) -> np.ndarray | None:
