@@ -431,7 +431,7 @@ class SimCrazyflie:
         var = self._param_cache.get(name)
         if var is None:
             var = self._param_cache[name] = self.params.by_name(name)
-        return var.get()
+        return var.getter() if var.getter else var.value  # Variable.get, without its call
 
     @property
     def led_mode(self) -> int:

@@ -83,17 +83,24 @@ class Body:
         self.tipped_over = False
 
     def step(self, dt: float, pwm) -> None:
+        # written out rather than in loops (a step runs a thousand times a simulated second);
+        # each sum adds in the order, and from the 0.0, that sum() would
         s = self.state
         k = min(1.0, dt / MOTOR_TIME_CONSTANT_S)
-        for i in range(4):
-            self.motor_thrust[i] += (thrust_n(pwm[i]) - self.motor_thrust[i]) * k
         f = self.motor_thrust
-        total = f[0] + f[1] + f[2] + f[3]
-        tau = (ARM_M * sum(MOTOR_Y[i] * f[i] for i in range(4)),
-               -ARM_M * sum(MOTOR_X[i] * f[i] for i in range(4)),
-               TORQUE_PER_THRUST_M * sum(MOTOR_SPIN[i] * f[i] for i in range(4)))
+        for i in range(4):
+            f[i] += (thrust_n(pwm[i]) - f[i]) * k
+        f0, f1, f2, f3 = f
+        total = f0 + f1 + f2 + f3
+        (y0, y1, y2, y3), (x0, x1, x2, x3), (z0, z1, z2, z3) = MOTOR_Y, MOTOR_X, MOTOR_SPIN
+        tau = (ARM_M * (0.0 + y0 * f0 + y1 * f1 + y2 * f2 + y3 * f3),
+               -ARM_M * (0.0 + x0 * f0 + x1 * f1 + x2 * f2 + x3 * f3),
+               TORQUE_PER_THRUST_M * (0.0 + z0 * f0 + z1 * f1 + z2 * f2 + z3 * f3))
         R = rotation(s.q)
-        acc = [R[i][2] * total / MASS_KG - LINEAR_DRAG * s.velocity[i] / MASS_KG for i in range(3)]
+        v = s.velocity
+        acc = [R[0][2] * total / MASS_KG - LINEAR_DRAG * v[0] / MASS_KG,
+               R[1][2] * total / MASS_KG - LINEAR_DRAG * v[1] / MASS_KG,
+               R[2][2] * total / MASS_KG - LINEAR_DRAG * v[2] / MASS_KG]
         acc[2] -= GRAVITY
         if self.on_floor:
             if acc[2] <= 0.0 or self.tipped_over:  # resting: the floor carries the weight
@@ -108,11 +115,14 @@ class Body:
               (tau[2] - (iy - ix) * wx * wy) / iz)
         s.omega = [wx + dw[0] * dt, wy + dw[1] * dt, wz + dw[2] * dt]
         dq = _quat_mul(s.q, (0.0, s.omega[0] * dt / 2, s.omega[1] * dt / 2, s.omega[2] * dt / 2))
-        q = tuple(a + b for a, b in zip(s.q, dq))
-        norm = math.sqrt(sum(c * c for c in q))
-        s.q = tuple(c / norm for c in q)
-        s.velocity = [v + a * dt for v, a in zip(s.velocity, acc)]
-        s.position = [p + v * dt for p, v in zip(s.position, s.velocity)]
+        q0, q1, q2, q3 = s.q
+        q0, q1, q2, q3 = q0 + dq[0], q1 + dq[1], q2 + dq[2], q3 + dq[3]
+        norm = math.sqrt(0.0 + q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        s.q = (q0 / norm, q1 / norm, q2 / norm, q3 / norm)
+        v = [v[0] + acc[0] * dt, v[1] + acc[1] * dt, v[2] + acc[2] * dt]
+        s.velocity = v
+        p = s.position
+        s.position = [p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt]
         s.acceleration = acc
         if s.position[2] <= 0.0:
             self._touch_down()

@@ -69,9 +69,12 @@ class PidController:
         self._idle_state = None  # the state the last idle step reset the loops to
 
     def _gains(self, group: str, prefix: str):
+        names = _GAIN_NAMES.get((group, prefix))
+        if names is None:
+            names = _GAIN_NAMES[group, prefix] = tuple(f"{group}.{prefix}{g}"
+                                                       for g in ("kp", "ki", "kd", "kff"))
         p = self.param
-        return (p(f"{group}.{prefix}kp"), p(f"{group}.{prefix}ki"), p(f"{group}.{prefix}kd"),
-                p(f"{group}.{prefix}kff"))
+        return p(names[0]), p(names[1]), p(names[2]), p(names[3])
 
     def _reinitialize(self, state) -> None:
         for axis, actual in zip("xyz", state.position):  # as controller_pid.c resets them
@@ -170,10 +173,13 @@ class PidController:
 
     def _pos_gains(self, axis: str):
         p = self.param
-        return (p(f"posCtlPid.{axis}Kp"), p(f"posCtlPid.{axis}Ki"), p(f"posCtlPid.{axis}Kd"),
-                p(f"posCtlPid.{axis}Kff"))
+        return tuple(p(name) for name in _POS_GAINS[axis])
 
     def _vel_gains(self, axis: str):
         p = self.param
-        return (p(f"velCtlPid.v{axis}Kp"), p(f"velCtlPid.v{axis}Ki"), p(f"velCtlPid.v{axis}Kd"),
-                p(f"velCtlPid.v{axis}KFF"))
+        return tuple(p(name) for name in _VEL_GAINS[axis])
+
+
+_GAIN_NAMES: dict = {}  # (group, prefix) -> the four gains' parameter names, as first asked
+_POS_GAINS = {a: tuple(f"posCtlPid.{a}{g}" for g in ("Kp", "Ki", "Kd", "Kff")) for a in "xyz"}
+_VEL_GAINS = {a: tuple(f"velCtlPid.v{a}{g}" for g in ("Kp", "Ki", "Kd", "KFF")) for a in "xyz"}
