@@ -21,6 +21,7 @@ decks: [active_marker, lighthouse, usd]   # top to bottom; any of the catalogue,
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -322,7 +323,7 @@ class MocapRecorder:
     def __init__(self, settings: MocapSettings, rng: np.random.Generator):
         self.s = settings
         self.rng = rng
-        self.rows: list[tuple[float, np.ndarray]] = []
+        self.rows = array("d")  # per frame its time (ms) and position: 32 bytes, 300 a second
         self.lit = False
         self._next = np.inf
         self.clock_offset_ms = 7.0e6
@@ -332,7 +333,7 @@ class MocapRecorder:
 
     def leds(self, on: bool, t_s: float) -> None:
         if on and not self.lit:
-            self.rows = []
+            self.rows = array("d")
             self._next = t_s
         self.lit = on
         if not on:
@@ -352,10 +353,11 @@ class MocapRecorder:
         if self.rng.random() < self.s.dropout_prob:
             p = np.full(3, np.nan)
         t_ms = self.clock_offset_ms + t_s * 1000 * (1 + self.s.clock_drift_ppm * 1e-6)
-        self.rows.append((t_ms, p))
+        self.rows.append(t_ms)
+        self.rows.extend(p)
 
     def recording(self) -> Mocap | None:
-        if len(self.rows) < 2:
+        rows = np.frombuffer(self.rows, np.float64).reshape(-1, 4)
+        if len(rows) < 2:
             return None
-        t = np.array([r[0] for r in self.rows])
-        return Mocap(t, np.array([r[1] for r in self.rows]))
+        return Mocap(rows[:, 0].copy(), rows[:, 1:].copy())
