@@ -30,6 +30,7 @@ SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
 MAX_POSITION_M = 100.0  # kalman_supervisor.c's kalman.maxPos
 MAX_VELOCITY_MPS = 10.0  # kalman_supervisor.c's kalman.maxVel
 EPS = 1e-6
+_DIAGONAL = np.diag_indices(9)
 _STATE_LIMITS = np.array([MAX_POSITION_M] * 3 + [MAX_VELOCITY_MPS] * 3)
 
 
@@ -121,7 +122,7 @@ class Ekf:
 
     @property
     def position(self) -> np.ndarray:
-        return self.S[[X, Y, Z]].copy()
+        return self.S[X:Z + 1].copy()
 
     def _bound(self) -> None:
         """Symmetric, bounded covariance, as the firmware enforces after every step."""
@@ -137,7 +138,7 @@ class Ekf:
     def add_process_noise(self, ticks_ms: int) -> None:
         """Process noise of ``ticks_ms`` 1 ms loop ticks (each adds the same small amounts)."""
         if ticks_ms > 0:
-            d = np.diag_indices(9)
+            d = _DIAGONAL
             self.P[d] += self._noise_per_ms * self.dtype(ticks_ms)
             if self.P[d].max() > MAX_COVARIANCE:  # only the diagonal grew: bound only if needed
                 self._bound()
@@ -204,8 +205,9 @@ class Ekf:
         if not self.updated:
             return False
         f = self.dtype
-        v = self.S[[D0, D1, D2]]
-        if np.any(np.abs(v) > 0.1e-3) and np.all(np.abs(v) < 10):
+        v = self.S[D0:D2 + 1].copy()
+        size = np.abs(v)
+        if (size > 0.1e-3).any() and (size < 10).all():
             angle = np.sqrt(v @ v) + f(EPS)
             ca, sa = _cos(angle / 2, f), _sin(angle / 2, f)
             q = _quat_mul(np.array([ca, *(sa * v / angle)], f), self.q)
@@ -214,7 +216,7 @@ class Ekf:
             A[6:9, 6:9] = _attitude_rotation(v[0] / 2, v[1] / 2, v[2] / 2, f)
             self.P = (A @ self.P @ A.T).astype(f)
         self.R = _rotation(self.q, f)
-        self.S[[D0, D1, D2]] = 0
+        self.S[D0:D2 + 1] = 0
         self._bound()
         self.updated = False
         return True
@@ -263,10 +265,9 @@ class Ekf:
             return False
         qq = tan_t / math.sqrt(q_den)
         gx, gy, gz = (-y - x * z * qq) / r2, (x - y * z * qq) / r2, qq
-        h = np.zeros(9, self.dtype)
-        h[X] = r00 * gx + r01 * gy + r02 * gz  # R_rotor g
-        h[Y] = r10 * gx + r11 * gy + r12 * gz
-        h[Z] = r20 * gx + r21 * gy + r22 * gz
+        h = np.array([r00 * gx + r01 * gy + r02 * gz,  # R_rotor g, then nothing of the rest
+                      r10 * gx + r11 * gy + r12 * gz,
+                      r20 * gx + r21 * gy + r22 * gz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], self.dtype)
         self.scalar_update(h, error, std)
         return True
 

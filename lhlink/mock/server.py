@@ -57,6 +57,10 @@ BASE_PORT = 19850
 DEFAULT_CARD_CONFIG = SCENES / "config.txt"
 LINK_BURST = 4  # packets the rate-capped link may send back to back after a pause
 IDLE_WAKE_S = 0.005  # simulated time moves on at least this often (requests wake it at once)
+UNSERVED_WAKE_S = 0.05
+"""How often time moves on while no client is there (nobody to send log data and replies to:
+a request wakes the loop at once, and one round catches up). Each wake-up costs more than its
+share of the work: the simulation runs on a cache other processes have had meanwhile."""
 SLICE_S = 0.002  # simulated seconds between two looks at the sockets
 ROUND_S = 0.05  # simulated seconds one round covers at most before what it sent goes out
 SCAN_PROBE = b"\xff"  # what cflib's UDP driver sends to find a Crazyflie, expecting any answer
@@ -268,7 +272,7 @@ class MockServer:
 
     def wake_in(self) -> float:
         """Seconds until this server needs the loop again (the next due packet, or a while)."""
-        timeout = IDLE_WAKE_S
+        timeout = IDLE_WAKE_S if self._served() else UNSERVED_WAKE_S
         if self.sim_time() - self.cf.t > ROUND_S:
             return 0.0  # behind real time: the next round at once
         if self._queue:  # wake up when the next packet is due and the link may send it
@@ -277,6 +281,13 @@ class MockServer:
                 due = max(due, self._budget.wait_s())
             timeout = max(0.0, min(timeout, due))
         return timeout
+
+    def _served(self) -> bool:
+        """Whether a client is there: one heard on UDP within :data:`OWNER_IDLE_S`, on the radio,
+        or on the serial port (or replies still queued for one)."""
+        return (self._peer is not None and self.clock() - self._peer_heard <= OWNER_IDLE_S) \
+            or self.on_radio or bool(self.uart is not None and self.uart.client) \
+            or bool(self._queue)
 
     def advance_slice(self, target: float) -> bool:
         """One slice of simulated time towards ``target`` (and the radio's packets first);
