@@ -8,7 +8,8 @@ Two parts:
   ``--before`` one (by default a temporary ``git worktree`` of ``main``), both measured in
   this run, alternately, the least of ``--repeat`` runs each. The simulation is stepped
   directly, in the service loop's slices (``bench/mock_digest.py``'s driver): CPU time of
-  simulated time, whatever else the machine runs.
+  simulated time, whatever else the machine runs. Beside them, what ``lhlink mock`` itself
+  costs idle, served on the wall clock (its process's CPU over wall seconds).
 - The largest swarm that keeps real time, grounded and flying: ``lhlink mock --swarm N
   --processes K`` (K: the machine's cores, at most N) as a user runs it, each member with a
   cflib client connected and logging at 10 Hz, for each size of ``--sizes`` until one falls
@@ -42,6 +43,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = Path(__file__).resolve().parent
 CPU_SIM_S = 4.0  # simulated seconds measured, each part
+SETTLE_S, SERVED_S = 4.0, 8.0  # a served mock: wall seconds before and while it is measured
 SIZES = (1, 2, 4, 6, 8, 10, 12, 14, 16)
 WINDOW_S = 12.0  # wall seconds measured per swarm, once its clients log (and fly)
 KEEPS_RATE = 0.97  # the Crazyflie clock's share of the wall clock that counts as real time
@@ -110,11 +112,22 @@ def cpu_costs(scene_path: str | None) -> dict:
     return result
 
 
-def _cpu_child(root: str, scene: str | None) -> None:
+def _use_checkout(root: str) -> None:
     root_path = Path(root)
     sys.path.insert(0, str(root_path))
     sys.meta_path.insert(0, _ProtocolOf(root_path))
+
+
+def _cpu_child(root: str, scene: str | None) -> None:
+    _use_checkout(root)
     print(json.dumps(cpu_costs(scene)))
+
+
+def _serve_child(root: str, scene: str | None) -> None:
+    """``lhlink mock`` of the checkout at ``root``, on a free port, until interrupted."""
+    _use_checkout(root)
+    from lhlink.cli.main import main as lhlink
+    sys.exit(lhlink(["mock", "--port", "0"] + (["--scene", scene] if scene else [])))
 
 
 def _cpu_of(root: Path, scene: str | None) -> dict:
@@ -123,7 +136,29 @@ def _cpu_of(root: Path, scene: str | None) -> dict:
                          capture_output=True, text=True, timeout=600)
     if out.returncode != 0:
         sys.exit(f"swarm_scale: measuring {root} failed:\n{out.stderr[-2000:]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result["served"] = _served_cpu(root, scene)
+    return result
+
+
+def _served_cpu(root: Path, scene: str | None) -> float:
+    """CPU s per wall s of a served mock no client talks to (after it has settled)."""
+    mock = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve-child",
+                             str(root)] + (["--scene", scene] if scene else []),
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        mock.stdout.readline()  # serving
+        time.sleep(SETTLE_S)
+        start, cpu0 = time.monotonic(), _tree_cpu_s(mock.pid)
+        time.sleep(SERVED_S)
+        return (_tree_cpu_s(mock.pid) - cpu0) / (time.monotonic() - start)
+    finally:
+        mock.send_signal(2)
+        try:
+            mock.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            mock.kill()
+            mock.wait()
 
 
 @contextmanager
@@ -149,7 +184,7 @@ def cpu_part(before: str, scene: str | None, repeat: int) -> dict:
         for _ in range(repeat):  # alternately: the same load on both
             runs["before"].append(_cpu_of(old, scene))
             runs["after"].append(_cpu_of(ROOT, scene))
-    best = {k: {part: min(r[part] for r in v) for part in ("idle", "flying")}
+    best = {k: {part: min(r[part] for r in v) for part in ("idle", "flying", "served")}
             for k, v in runs.items()}
     return best
 
@@ -309,9 +344,13 @@ def main(argv=None) -> int:
     parser.add_argument("--cpu-only", action="store_true", help="the CPU figures only")
     parser.add_argument("--realtime-only", action="store_true", help="the real-time part only")
     parser.add_argument("--cpu-child", help=argparse.SUPPRESS)
+    parser.add_argument("--serve-child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.cpu_child:
         _cpu_child(args.cpu_child, args.scene)
+        return 0
+    if args.serve_child:
+        _serve_child(args.serve_child, args.scene)
         return 0
     scene = str(Path(args.scene).resolve()) if args.scene else None
     print(f"swarm scale: {os.cpu_count()} cores, scene {scene or 'packaged (two LH2 stations)'}",
@@ -319,9 +358,11 @@ def main(argv=None) -> int:
     if not args.realtime_only:
         best = cpu_part(args.before, scene, args.repeat)
         print(f"CPU s per Crazyflie per simulated s (least of {args.repeat}; before: {args.before})")
-        for part in ("idle", "flying"):
+        for part, what in (("idle", "idle, stepped"), ("flying", "flying, stepped"),
+                           ("served", "idle, served (per wall s)")):
             b, a = best["before"][part], best["after"][part]
-            print(f"  {part:7s} before {b:.3f}  after {a:.3f}  ({a / b:.0%} of before)", flush=True)
+            print(f"  {what:26s} before {b:.3f}  after {a:.3f}  ({a / b:.0%} of before)",
+                  flush=True)
     if args.cpu_only:
         return 0
     load = os.getloadavg()[0]
