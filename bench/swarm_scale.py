@@ -373,7 +373,8 @@ def main(argv=None) -> int:
     print(f"real time (load {load:.1f} at the start), each member with a cflib client logging "
           f"at {LOG_HZ} Hz:", flush=True)
     largest = realtime_part([int(s) for s in args.sizes.split(",")], args.processes, scene)
-    print(f"largest swarm in real time: grounded {largest['grounded']}, flying {largest['flying']}")
+    said = {k: str(v) if v else "none of the sizes tried" for k, v in largest.items()}
+    print(f"largest swarm in real time: grounded {said['grounded']}, flying {said['flying']}")
     return 0
 
 
