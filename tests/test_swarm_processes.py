@@ -16,7 +16,7 @@ import pytest
 
 from lhlink.mock.health import Health
 from lhlink.mock.scene import DEFAULT_SCENE, load
-from lhlink.mock.swarm import SYNC_S, Room, SharedClock, Swarm
+from lhlink.mock.swarm import SEEN_AFTER, SLOTS, SYNC_S, Room, SharedClock, Swarm
 from lhlink.mock.variables import Registry
 from lhlink.protocol import usdlog
 from lhlink.protocol.crtp import HighLevel, Packet, Param, Port
@@ -120,12 +120,12 @@ def test_a_swarm_split_over_two_processes_records_what_one_process_records(tmp_p
     assert (late & (station == 0)).sum() < 0.1 * (late & (station == 1)).sum()
 
 
-def test_the_room_tells_a_deck_where_the_others_were_at_the_last_sync_point():
+def test_the_room_tells_a_deck_where_the_others_were_two_sync_points_before():
     room = Room(3)
-    room.synced = 4
-    room.bodies[0] = [[0, 0, 1, 1, 0, 0], [2, 0, 1, 0, 0, 0], [0, 3, 1, 0, 0, -1]]
+    room.synced = 4  # past sync point 4: the bodies of point 2, moved on at their velocity
+    room.bodies[2 % SLOTS] = [[0, 0, 1, 1, 0, 0], [2, 0, 1, 0, 0, 0], [0, 3, 1, 0, 0, -1]]
     others = room.others(1, 4 * SYNC_S + 0.005)
-    assert np.allclose(others, [[0.005, 0, 1], [0, 3, 0.995]])
+    assert SEEN_AFTER == 2 and np.allclose(others, [[0.025, 0, 1], [0, 3, 0.975]])
     with pytest.raises(ValueError, match="1 to 2 processes"):
         Swarm(2, processes=3)
 

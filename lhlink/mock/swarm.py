@@ -14,10 +14,10 @@ station's sweeps.
 
 The members may be served by one thread (:class:`~.server.MockGroup`) or
 spread over several processes, so that a swarm uses the machine's cores. Either
-way they meet in a :class:`Room` every :data:`SYNC_S` of simulated time: none
-passes a sync point before all have reached it and told where their bodies
-are, and between two a deck sees the others where they were at the last one
-(moved on at their velocity then). So what each member records depends on the
+way they tell a :class:`Room` where their bodies are every :data:`SYNC_S` of
+simulated time, and a deck sees the others where they were :data:`SEEN_AFTER`
+sync points before (moved on at their velocity then): no member runs further
+ahead of the slowest than that. So what each member records depends on the
 seed and on what its clients did when, never on how the swarm was split.
 """
 from __future__ import annotations
@@ -43,6 +43,12 @@ from .server import BASE_PORT, MockGroup, MockServer, start_threads
 SPACING_M = 0.5
 SYNC_S = 0.01
 """Simulated seconds between two sync points of a swarm's members."""
+SEEN_AFTER = 2
+"""Sync points a body's place takes to reach the others: between sync points k and k + 1 a deck
+sees the other bodies where they were at k - SEEN_AFTER (moved on at their velocity then), so a
+process may run that many sync points ahead of the slowest before it waits (a busy machine's
+scheduling hiccups absorbed, not passed on to every member)."""
+SLOTS = 2 * SEEN_AFTER + 2  # sync points the room keeps: none is overwritten while still read
 WAIT_S = 0.005  # a member waiting at a sync point looks at its sockets this often (a peer
 # process that gets there rings its doorbell, which ends the wait at once)
 START_TIMEOUT_S = 120.0  # a member process's start (a fresh interpreter importing lhlink)
@@ -74,7 +80,7 @@ class Room:
         buffers = buffers or self.buffers(n, workers, shared=False)
         self._buffers = buffers
         self.reached = np.frombuffer(buffers[0], np.int64)  # per process: its last sync point
-        self.bodies = np.frombuffer(buffers[1], np.float64).reshape(2, n, BODY)
+        self.bodies = np.frombuffer(buffers[1], np.float64).reshape(SLOTS, n, BODY)
         self.times = np.frombuffer(buffers[2], np.float64)  # each member's simulated time
         self.behind = np.frombuffer(buffers[3], np.int64)  # per process: episodes behind
         self.synced: int | None = None  # the last sync point this process's members passed
@@ -90,7 +96,7 @@ class Room:
     def buffers(n: int, workers: int, shared: bool = True) -> tuple:
         """The room's memory: shared between processes (``multiprocessing`` raw arrays, handed to
         them as they start), or of this process only."""
-        sizes = (("q", workers), ("d", 2 * n * BODY), ("d", n), ("q", workers))
+        sizes = (("q", workers), ("d", SLOTS * n * BODY), ("d", n), ("q", workers))
         if shared:
             ctx = multiprocessing.get_context("spawn")
             made = tuple(ctx.RawArray(kind, size) for kind, size in sizes)
@@ -110,13 +116,19 @@ class Room:
             cf.lighthouse.others = lambda k=k, cf=cf: self.others(k, cf.t)
 
     def others(self, k: int, t_s: float) -> list[np.ndarray]:
-        """Where the bodies other than member ``k``'s are at ``t_s``: as they were at the last
-        sync point, moved on at their velocity then."""
+        """Where the bodies other than member ``k``'s are at ``t_s``: as they were at the sync
+        point :data:`SEEN_AFTER` before the last, moved on at their velocity then."""
         if self.synced is None or self.n == 1:
             return []
-        bodies = self.bodies[self.synced % 2]
-        now = bodies[:, :3] + bodies[:, 3:] * (t_s - self.synced * SYNC_S)
+        seen = self._seen(self.synced)
+        bodies = self.bodies[seen % SLOTS]
+        now = bodies[:, :3] + bodies[:, 3:] * (t_s - seen * SYNC_S)
         return [now[j] for j in range(self.n) if j != k]
+
+    @staticmethod
+    def _seen(point: int) -> int:
+        """The sync point whose bodies a deck sees after ``point``."""
+        return max(0, point - SEEN_AFTER)
 
     def next_sync(self) -> float:
         return (self.synced + 1) * SYNC_S
@@ -127,13 +139,13 @@ class Room:
             self._meet(servers, 0, between)
 
     def sync(self, servers: list[MockServer], between) -> bool:
-        """This process's members at the next sync point: tell the room where they are and wait
-        for the others (``between(timeout)`` answers the sockets meanwhile); False if the swarm
-        is stopping instead."""
+        """This process's members at the next sync point: tell the room where they are, and wait
+        until every member has told the bodies its decks see next (``between(timeout)`` answers
+        the sockets meanwhile); False if the swarm is stopping instead."""
         return self._meet(servers, self.synced + 1, between)
 
     def _meet(self, servers: list[MockServer], point: int, between) -> bool:
-        slot = self.bodies[point % 2]
+        slot = self.bodies[point % SLOTS]
         for k, server in zip(self.members, servers):
             body = server.cf.body
             slot[k, :3] = body.position(server.cf.t)
@@ -144,7 +156,7 @@ class Room:
                 self._doorbell.sendto(b"\0", ("127.0.0.1", port))
             except OSError:
                 pass
-        while self.reached.min() < point:
+        while self.reached.min() < self._seen(point):
             if self.stopping.is_set():
                 return False
             between(WAIT_S)
