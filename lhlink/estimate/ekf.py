@@ -30,6 +30,8 @@ SENSOR_BODY = [tuple(float(v) for v in p) for p in SENSOR_POSITIONS_M]
 MAX_POSITION_M = 100.0  # kalman_supervisor.c's kalman.maxPos
 MAX_VELOCITY_MPS = 10.0  # kalman_supervisor.c's kalman.maxVel
 EPS = 1e-6
+_DIAGONAL = np.diag_indices(9)
+_STATE_LIMITS = np.array([MAX_POSITION_M] * 3 + [MAX_VELOCITY_MPS] * 3)
 
 
 @dataclass
@@ -120,7 +122,7 @@ class Ekf:
 
     @property
     def position(self) -> np.ndarray:
-        return self.S[[X, Y, Z]].copy()
+        return self.S[X:Z + 1].copy()
 
     def _bound(self) -> None:
         """Symmetric, bounded covariance, as the firmware enforces after every step."""
@@ -136,7 +138,7 @@ class Ekf:
     def add_process_noise(self, ticks_ms: int) -> None:
         """Process noise of ``ticks_ms`` 1 ms loop ticks (each adds the same small amounts)."""
         if ticks_ms > 0:
-            d = np.diag_indices(9)
+            d = _DIAGONAL
             self.P[d] += self._noise_per_ms * self.dtype(ticks_ms)
             if self.P[d].max() > MAX_COVARIANCE:  # only the diagonal grew: bound only if needed
                 self._bound()
@@ -193,7 +195,7 @@ class Ekf:
         hphr = f(std) * f(std) + h @ ph
         gain = ph / hphr
         self.S += gain * f(error)
-        self.P -= np.outer(ph, gain)
+        self.P -= ph[:, None] * gain[None, :]  # np.outer's product, without its wrapper
         self._bound()
         self.updated = True
 
@@ -203,8 +205,9 @@ class Ekf:
         if not self.updated:
             return False
         f = self.dtype
-        v = self.S[[D0, D1, D2]]
-        if np.any(np.abs(v) > 0.1e-3) and np.all(np.abs(v) < 10):
+        v = self.S[D0:D2 + 1].copy()
+        size = np.abs(v)
+        if (size > 0.1e-3).any() and (size < 10).all():
             angle = np.sqrt(v @ v) + f(EPS)
             ca, sa = _cos(angle / 2, f), _sin(angle / 2, f)
             q = _quat_mul(np.array([ca, *(sa * v / angle)], f), self.q)
@@ -213,7 +216,7 @@ class Ekf:
             A[6:9, 6:9] = _attitude_rotation(v[0] / 2, v[1] / 2, v[2] / 2, f)
             self.P = (A @ self.P @ A.T).astype(f)
         self.R = _rotation(self.q, f)
-        self.S[[D0, D1, D2]] = 0
+        self.S[D0:D2 + 1] = 0
         self._bound()
         self.updated = False
         return True
@@ -221,9 +224,8 @@ class Ekf:
     def within_bounds(self) -> bool:
         """``kalmanSupervisorIsStateWithinBounds``: position and velocity inside the
         supervisor's limits. Each is compared as C compares, so a NaN state passes."""
-        pos, vel = self.S[[X, Y, Z]], self.S[[PX, PY, PZ]]
-        return not (np.any(pos > MAX_POSITION_M) or np.any(pos < -MAX_POSITION_M)
-                    or np.any(vel > MAX_VELOCITY_MPS) or np.any(vel < -MAX_VELOCITY_MPS))
+        state = self.S[X:PZ + 1]  # position, then velocity
+        return not ((state > _STATE_LIMITS) | (state < -_STATE_LIMITS)).any()
 
     def finalize_supervised(self) -> bool:
         """The end of one pass of the Kalman task: finalize, and reset the filter if the
@@ -241,12 +243,13 @@ class Ekf:
         The geometry of one point is done in Python floats (numpy's per-call
         cost dominates at this size); the update itself in the filter's dtype.
         """
-        R = self.R
+        (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = self.R.tolist()
         sx, sy, sz = sensor_body
         ox, oy, oz = origin
-        px = float(self.S[X]) + float(R[0, 0]) * sx + float(R[0, 1]) * sy + float(R[0, 2]) * sz - ox
-        py = float(self.S[Y]) + float(R[1, 0]) * sx + float(R[1, 1]) * sy + float(R[1, 2]) * sz - oy
-        pz = float(self.S[Z]) + float(R[2, 0]) * sx + float(R[2, 1]) * sy + float(R[2, 2]) * sz - oz
+        x0, y0, z0 = self.S[:3].tolist()
+        px = x0 + R00 * sx + R01 * sy + R02 * sz - ox
+        py = y0 + R10 * sx + R11 * sy + R12 * sz - oy
+        pz = z0 + R20 * sx + R21 * sy + R22 * sz - oz
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotor_rotation
         x = r00 * px + r10 * py + r20 * pz  # R_rotor^T (p - origin)
         y = r01 * px + r11 * py + r21 * pz
@@ -262,10 +265,9 @@ class Ekf:
             return False
         qq = tan_t / math.sqrt(q_den)
         gx, gy, gz = (-y - x * z * qq) / r2, (x - y * z * qq) / r2, qq
-        h = np.zeros(9, self.dtype)
-        h[X] = r00 * gx + r01 * gy + r02 * gz  # R_rotor g
-        h[Y] = r10 * gx + r11 * gy + r12 * gz
-        h[Z] = r20 * gx + r21 * gy + r22 * gz
+        h = np.array([r00 * gx + r01 * gy + r02 * gz,  # R_rotor g, then nothing of the rest
+                      r10 * gx + r11 * gy + r12 * gz,
+                      r20 * gx + r21 * gy + r22 * gz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], self.dtype)
         self.scalar_update(h, error, std)
         return True
 

@@ -31,6 +31,7 @@ holds that many bits. A station of the room past it still sweeps the deck, unuse
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -392,16 +393,17 @@ class MocapRecorder:
     def __init__(self, settings: MocapSettings, rng: np.random.Generator):
         self.s = settings
         self.rng = rng
-        self.rows: list[tuple[float, np.ndarray]] = []
+        self.rows = array("d")  # per frame its time (ms) and position: 32 bytes, 300 a second
         self.lit = False
         self._next = np.inf
         self.clock_offset_ms = 7.0e6
         self._rotation = settings.rotation  # the room's frame, fixed: computed once
         self._translation = np.asarray(settings.translation_m, float)
+        self._seen = None  # the last true position, and where the room's frame puts it
 
     def leds(self, on: bool, t_s: float) -> None:
         if on and not self.lit:
-            self.rows = []
+            self.rows = array("d")
             self._next = t_s
         self.lit = on
         if not on:
@@ -413,15 +415,19 @@ class MocapRecorder:
     def fire(self, t_s: float, pose) -> None:
         self._next = t_s + 1 / self.s.rate_hz  # first: a frame that fails is lost, not retried
         truth = pose(t_s - self.s.latency_ms / 1000)
-        p = self._rotation @ truth + self._translation
+        key = truth.tobytes()
+        if self._seen is None or key != self._seen[0]:  # a body at rest: computed once
+            self._seen = (key, self._rotation @ truth + self._translation)
+        p = self._seen[1]
         p = p + self.rng.normal(0, self.s.noise_std_m, 3) if self.s.noise_std_m else p
         if self.rng.random() < self.s.dropout_prob:
             p = np.full(3, np.nan)
         t_ms = self.clock_offset_ms + t_s * 1000 * (1 + self.s.clock_drift_ppm * 1e-6)
-        self.rows.append((t_ms, p))
+        self.rows.append(t_ms)
+        self.rows.extend(p)
 
     def recording(self) -> Mocap | None:
-        if len(self.rows) < 2:
+        rows = np.frombuffer(self.rows, np.float64).reshape(-1, 4)
+        if len(rows) < 2:
             return None
-        t = np.array([r[0] for r in self.rows])
-        return Mocap(t, np.array([r[1] for r in self.rows]))
+        return Mocap(rows[:, 0].copy(), rows[:, 1:].copy())

@@ -63,6 +63,10 @@ dataset's crossing-beam set-up without the raw frames; 2026.08: the crossing bea
 in estPosition and the EKF's sweeps in estSweepAngle), in a 4096-byte ring."""
 LINK_BURST = 4  # packets the rate-capped link may send back to back after a pause
 IDLE_WAKE_S = 0.005  # simulated time moves on at least this often (requests wake it at once)
+UNSERVED_WAKE_S = 0.05
+"""How often time moves on while no client is there (nobody to send log data and replies to:
+a request wakes the loop at once, and one round catches up). Each wake-up costs more than its
+share of the work: the simulation runs on a cache other processes have had meanwhile."""
 SLICE_S = 0.002  # simulated seconds between two looks at the sockets
 ROUND_S = 0.05  # simulated seconds one round covers at most before what it sent goes out
 SCAN_PROBE = b"\xff"  # what cflib's UDP driver sends to find a Crazyflie, expecting any answer
@@ -331,7 +335,7 @@ class MockServer:
 
     def wake_in(self) -> float:
         """Seconds until this server needs the loop again (the next due packet, or a while)."""
-        timeout = IDLE_WAKE_S
+        timeout = IDLE_WAKE_S if self._served() else UNSERVED_WAKE_S
         if self.sim_time() - self.cf.t > ROUND_S:
             return 0.0  # behind real time: the next round at once
         if self._queue:  # wake up when the next packet is due and the link may send it
@@ -340,6 +344,13 @@ class MockServer:
                 due = max(due, self._budget.wait_s())
             timeout = max(0.0, min(timeout, due))
         return timeout
+
+    def _served(self) -> bool:
+        """Whether a client is there: one heard on UDP within :data:`OWNER_IDLE_S`, on the radio,
+        or on the serial port (or replies still queued for one)."""
+        return (self._peer is not None and self.clock() - self._peer_heard <= OWNER_IDLE_S) \
+            or self.on_radio or bool(self.uart is not None and self.uart.client) \
+            or bool(self._queue)
 
     def advance_slice(self, target: float) -> bool:
         """One slice of simulated time towards ``target`` (and the radio's packets first);
@@ -543,15 +554,37 @@ class MockServer:
                 pass
 
 
-def catch_up(servers: list[MockServer], between: Callable[[], None] = lambda: None) -> None:
+def catch_up(servers: list[MockServer], between: Callable[..., None] = lambda timeout=0.0: None,
+             room=None) -> None:
     """Simulated time up to now, or :data:`ROUND_S` on, every Crazyflie a slice at a time in
     turn, ``between()`` (a look at the sockets) after each slice: a request never waits for
     more than a round of slices, and the Crazyflies of a swarm stay within a slice of each
     other however far the machine lets the simulation fall behind (one catching up alone
     would fly ahead). Behind real time, the rounds stay short, so what the Crazyflie sends
     leaves as it is made rather than in a burst its client would drop. Then how far behind
-    real time each is left (:meth:`MockServer.check_pace`)."""
-    due = [(server, min(server.sim_time(), server.cf.t + ROUND_S)) for server in servers]
+    real time each is left (:meth:`MockServer.check_pace`).
+
+    A swarm's ``room`` (:class:`~.swarm.Room`) has its members meet at its sync points: none
+    passes one before every member, in this process or another, has reached it and told the
+    room where its body is; ``between(timeout)`` answers the sockets while it waits."""
+    if room is None:
+        _advance_together([(s, min(s.sim_time(), s.cf.t + ROUND_S)) for s in servers], between)
+    else:
+        room.begin(servers, between)
+        target = min(min(s.sim_time(), s.cf.t + ROUND_S) for s in servers)
+        while True:
+            sync_at = room.next_sync()
+            _advance_together([(s, min(target, sync_at)) for s in servers], between)
+            if target < sync_at or not room.sync(servers, between):
+                break
+    for server in servers:
+        server.check_pace()
+    if room is not None:
+        room.report(servers)
+
+
+def _advance_together(due: list, between) -> None:
+    """Each server to its target, a slice at a time in turn, ``between()`` after each slice."""
     while due:
         still = []
         for server, target in due:
@@ -559,21 +592,22 @@ def catch_up(servers: list[MockServer], between: Callable[[], None] = lambda: No
                 still.append((server, target))
             between()
         due = still
-    for server in servers:
-        server.check_pace()
 
 
-def serve(servers: list[MockServer], stop: threading.Event) -> None:
+def serve(servers: list[MockServer], stop: threading.Event, room=None) -> None:
     """One thread for several simulated Crazyflies: requests answered as they come, each
     Crazyflie's time moved on in turn and in slices, and the sockets looked at between slices,
     so a radio chip answers within a round trip however many Crazyflies share the thread
     (threads of their own would wait for each other's turn at the interpreter). The servers
-    hold their own failures; one that escapes them costs a round, never the thread."""
+    hold their own failures; one that escapes them costs a round, never the thread. A swarm's
+    ``room`` keeps its members, here and in other processes, on one clock (:func:`catch_up`)."""
     sel = selectors.DefaultSelector()
     owner = {}
 
     def listen() -> None:  # a serial port is listened to only while a client holds it
         wanted = {sock: server for server in servers for sock in server.sockets()}
+        if room is not None:
+            wanted.update({sock: room for sock in room.sockets()})
         for sock in set(owner) - set(wanted):
             sel.unregister(sock)
             del owner[sock]
@@ -593,7 +627,7 @@ def serve(servers: list[MockServer], stop: threading.Event) -> None:
             try:
                 listen()
                 answer(min(server.wake_in() for server in servers))
-                catch_up(servers, answer)
+                catch_up(servers, answer, room)
                 for server in servers:
                     server.flush()
             except Exception as e:  # noqa: BLE001 - the loop outlives any failure
@@ -621,8 +655,9 @@ def air_loop(servers: list[MockServer], stop: threading.Event) -> None:
         sel.close()
 
 
-def start_threads(servers: list[MockServer], stop: threading.Event, name: str) -> list:
-    threads = [threading.Thread(target=serve, args=(servers, stop), name=name, daemon=True)]
+def start_threads(servers: list[MockServer], stop: threading.Event, name: str,
+                  room=None) -> list:
+    threads = [threading.Thread(target=serve, args=(servers, stop, room), name=name, daemon=True)]
     radios = [s for s in servers if s._air_sock is not None]
     if radios:
         threads.append(threading.Thread(target=air_loop, args=(radios, stop), name=f"{name}-radio",
@@ -633,27 +668,50 @@ def start_threads(servers: list[MockServer], stop: threading.Event, name: str) -
 
 
 class MockGroup:
-    """Several :class:`MockServer` served by one thread (a swarm in one room, or many mocks)."""
+    """Several :class:`MockServer` served by one thread (a swarm in one room, or many mocks);
+    a ``room`` (:class:`~.swarm.Room`) keeps them on one clock with a swarm's other members."""
 
-    def __init__(self, servers: list[MockServer]):
+    def __init__(self, servers: list[MockServer], room=None):
         self.servers = list(servers)
+        self.room = room
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
-    def __enter__(self) -> "MockGroup":
+    def open(self, t0: float | None = None) -> None:
+        """Bind every server's sockets, on one simulated clock (started at ``t0``, by default now)."""
         for server in self.servers:
             server.open()
-        t0 = self.servers[0].clock()
+        t0 = self.servers[0].clock() if t0 is None else t0
         for server in self.servers:  # one simulated clock for all
             server._t0 = t0
-        self._threads = start_threads(self.servers, self._stop, "lhlink-mock-group")
+
+    def __enter__(self) -> "MockGroup":
+        self._start()
         return self
 
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        for thread in self._threads:
-            thread.join(timeout=5)
+    def _start(self) -> None:
+        self.open()
+        self._threads = start_threads(self.servers, self._stop, "lhlink-mock-group", self.room)
+
+    @property
+    def behind_count(self) -> int:
+        """Episodes of the group falling behind real time (as the servers' health tells them:
+        a group sharing one :class:`~.health.Health` counts each episode once)."""
+        return max((server.behind_count for server in self.servers), default=0)
+
+    def close(self) -> None:
         for server in self.servers:
             server.close()
             if server._tmp:
                 server._tmp.cleanup()
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._finish()
+
+    def _finish(self) -> None:
+        if self.room is not None:
+            self.room.stopping.set()
+        for thread in self._threads:
+            thread.join(timeout=5)
+        self.close()

@@ -18,6 +18,7 @@ POSITION_RATE_HZ, ATTITUDE_RATE_HZ = 100, 500
 THRUST_SCALE = 1000.0
 UINT16_MAX = 65535
 INT16_MAX = 32767
+STOPPED = (0.0, 0.0, 0.0, 0.0)
 RP_LIMIT_OVERHEAD, VEL_MAX_OVERHEAD = 1.10, 1.10
 DEFAULT_INTEGRATION_LIMIT = 5000.0
 INTEGRATION_LIMITS = {"roll_rate": 33.3, "pitch_rate": 33.3, "yaw_rate": 166.7,
@@ -65,11 +66,15 @@ class PidController:
         self.thrust = 0.0
         self.command = (0.0, 0.0, 0.0)  # roll, pitch, yaw int16 outputs
         self._previous_mode = None
+        self._idle_state = None  # the state the last idle step reset the loops to
 
     def _gains(self, group: str, prefix: str):
+        names = _GAIN_NAMES.get((group, prefix))
+        if names is None:
+            names = _GAIN_NAMES[group, prefix] = tuple(f"{group}.{prefix}{g}"
+                                                       for g in ("kp", "ki", "kd", "kff"))
         p = self.param
-        return (p(f"{group}.{prefix}kp"), p(f"{group}.{prefix}ki"), p(f"{group}.{prefix}kd"),
-                p(f"{group}.{prefix}kff"))
+        return p(names[0]), p(names[1]), p(names[2]), p(names[3])
 
     def _reinitialize(self, state) -> None:
         for axis, actual in zip("xyz", state.position):  # as controller_pid.c resets them
@@ -87,7 +92,10 @@ class PidController:
             self._reinitialize(state)
             self._previous_mode = mode
         if setpoint.mode["z"] == DISABLE and setpoint.thrust == 0:
+            if state is self._idle_state:  # reset to this very state already: nothing changes
+                return STOPPED
             return self._idle(state)  # what the loops below end in without thrust, uncomputed
+        self._idle_state = None
         attitude_step = True
         if attitude_step:
             if setpoint.mode["yaw"] == VELOCITY:
@@ -129,7 +137,8 @@ class PidController:
         self._reinitialize(state)
         self.attitude_desired[2] = state.yaw_deg
         self.command = (0.0, 0.0, 0.0)
-        return (0.0, 0.0, 0.0, 0.0)
+        self._idle_state = state
+        return STOPPED
 
     def _position(self, setpoint: Setpoint, state) -> None:
         p = self.param
@@ -164,10 +173,13 @@ class PidController:
 
     def _pos_gains(self, axis: str):
         p = self.param
-        return (p(f"posCtlPid.{axis}Kp"), p(f"posCtlPid.{axis}Ki"), p(f"posCtlPid.{axis}Kd"),
-                p(f"posCtlPid.{axis}Kff"))
+        return tuple(p(name) for name in _POS_GAINS[axis])
 
     def _vel_gains(self, axis: str):
         p = self.param
-        return (p(f"velCtlPid.v{axis}Kp"), p(f"velCtlPid.v{axis}Ki"), p(f"velCtlPid.v{axis}Kd"),
-                p(f"velCtlPid.v{axis}KFF"))
+        return tuple(p(name) for name in _VEL_GAINS[axis])
+
+
+_GAIN_NAMES: dict = {}  # (group, prefix) -> the four gains' parameter names, as first asked
+_POS_GAINS = {a: tuple(f"posCtlPid.{a}{g}" for g in ("Kp", "Ki", "Kd", "Kff")) for a in "xyz"}
+_VEL_GAINS = {a: tuple(f"velCtlPid.v{a}{g}" for g in ("Kp", "Ki", "Kd", "KFF")) for a in "xyz"}
