@@ -127,7 +127,7 @@ class Ekf:
     def _bound(self) -> None:
         """Symmetric, bounded covariance, as the firmware enforces after every step."""
         P = self.P
-        P += P.T
+        P += P.T.copy()  # what numpy does for the overlap, without its search for one
         P *= self.dtype(0.5)
         if not P.max() <= MAX_COVARIANCE:  # also catches NaN
             P[np.isnan(P) | (P > MAX_COVARIANCE)] = MAX_COVARIANCE
