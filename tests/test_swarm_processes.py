@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from lhlink.mock.health import Health
-from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.mock.swarm import SEEN_AFTER, SLOTS, SYNC_S, Room, SharedClock, Swarm
 from lhlink.mock.variables import Registry
 from lhlink.protocol import usdlog
 from lhlink.protocol.crtp import HighLevel, Packet, Param, Port
+from support import dataset_scene
 
 PARAMS = Registry.firmware("param")
 STEP_S = 0.01  # the test's clock moves on this much at a time
@@ -73,7 +73,7 @@ def _caught_up(swarm: Swarm, t_s: float) -> None:
 
 
 def _record(tmp_path, processes: int) -> dict:
-    scene = load(DEFAULT_SCENE)
+    scene = dataset_scene()  # the 2021 build: its lhAngle events show the shadowing
     clock = SharedClock()
     with Swarm(2, scene=scene, card=tmp_path / f"in{processes}", port=0, processes=processes,
                clock=clock) as swarm:
