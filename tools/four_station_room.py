@@ -5,7 +5,7 @@ station high in each corner of the room, 2.6-2.9 m up and about 0.4 m outside
 the flight space, aimed at a point near the centre 0.2-0.5 m above the floor
 (so looking 33-37 degrees down) and mounted level to within a degree, as the
 stations' wall brackets leave them. Calibrations are drawn like the factory
-ones the dataset's stations carry (``/work/shared/dataset/lh2_*/system-config.yaml``
+ones the dataset's stations carry (the public dataset's ``lh2_*/system-config.yaml``
 and the cfclient files of other rooms): the first sweep's phase 0 (the
 reference), the second's a few milliradians; tilts near -0.05 and +0.05;
 curves up to 0.4; gib magnitudes of a few thousandths; ogee magnitudes -0.2 to
