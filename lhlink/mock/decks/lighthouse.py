@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lhlink.protocol.firmware import FIRMWARE_RELEASE
+from lhlink.protocol.firmware import BUILDS, FIRMWARE_RELEASE
 from lhlink.protocol.lighthouse_mem import MAX_STATIONS
 from lhlink.protocol.system_config import SystemConfig
 
@@ -61,9 +61,6 @@ UART_FRAME_US = 12 * 10 / 230400 * 1e6
 another, so the frames of one sweep reach the pulse processor about 0.52 ms apart, as the
 dataset's logged times show (LH2 and LH1 alike), though the FPGA saw them within 20 us."""
 BODY_RADIUS_M = 0.06  # a Crazyflie 2.1 with its decks, seen from a station: a sphere around it
-BUILDS = (DATASET_BUILD, FIRMWARE_RELEASE)
-"""The firmware builds a deck runs: the dataset's (2021), whose Lighthouse path the code below
-follows, and 2026.08, whose core is :class:`LighthouseCoreV2`."""
 FPGA_TICK_AT_ZERO = {DATASET_BUILD: 0, FIRMWARE_RELEASE: 0x2715A3}
 """The LH2 deck's FPGA counter (24 MHz ticks, unwrapped) at the simulation's zero, per build.
 It counts from the FPGA's boot, whatever the rotors' phases. The dataset build's deck starts it
