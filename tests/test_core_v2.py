@@ -4,12 +4,13 @@ processor, lhlink.estimate.pulse_v2, writing the core's result struct; or ideal 
 offline replays of such a mock's log reproducing what it logged."""
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from support import make_config, make_system
+from support import SCENE_CONFIG, make_config, make_system, run
 from lhlink.errors import EstimatorInputError
 from lhlink.estimate import measurement, replay_v2
 from lhlink.estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M, lh2_plane_tilt
@@ -302,6 +303,16 @@ def test_the_offline_ekf_works_the_yaw_errors_out_when_none_were_logged(method_1
     assert not replay_v2.measurements(without, system).yaw_logged
     median, largest = _replay_vs_logged(without, system)
     assert median < 1e-5 and largest < 1e-4
+
+
+def test_lhlink_replay_of_a_method_0_log_finds_every_logged_position_again(tmp_path, capsys):
+    _, log, _ = _record(tmp_path, FIRMWARE_RELEASE, 0)
+    (tmp_path / "log00").write_bytes(usdlog.dumps(log))
+    code, out, _ = run(capsys, "replay", tmp_path / "log00", "--config", SCENE_CONFIG, "--json")
+    r = json.loads(out)
+    assert code == 0
+    cb = r["crossing_beam"]
+    assert cb["replayed_count"] == cb["onboard_count"] == cb["identical"] == len(log["estPosition"])
 
 
 @pytest.mark.parametrize("processor", LEVELS)

@@ -10,7 +10,7 @@ from lhlink.protocol import output, system_config, usdlog
 from lhlink.protocol.errors import FormatError
 
 from ..analysis.core.rates import frames_versus_onboard
-from ..estimate import registry
+from ..estimate import registry, replay_v2
 from ..estimate.crossing_beam_replay import check_system_type, compare, replay
 from ..estimate.ekf_replay import compare_to_onboard, replay_ekf
 from ..estimate.frames import replay_frames
@@ -77,6 +77,8 @@ def _run(args, log, system) -> int:
         return _run_frames(args, log, system, dtype)
     if args.estimator.kind == EKF:
         return _run_ekf(args, log, system, dtype)
+    if replay_v2.is_v2_log(log):
+        return _run_v2(args, log, system)
     result = replay(log, system, dtype)
     report = {"firmware": log_build(log), **compare(result, log, system)}
     agreement = report.get("corrected_angle", {}).get("frac_within_1e-6", 1.0)
@@ -114,6 +116,31 @@ def _run_frames(args, log, system, dtype) -> int:
                       f"{r['freq_std_hz']:.1f} Hz; jitter {r['jitter_mm']:.3f} mm")
     if args.out:
         output.write(args.out, result.dumps(args.out.suffix), args.force)
+    return 0
+
+
+def _run_v2(args, log, system) -> int:
+    """2026.08's crossing beam, from the angles logged with each ``estPosition``, against the
+    positions logged with them."""
+    check_system_type(log, system)
+    est = replay_v2.crossing_beam(log, system)  # one per estPosition, beside what it logged
+    e = log[replay_v2.POSITION]
+    logged = np.stack([e[f"lighthouse.{a}"] for a in "xyz"], -1)
+    diff = np.linalg.norm(est.position.astype(np.float32) - logged, axis=1)
+    n = len(diff)
+    report = {"firmware": log_build(log), "crossing_beam": {
+        "replayed_count": int(np.isfinite(est.position).all(axis=1).sum()), "onboard_count": n,
+        "identical": int((diff == 0).sum()), "max_err_m": float(np.nanmax(diff)) if n else None}}
+    if args.json:
+        print_json(report)
+    else:
+        r = report["crossing_beam"]
+        print(f"{args.log}{_built(report)}: replay of the onboard crossing beam from the angles "
+              f"logged with each estPosition: {r['replayed_count']} replayed estimates, "
+              f"{r['onboard_count']} logged, {r['identical']} identical"
+              + (f", max difference {r['max_err_m']:.2e} m" if n else ""))
+    if args.out:
+        output.write(args.out, est.dumps(args.out.suffix), args.force)
     return 0
 
 
