@@ -218,8 +218,14 @@ def collect(device: Device, hand=None, prompt=None, space: int = SPACE_SAMPLES,
                 yield
 
     def measure(step: str) -> LhCfPoseSample | None:
+        nonlocal matched
         if step == "space" and matched:
             result, sample = _matched(device, matched_timeout_s)
+            if not result.stations and not any(m.step == "space" and m.stations for m in measured):
+                # the parameter there but no matched stream at all (the mock's 2021 build keeps
+                # 2026.08's parameter table): the space averaged, as on firmware without it
+                matched = False
+                result, sample = _averaged(device, step, average_timeout_s)
         else:
             result, sample = _averaged(device, step, average_timeout_s)
         measured.append(result)
