@@ -189,9 +189,6 @@ def test_calibration_from_the_air_sets_confirmed_and_updated_bits():
 
 
 # the mock's 2026.08 deck, and the offline replays of its logs
-TEST_EVENTS = ("lhAngle", "lhUartFrame", "lhCrossingBeam", "estSweepAngle", "estYawError",
-               "estPosition")
-"""Event ids for these tests' card (the builds' own link orders are protocol.events')."""
 CONFIG = """1
 8192
 log
@@ -234,7 +231,6 @@ def _record(tmp_path, build: str, method: int, processor: str = "firmware"):
     scene.gyro_std_dps = scene.acc_std_g = 0.0  # the log's IMU samples are then the filter's
     scene.pulse_processor = pulse_processor(processor, LH2)
     cf = SimCrazyflie(scene, tmp_path, build=build)
-    cf.usd.event_ids = {name: i for i, name in enumerate(TEST_EVENTS)}
     cf.usd.mount()
     cf.set_param("lighthouse.method", method)
     cf.usd.set_logging(1, cf.cf_us(0))
@@ -310,7 +306,7 @@ def test_lhlink_replay_of_a_method_0_log_finds_every_logged_position_again(tmp_p
     (tmp_path / "log00").write_bytes(usdlog.dumps(log))
     code, out, _ = run(capsys, "replay", tmp_path / "log00", "--config", SCENE_CONFIG, "--json")
     r = json.loads(out)
-    assert code == 0
+    assert code == 0 and r["firmware"] == FIRMWARE_RELEASE
     cb = r["crossing_beam"]
     assert cb["replayed_count"] == cb["onboard_count"] == cb["identical"] == len(log["estPosition"])
 
