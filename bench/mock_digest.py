@@ -9,6 +9,7 @@ high-level take-off, go-to and landing with a 10 Hz log block, a hand-held sweep
 room at the frame level.
 
     python bench/mock_digest.py            # this checkout
+    python bench/mock_digest.py --firmware 2021
     PYTHONPATH=/path/to/other/checkout python bench/mock_digest.py
 """
 from __future__ import annotations
@@ -27,6 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from lhlink.estimate import registry  # noqa: E402
+from lhlink.protocol.firmware import BUILDS  # noqa: E402
 from lhlink.mock.crazyflie import SimCrazyflie  # noqa: E402
 from lhlink.mock.scene import DEFAULT_SCENE, SCENES, hand_held, load, standing  # noqa: E402
 from lhlink.protocol.crtp import HighLevel, Log, Packet, Port  # noqa: E402
@@ -63,7 +65,7 @@ def recording(scene, folder: Path, seconds: float, method: int = 1, fly: bool = 
     a go-to and a landing within them with ``fly``), LEDs off, logging off."""
     (folder / "card").mkdir(parents=True)
     (folder / "card" / "config.txt").write_bytes((SCENES / "config.txt").read_bytes())
-    cf = SimCrazyflie(scene, folder / "card")
+    cf = SimCrazyflie(scene, folder / "card", build=BUILD)
     sent: list = []
     cf.set_param("lighthouse.method", method)
     if block:
@@ -108,10 +110,17 @@ def scenarios() -> dict:
     }
 
 
+BUILD: str | None = None  # the firmware build every scenario runs (None: its scene's)
+
+
 def main(argv=None) -> int:
+    global BUILD
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", help="run the scenarios whose name contains this")
+    parser.add_argument("--firmware", choices=BUILDS,
+                        help="the build every scenario runs (default: each scene's)")
     args = parser.parse_args(argv)
+    BUILD = args.firmware
     with tempfile.TemporaryDirectory(prefix="lhlink-digest-") as tmp:
         for k, (name, scenario) in enumerate(scenarios().items()):
             if args.only and args.only not in name:

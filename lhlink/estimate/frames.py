@@ -77,12 +77,6 @@ PERIOD_GAIN = 0.05  # the period estimate's smoothing, one revolution's measurem
 DIAGONAL_MEMORY_MS = 500.0  # a diagonal's difference from the four-sensor mean, kept this long
 
 
-_TWO_PI, _PI = np.float32(2 * np.pi), np.float32(np.pi)
-_SWEEP_SHIFT = np.array([np.pi / 3, -np.pi / 3], np.float32)
-"""calculateAngles: a first sweep's plane a third of pi after the rotor's zero, a second's a
-third before (x - a + b and x - a - b are the same float32 sums)."""
-
-
 def _diff(a: int, b: int) -> int:
     return (a - b) & MASK
 
@@ -102,7 +96,7 @@ class Frame:
     slow_bit: int = 0  # LH2: the OOTX bit its beam word carried (firmware 2026.08 reads it)
 
 
-@dataclass
+@dataclass(slots=True)
 class _Block:
     channel: int
     offsets: list  # per sensor, ticks since the rotor's zero
@@ -211,6 +205,40 @@ def _augment(slots: list[Frame]) -> list[Frame]:
     return out[::-1]
 
 
+@dataclass(frozen=True)
+class Trigger:
+    """A crossing-beam trigger: when (``t_us``), of which ``stations``, and what it read: each
+    station's revolution's two blocks' ``offsets`` and the two blocks themselves. Its raw angles
+    and sweep times are reckoned when read (:func:`raw_angles`, :func:`sweep_times`: over many
+    triggers at once, as the offline replay reads them); unpacked, ``(t_us, stations, raw
+    (sensor, station, sweep), sweep_s (station, sweep))``."""
+
+    t_us: int
+    stations: tuple[int, int]
+    offsets: tuple
+    blocks: tuple
+
+    def __iter__(self):
+        return iter((self.t_us, self.stations, raw_angles([self])[0], sweep_times([self])[0]))
+
+
+def raw_angles(triggers) -> np.ndarray:
+    """The triggers' raw sweep angles ``(n, sensor, station, sweep)``: :func:`calculate_angles`
+    on every station's offsets at once (the same float32 operations, element by element)."""
+    offsets = np.array([t.offsets for t in triggers], np.float32)  # (n, station, sweep, sensor)
+    periods = np.array([CYCLE_PERIODS[c] for c in triggers[0].stations], np.float32)
+    angles = offsets * _TWO_PI / periods[None, :, None, None] - _PI + _SWEEP_SHIFT[:, None]
+    return angles.transpose(0, 3, 1, 2)
+
+
+def sweep_times(triggers) -> np.ndarray:
+    """Each trigger's sweeps' times ``(n, station, sweep)``, s from the trigger's (the second
+    sweep of its last station), negative: when each crossed the deck (:func:`_sweep_tick`)."""
+    ticks = np.array([[[_sweep_tick(b) for b in t.blocks[k]] for k in range(len(t.blocks))]
+                      for t in triggers], np.int64)
+    return -((ticks[:, -1:, 1:] - ticks) & MASK) / TICKS_PER_S
+
+
 class PulseProcessor:
     """The pulse processor and the crossing-beam trigger, frame by frame: ``feed`` a frame,
     read the triggered estimates' raw angles and sweep times from ``out``; the mock's
@@ -236,10 +264,8 @@ class PulseProcessor:
         self.pairs: dict[int, int] = {}
         self.shapes: dict = {}  # relaxed: per (channel, sweep), the last block's sensor offsets
         self.rotor: dict = {}  # relaxed: per channel, (t_us, ts0, period) of the last decoded sweep
-        self.sweep_ticks: dict[int, tuple[int, int]] = {}  # per channel, FPGA ticks when its
-        # latest two sweeps crossed the deck; out: (t_us, stations, raw (sensor, station, sweep),
-        # sweep_s (station, sweep): each sweep's time in s from the trigger's, negative)
-        self.out: list[tuple[int, tuple[int, int], np.ndarray, np.ndarray]] = []
+        self.pair_blocks: dict[int, tuple[_Block, _Block]] = {}  # per channel, its latest pair
+        self.out: list[Trigger] = []  # the crossing-beam triggers, in order
 
     def feed(self, f: Frame) -> None:
         self._clear_stale(f.t_us)
@@ -377,7 +403,7 @@ class PulseProcessor:
                 return
         self.angles[ch] = (first.offsets, block.offsets)
         self.angles_us[ch] = t_us
-        self.sweep_ticks[ch] = (_sweep_tick(first), _sweep_tick(block))
+        self.pair_blocks[ch] = (first, block)
         self.pairs[ch] = self.pairs.get(ch, 0) + 1
         if self.on_angles is not None:
             self.on_angles(ch, t_us, calculate_angles(*self.angles[ch], ch))
@@ -396,11 +422,8 @@ class PulseProcessor:
         self.received.add(ch)
         if ch == 1:
             if 0 in self.angles and 1 in self.angles:
-                trigger = self.sweep_ticks[1][1]
-                sweep_s = np.array([[-_diff(trigger, tick) / TICKS_PER_S for tick in self.sweep_ticks[c]]
-                                    for c in (0, 1)])
-                raw = np.stack([calculate_angles(*self.angles[c], c) for c in (0, 1)], axis=1)
-                self.out.append((t_us, (0, 1), raw, sweep_s))
+                self.out.append(Trigger(t_us, (0, 1), (self.angles[0], self.angles[1]),
+                                        (self.pair_blocks[0], self.pair_blocks[1])))
             self.angles.pop(0, None)  # pulseProcessorProcessed: both consumed
             self.angles.pop(1, None)
 
@@ -511,8 +534,8 @@ def estimate_triggered(out, system: LighthouseSystem, processor: PulseProcessorS
     if not out:
         return EstimateSeries(CROSSING_BEAM, np.zeros(0), np.zeros((0, 3), dtype),
                               np.zeros(0, dtype))
-    t = np.array([o[0] for o in out], np.float64) / 1000.0
-    raw = np.stack([o[2] for o in out])  # (n, sensor, 2 stations, 2 sweeps)
+    t = np.array([o.t_us for o in out], np.float64) / 1000.0
+    raw = raw_angles(out)  # (n, sensor, 2 stations, 2 sweeps)
     corrected = np.full_like(raw, np.nan)
     for k in range(2):
         there = np.isfinite(raw[:, :, k]).all(axis=-1)  # a sensor a three-sensor block lacks
@@ -524,7 +547,7 @@ def estimate_triggered(out, system: LighthouseSystem, processor: PulseProcessorS
         position, delta, ok = crossing_beam.estimate(corrected, system, (0, 1), dtype)
     position = position[ok]
     if compensate_motion:
-        sweep_s = np.stack([o[3] for o in out])[ok]
+        sweep_s = sweep_times(out)[ok]
         shift = motion_shift(position, t[ok] / 1000, sweep_s, system, (0, 1))
         position = (position - np.nan_to_num(shift)).astype(dtype)
     return EstimateSeries(CROSSING_BEAM, t[ok], position, delta[ok])

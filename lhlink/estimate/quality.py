@@ -118,8 +118,8 @@ def onboard_sweep_times(log: UsdLog, system: LighthouseSystem, t_ms: np.ndarray)
     p = frames.fed_log(log, system, LH2_FIRMWARE)
     if not p.out:
         return None
-    replay_ms = np.array([o[0] for o in p.out], np.float64) / 1000
-    sweep_s = np.stack([o[3] for o in p.out])
+    replay_ms = np.array([o.t_us for o in p.out], np.float64) / 1000
+    sweep_s = frames.sweep_times(p.out)
     t = np.asarray(t_ms, np.float64)
     right = np.searchsorted(replay_ms, t).clip(0, len(replay_ms) - 1)
     left = (right - 1).clip(0)

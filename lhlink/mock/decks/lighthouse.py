@@ -42,7 +42,7 @@ from ...estimate import crossing_beam, measurement, registry
 from ...estimate.calibration import correct
 from ...estimate.constants import LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
 from ...estimate.frames import (CYCLE_PERIODS, DIAGONAL_MEMORY_MS, MASK, TICKS_PER_US, Frame,
-                                estimate_triggered)
+                                Trigger, estimate_triggered)
 from ...estimate.lighthouse_core_v2 import (SWEEP_ID_SECOND, LighthouseCoreV2, Measurement,
                                             trigger)
 from ...estimate.live import LiveCrossingBeam
@@ -351,9 +351,9 @@ class LighthouseDeck:
                 continue
             done = len(p.out)
             p.feed(frame)
-            for t_us, pair, raw, _ in p.out[done:]:
+            for fired in p.out[done:]:
                 if self.method == 0 and self.core is None:
-                    self._estimate_from(t_us, pair, raw)
+                    self._estimate_from(fired)
             p.out.clear()
             if self.core is not None:
                 self.core.frame_done(frame.t_us // 1000)
@@ -396,14 +396,15 @@ class LighthouseDeck:
         else:
             self.feed(t_us, station, raw)
 
-    def _estimate_from(self, t_us: int, pair, raw: np.ndarray) -> None:
+    def _estimate_from(self, fired: Trigger) -> None:
         """The triggered estimate, computed as the offline replay does (with the recent ones:
         a three-sensor estimate is corrected by the last four-sensor one)."""
+        t_us = fired.t_us
         if self.pulse_processor.diagonals:  # only it looks back; the others need one
-            self._recent = [e for e in self._recent if t_us - e[0] <= DIAGONAL_MEMORY_MS * 1000]
-            self._recent.append((t_us, pair, raw))
+            self._recent = [e for e in self._recent if t_us - e.t_us <= DIAGONAL_MEMORY_MS * 1000]
+            self._recent.append(fired)
         else:
-            self._recent = [(t_us, pair, raw)]
+            self._recent = [fired]
         est = estimate_triggered(self._recent, self.onboard(), self.pulse_processor)
         if len(est.t_ms) and est.t_ms[-1] == t_us / 1000:
             self._estimate(t_us, est.position[-1], float(est.delta[-1]))
