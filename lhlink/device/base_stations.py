@@ -15,7 +15,11 @@ from .telemetry import Stream
 SYSTEM_TYPE = "lighthouse.systemType"
 RECEIVED = "lighthouse.bsReceive"  # stations whose light the deck decoded, per fifth second
 LISTEN_MS = 1000  # how long (the Crazyflie's clock) to listen for stations after an upload
-STALE_MS = 300  # bsReceive's first interval may still hold what the old system type decoded
+STALE_MS = 500
+"""How long after the system type is set bsReceive may still name what the old type decoded: the
+fifth-second interval the switch falls in counts the frames before it, and the firmware
+publishes that interval at its end, so only the one after is clean (two intervals, and a
+margin; the Crazyflie's clock, however fast the link was)."""
 
 
 def _to_cflib(record):
