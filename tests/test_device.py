@@ -11,6 +11,7 @@ import threading
 import numpy as np
 import pytest
 
+from lhlink.mock.flight.setpoint import VELOCITY
 from lhlink.mock.server import LinkSettings, MockServer
 from lhlink.protocol import system_config, usdlog
 from support import SCENE_CONFIG, big_log, dataset_scene, mock_server, run
@@ -279,6 +280,27 @@ def fly(cf):
 '''
 
 
+def _commanded_velocities(commander) -> list:
+    """Every setpoint the commander takes, as (simulated s, vx, vy) of its horizontal velocity
+    (0 for a setpoint of another kind), recorded as the mock takes them."""
+    taken, take = [], commander.set
+
+    def set(setpoint, priority, t_s):
+        take(setpoint, priority, t_s)
+        if commander.setpoint is setpoint:
+            moving = setpoint.mode["x"] == setpoint.mode["y"] == VELOCITY
+            taken.append((t_s, *(setpoint.velocity[:2] if moving else (0.0, 0.0))))
+    commander.set = set
+    return taken
+
+
+def _displacement(commanded: list) -> np.ndarray:
+    """Where the commanded velocities take a body, each held until the next setpoint."""
+    t, vx, vy = np.array(commanded, float).T
+    dt = np.diff(t, append=t[-1])
+    return np.cumsum(np.stack([vx * dt, vy * dt], axis=1), axis=0)
+
+
 def test_a_motion_commander_square_is_recorded_and_accurate(tmp_path, capsys, monkeypatch):
     """The user's own cflib flight in a session: MotionCommander flies in real time, so the mock does too."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
@@ -297,6 +319,7 @@ def test_a_motion_commander_square_is_recorded_and_accurate(tmp_path, capsys, mo
                     path.append(truth)
 
     with MockServer(dataset_scene(), port=0, card=tmp_path / "card") as mock:
+        commanded = _commanded_velocities(mock.cf.stabilizer.commander)
         stop = threading.Event()
         watcher = threading.Thread(target=watch, args=(mock, stop), daemon=True)
         watcher.start()
@@ -316,7 +339,13 @@ def test_a_motion_commander_square_is_recorded_and_accurate(tmp_path, capsys, mo
     from lhlink.analysis.folders import analyze_folder
     result = analyze_folder(tmp_path / "square")
     flying = np.array(path)
-    assert np.ptp(flying[:, 0]) == pytest.approx(1.0, abs=0.1) and np.ptp(flying[:, 1]) == pytest.approx(1.0, abs=0.1)
+    # MotionCommander times each side by the wall clock (a sleep between velocity setpoints), so
+    # how far it asks the Crazyflie to go depends on how busy the machine is: the body flies the
+    # square the setpoints make on the mock's own clock, a side of about 1 m on a quiet machine
+    asked = _displacement(commanded)
+    for axis in (0, 1):
+        assert 0.5 < np.ptp(asked[:, axis]) < 1.5, np.ptp(asked, axis=0)
+        assert np.ptp(flying[:, axis]) == pytest.approx(np.ptp(asked[:, axis]), abs=0.1)
     assert np.median(flying[:, 2]) == pytest.approx(0.5, abs=0.05)
     assert not result.stationary and result.files[0].accuracy.mean_m < 0.01  # as the HL flights
 
