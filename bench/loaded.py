@@ -35,7 +35,8 @@ def spin() -> None:
 
 
 def timed(argv: list[str], limit_s: float) -> tuple[bool, float, str]:
-    """(passed, wall seconds, the output's last line) of one run in a fresh folder."""
+    """(passed, wall seconds, the output's last line and, for a failed suite, the tests that
+    failed) of one run in a fresh folder."""
     with tempfile.TemporaryDirectory(prefix="lhlink-loaded-") as tmp:
         argv = [a.format(tmp=tmp) for a in argv]
         start = time.monotonic()
@@ -45,7 +46,10 @@ def timed(argv: list[str], limit_s: float) -> tuple[bool, float, str]:
             return False, time.monotonic() - start, f"no end within {limit_s:g} s"
         ok = result.returncode == 0
         lines = (result.stdout if ok else result.stderr or result.stdout).strip().splitlines()
-        return ok, time.monotonic() - start, (lines or [""])[-1].strip()[:120]
+        failed = [line.split(" - ")[0] for line in result.stdout.splitlines()
+                  if line.startswith(("FAILED ", "ERROR "))]
+        last = (lines or [""])[-1].strip()[:120]
+        return ok, time.monotonic() - start, "; ".join([last] + failed)
 
 
 def main() -> int:
