@@ -40,6 +40,8 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+from _common import WRITE_FLAG, results
+
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = Path(__file__).resolve().parent
 CPU_SIM_S = 4.0  # simulated seconds measured, each part
@@ -343,6 +345,7 @@ def main(argv=None) -> int:
     parser.add_argument("--force", action="store_true", help="run the real-time part whatever the load")
     parser.add_argument("--cpu-only", action="store_true", help="the CPU figures only")
     parser.add_argument("--realtime-only", action="store_true", help="the real-time part only")
+    parser.add_argument(WRITE_FLAG, action="store_true", help="also write the figures to docs/results.md")
     parser.add_argument("--cpu-child", help=argparse.SUPPRESS)
     parser.add_argument("--serve-child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -352,8 +355,14 @@ def main(argv=None) -> int:
     if args.serve_child:
         _serve_child(args.serve_child, args.scene)
         return 0
+    with results("swarm-scale"):
+        return measure(args)
+
+
+def measure(args) -> int:
     scene = str(Path(args.scene).resolve()) if args.scene else None
-    print(f"swarm scale: {os.cpu_count()} cores, scene {scene or 'packaged (two LH2 stations)'}",
+    shown = Path(scene).relative_to(ROOT) if scene and Path(scene).is_relative_to(ROOT) else scene
+    print(f"swarm scale: {os.cpu_count()} cores, scene {shown or 'packaged (two LH2 stations)'}",
           flush=True)
     if not args.realtime_only:
         best = cpu_part(args.before, scene, args.repeat)
