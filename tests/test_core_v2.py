@@ -27,7 +27,8 @@ from lhlink.estimate.registry import (DATASET_BUILD, LH2_FIRMWARE, LH2_FIRMWARE_
 from lhlink.estimate.series import onboard
 from lhlink.estimate.system import LighthouseSystem
 from lhlink.mock.crazyflie import SimCrazyflie
-from lhlink.mock.scene import DEFAULT_SCENE, load, standing
+from lhlink.device.session import SessionOptions, pattern
+from lhlink.mock.scene import DEFAULT_SCENE, SCENES, load, standing
 from lhlink.protocol import usdlog
 from lhlink.protocol.firmware import FIRMWARE_RELEASE
 from lhlink.protocol.usdlog import EventType, Field, LogWriter
@@ -199,6 +200,7 @@ on:fixedFrequency
 stateEstimate.x
 stateEstimate.y
 stateEstimate.z
+sys.isFlying
 gyro.x
 gyro.y
 gyro.z
@@ -217,6 +219,7 @@ lighthouse.z
 lighthouse.delta
 """ + "".join(name + "\n" for name in replay_v2.CROSSING_BEAM_ANGLES)
 SECONDS = 6.0
+FOUR_STATIONS = SCENES / "four-stations.yaml"  # the packaged room, max_n_bs 4
 SETTLED_MS = 2000  # the filter's first seconds from reset, left out of the comparison
 
 
@@ -225,16 +228,28 @@ LEVELS = ("firmware", "ideal")
 default), or every sweep a sensor sees as an angle."""
 
 
-def _record(tmp_path, build: str, method: int, processor: str = "firmware"):
+def _record(tmp_path, build: str, method: int, processor: str = "firmware",
+            scene_name=DEFAULT_SCENE, seconds: float = SECONDS, fly: bool = False, spy=None):
+    """A recording of ``seconds`` with the IMU noise off (the filter's inputs are then the
+    samples the card logs: see lhlink.estimate.ekf_replay), standing or, with ``fly``, taking
+    off into the first leg of ``--fly sweep``'s pattern; ``spy(cf)`` before it starts."""
     (tmp_path / "config.txt").write_text(CONFIG)
-    scene = load(DEFAULT_SCENE)
-    scene.gyro_std_dps = scene.acc_std_g = 0.0  # the log's IMU samples are then the filter's
+    scene = load(scene_name)
+    scene.gyro_std_dps = scene.acc_std_g = 0.0
     scene.pulse_processor = pulse_processor(processor, LH2)
     cf = SimCrazyflie(scene, tmp_path, build=build)
+    if spy is not None:
+        spy(cf)
     cf.usd.mount()
     cf.set_param("lighthouse.method", method)
     cf.usd.set_logging(1, cf.cf_us(0))
-    cf.advance(SECONDS)
+    if fly:
+        cf.advance(0.3)
+        cf.stabilizer.planner.takeoff(cf.t, SessionOptions.height_m, 0.0, False, 1.0)
+        cf.advance(1.4)
+        first = pattern("sweep", SessionOptions.box, np.random.default_rng(0))[0]
+        cf.stabilizer.planner.go_to(cf.t, False, False, first.tolist(), 0.0, 2.0)
+    cf.advance(seconds)
     values = {v.name: v.get() for v in cf.logvars.items if v.group == "lighthouse"}
     cf.usd.set_logging(0, cf.cf_us(cf.t))
     return cf, usdlog.loads(cf.usd.last_closed), values
@@ -288,6 +303,24 @@ def test_the_offline_ekf_reproduces_the_logged_estimates_as_closely_as_2021s(met
     ours = _replay_vs_logged(log, system)
     for got in (ours, replayed_2021):  # the same bound for both builds: 10 um median, 0.1 mm max
         assert got[0] < 1e-5 and got[1] < 1e-4, (ours, replayed_2021)
+
+
+def test_the_offline_ekf_follows_a_four_station_flight_as_closely(tmp_path):
+    """The identity bound in the four-station room, flying: the filter's every input is in the
+    log (sweeps and yaw errors in the order the Kalman task took them, each in the pass after
+    its time; the IMU sample of each prediction; sys.isFlying). With the IMU noise on it cannot
+    hold: the card's sample is another draw than the filter's (as on a Crazyflie, whose filter
+    averages the ten 1 kHz samples between predictions, of which the log holds one)."""
+    cf, log, _ = _record(tmp_path, FIRMWARE_RELEASE, 1, scene_name=FOUR_STATIONS, seconds=4.5,
+                         fly=True)
+    assert set(log["estSweepAngle"]["baseStationId"]) == {0, 1, 2, 3}
+    flying = log["fixedFrequency"]["sys.isFlying"]
+    assert flying[0] == 0 and flying[-1] == 1  # it took off while recording
+    track = onboard(log).position
+    assert track[-1, 2] > 0.5 and np.linalg.norm(track[-1, :2] - track[0, :2]) > 0.3
+    system = LighthouseSystem.from_config(load(FOUR_STATIONS).system)
+    median, largest = _replay_vs_logged(log, system)
+    assert median < 1e-5 and largest < 1e-4, (median, largest)
 
 
 def test_the_offline_ekf_works_the_yaw_errors_out_when_none_were_logged(method_1):

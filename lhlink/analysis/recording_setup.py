@@ -20,7 +20,7 @@ from lhlink.protocol.firmware import (BUILDS, CROSSING_BEAM, EKF, FIRMWARE_RELEA
                                       LIGHTHOUSE_METHODS, log_variable_names)
 from lhlink.protocol.usdconfig import EventBlock, UsdConfig
 
-from ..estimate import replay_v2
+from ..estimate import ekf_replay, replay_v2
 
 _STATE = ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z"]
 _IMU = ["gyro.x", "gyro.y", "gyro.z", "acc.x", "acc.y", "acc.z"]
@@ -34,13 +34,17 @@ def paper_setup(method: str = CROSSING_BEAM, build: str = FIRMWARE_RELEASE) -> U
     ``config.txt``, or for ``"ekf"`` the Lighthouse part of ``config_kalman.txt``. On 2026.08
     the crossing beam's estimates are ``estPosition`` events with ``lighthouse.x/y/z/delta`` and
     the corrected angles they were computed from (``lighthouse.angle0x`` ... ``angle1y_3``), the
-    EKF's sweeps ``estSweepAngle`` with its yaw errors ``estYawError``."""
+    EKF's sweeps ``estSweepAngle`` with its yaw errors ``estYawError``, and the 100 Hz samples
+    hold ``sys.isFlying``, the flag its filter predicts with."""
     if method not in LIGHTHOUSE_METHODS:
         raise ValueError(f"method is {CROSSING_BEAM!r} or {EKF!r}, not {method!r}")
     if build not in BUILDS:
         raise ValueError(f"firmware is one of {', '.join(BUILDS)}, not {build!r}")
     lh = LIGHTHOUSE_EVENTS[build]
-    blocks = [EventBlock(FIXED_FREQUENCY, ["lighthouse.delta", *_STATE, *_IMU], 100, 1),
+    periodic = ["lighthouse.delta", *_STATE, *_IMU]
+    if lh.sweep_angles == replay_v2.SWEEPS:  # 2026.08's filter reads supervisorIsFlying()
+        periodic.append(ekf_replay.IS_FLYING)
+    blocks = [EventBlock(FIXED_FREQUENCY, periodic, 100, 1),
               EventBlock("activeMarkerModeChanged")]
     needs = _replay_needs(build, method)
     wanted: dict[str, list[str]] = {event: [] for event, _ in needs}  # event -> its variables

@@ -284,6 +284,22 @@ class Ekf:
         self.scalar_update(h, float(self.S[D2] - yaw_error), std)
 
 
+def pass_start(ekf: Ekf, now_ms: int, noise_until_ms: int,
+               prediction: tuple | None = None) -> int:
+    """The start of the Kalman task's pass at ``now_ms`` (estimator_kalman.c's ``kalmanTask``,
+    one pass a millisecond): the process noise of the passes after ``noise_until_ms`` that did
+    nothing else, then a due prediction ``(acc, gyro, dt_s, flying)`` (``kalmanCorePredict``),
+    then this pass's own process noise (``kalmanCoreAddProcessNoise``); the pass's queued
+    measurements and its finalize follow. Returns the millisecond the noise is added up to."""
+    if prediction is None:
+        ekf.add_process_noise(now_ms - noise_until_ms)
+    else:
+        ekf.add_process_noise(now_ms - 1 - noise_until_ms)
+        ekf.predict(*prediction)
+        ekf.add_process_noise(1)
+    return now_ms
+
+
 def _sin(x, f):
     # scalars here: the table sine in Python floats is far cheaper than through numpy
     return f(arm_sin_scalar(float(x))) if f == np.float32 else np.sin(x)

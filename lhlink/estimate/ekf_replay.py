@@ -1,22 +1,33 @@
 """Replay the Crazyflie's EKF over a recorded log: its IMU samples and raw Lighthouse sweeps.
 
-The firmware's loop, on the log's clock: every 1 ms tick adds process noise,
-every 10 ms the filter predicts with the IMU samples since the last
-prediction (``fixedFrequency`` logs ``gyro.*`` in deg/s and ``acc.*`` in g at
-100 Hz), and each logged sweep is a scalar update at its timestamp, predicted
-through the calibration model of the station's rotor, then the attitude error
-is folded into the reference at the end of the tick. A station frame with all
-four sensors also gives a yaw-error update from its rays, as the firmware
-derives it.
+The firmware's Kalman task, on the log's clock (estimator_kalman.c ``kalmanTask``, one pass a
+millisecond): every pass adds process noise, every 10 ms (on the grid of the first logged IMU
+sample) a pass predicts with the IMU samples since the last prediction (``fixedFrequency`` logs
+``gyro.*`` in deg/s and ``acc.*`` in g at 100 Hz), and each logged sweep is a scalar update in
+the pass that takes it, predicted through the calibration model of the station's rotor; the
+attitude error is folded into the reference at the end of the pass (:func:`.ekf.pass_start`
+orders a pass). The estimate reported is the state each prediction's pass leaves, the state a
+log sample reads. A station frame with all four sensors also gives a yaw-error update from its
+rays, as the firmware derives it.
 
 A firmware 2026.08 log holds no ``lhAngle``: its sweeps are the ``estSweepAngle`` events (raw
-angles, as the filter took them), and its yaw errors the ``estYawError`` events where logged,
-else worked out per station frame as 2026.08 does, from the state before the frame's sweeps
-(:mod:`.replay_v2`, :mod:`.lighthouse_core_v2`).
+angles, as the filter took them, each in the first pass after its time: the queue is read once
+a pass), and its yaw errors the ``estYawError`` events where logged, else worked out per station
+frame as 2026.08 does, from the state before the frame's sweeps (:mod:`.replay_v2`,
+:mod:`.lighthouse_core_v2`).
 
-Whether the Crazyflie was flying is not logged (the firmware knows it from
-its thrust commands): it is recognised from the motors' vibration in the
-accelerometer (0.5 s windows with a standard deviation above 8 mg).
+Whether the Crazyflie was flying (the filter's ``quadIsFlying``; 2026.08 reads
+``supervisorIsFlying()``) is, on a 2026.08 log, ``sys.isFlying`` where ``fixedFrequency`` logs
+it; otherwise it is recognised from the motors' vibration in the accelerometer (0.5 s windows
+with a standard deviation above 8 mg).
+
+Each prediction takes the IMU samples logged since the last one. A Crazyflie's filter averages
+every sample of its 1 kHz IMU between predictions (``axis3fSubSampler``) while the log holds one
+in ten, so with IMU noise the replay's inputs differ from the filter's by that noise and the
+replay follows the onboard estimate closely, not exactly. The mock's filter takes one IMU
+sample per prediction, at the card's 100 Hz samples: with its IMU noise off the logged samples
+are the filter's inputs and the replay of the mock's log follows its estimates but for float
+rounding.
 """
 from __future__ import annotations
 
@@ -30,7 +41,7 @@ from lhlink.protocol.usdlog import UsdLog
 from ..errors import EstimatorInputError
 from .calibration import lh2_to_lh1
 from .constants import GRAVITY, LH1, LH2, N_SENSORS, SENSOR_POSITIONS_M
-from .ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models
+from .ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models, pass_start
 from .rays import ray_directions
 from .crossing_beam_replay import _latest, angle_events, correct_angles, processing_cycles
 from . import replay_v2
@@ -62,6 +73,18 @@ def imu_samples(log: UsdLog):
     gyro = np.stack([ff[f"gyro.{a}"] for a in "xyz"], -1).astype(np.float64)
     acc = np.stack([ff[f"acc.{a}"] for a in "xyz"], -1).astype(np.float64)
     return ff.timestamp_ms, gyro, acc
+
+
+IS_FLYING = "sys.isFlying"  # supervisor.c's LOG_ADD_CORE(isFlying): supervisorIsFlying()
+
+
+def flying(log: UsdLog, acc_g: np.ndarray) -> np.ndarray:
+    """Whether a 2026.08 Crazyflie was flying at each IMU sample: ``sys.isFlying`` where logged
+    beside the samples, else from the accelerometer's vibration (:func:`flying_flags`)."""
+    ff = log["fixedFrequency"]
+    if IS_FLYING in ff.fields:
+        return np.asarray(ff[IS_FLYING]) != 0
+    return flying_flags(acc_g)
 
 
 def flying_flags(acc_g: np.ndarray) -> np.ndarray:
@@ -121,7 +144,7 @@ class _Inputs:
         m = self.v2 = replay_v2.measurements(log, system)
         self.system, self.yaw_updates = system, yaw_updates
         self.angle_t_ms = m.t_ms[m.station >= 0]
-        self.flying = flying_flags(self.acc_g)
+        self.flying = flying(log, self.acc_g)
         self.models = ekf_models(system)
         self.imu_ms = np.floor(t_imu).astype(np.int64)
         # estimatorEnqueue's measurements wait in the queue for the Kalman task's next 1 ms loop
@@ -144,28 +167,27 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
     out_t, out_p, out_q = [], [], []
     k_imu = k_ang = 0
     pose = None  # 2026.08: the filter's pose when the current station frame began
-    last_noise = last_predict = start
+    interval = params.predict_interval_ms
+    # the predictions on the grid of the first IMU sample, that one the first
+    last_noise, last_predict = start, int(imu_ms[0]) - interval
     pending = []  # IMU samples since the last prediction
     frame: set[int] = set()  # stations seen in the current processing cycle
     current_cycle = -1
-    # walk the ticks that have something to do: predictions, sweeps
-    ticks = np.unique(np.concatenate([np.arange(start, end + 1, params.predict_interval_ms),
+    # walk the Kalman task's passes that have something to do: predictions, sweeps
+    ticks = np.unique(np.concatenate([np.arange(int(imu_ms[0]), end + 1, interval),
                                       angle_ms[angle_ms <= end]]))
     for tick in ticks:
         while k_imu < len(imu_ms) and imu_ms[k_imu] <= tick:
             pending.append(k_imu)
             k_imu += 1
-        if tick - last_predict >= params.predict_interval_ms and pending:
+        prediction = None
+        if tick - last_predict >= interval and pending:
             g = np.radians(inp.gyro_dps[pending].mean(axis=0))
             acc = inp.acc_g[pending].mean(axis=0) * GRAVITY
-            ekf.predict(acc, g, (tick - last_predict) / 1000, bool(inp.flying[pending[-1]]))
+            prediction = (acc, g, (tick - last_predict) / 1000, bool(inp.flying[pending[-1]]))
             last_predict = tick
             pending = []
-            out_t.append(tick)
-            out_p.append(ekf.position)
-            out_q.append(ekf.q[[1, 2, 3, 0]])  # the filter keeps w, x, y, z
-        ekf.add_process_noise(int(tick - last_noise))
-        last_noise = tick
+        last_noise = pass_start(ekf, int(tick), int(last_noise), prediction)
         while k_ang < len(angle_ms) and angle_ms[k_ang] <= tick:
             i = k_ang
             k_ang += 1
@@ -186,6 +208,10 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
             ekf.update_sweep(SENSOR_BODY[inp.sensor[i]], origin, rot, model, tilt, inp.raw[i], std,
                              gates[sid], float(tick))
         ekf.finalize_supervised()
+        if prediction is not None:  # the state the pass leaves, as the log reads it
+            out_t.append(tick)
+            out_p.append(ekf.position)
+            out_q.append(ekf.q[[1, 2, 3, 0]])  # the filter keeps w, x, y, z
     return EstimateSeries(EKF, np.asarray(out_t, np.float64), np.asarray(out_p, np.float64), None,
                           inp.angle_t_ms, np.asarray(out_q, np.float64).reshape(-1, 4))
 

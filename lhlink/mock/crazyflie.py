@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,7 @@ from lhlink.protocol.firmware import ACTIVE_MARKER_OFF, BUILD_TAGS
 from lhlink.protocol.lighthouse_mem import Calibration, Geometry
 
 from ..estimate.constants import GRAVITY
-from ..estimate.ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models
+from ..estimate.ekf import SENSOR_BODY, Ekf, EkfParams, OutlierFilter, ekf_models, pass_start
 from ..estimate.lighthouse_core_v2 import Measurement, Position, SweepAngle, YawError
 from .decks import CATALOG
 from .decks.lighthouse import LighthouseDeck
@@ -181,7 +182,9 @@ class SimCrazyflie:
         self._stalled: set[str] = set()  # parts stopped until this boot ends (Health.stopped)
         self._step_count = 0
         self._ekf, self._ekf_gates, self._since_predict = Ekf(self._ekf_params()), {}, 0.0
-        self._ekf_queue: list[Measurement] = []  # 2026.08: estimatorEnqueue's, for the next pass
+        # 2026.08: estimatorEnqueue's (t_us, measurement), for the Kalman task's next pass
+        self._ekf_queue: deque[tuple[int, Measurement]] = deque()
+        self._start_kalman_task(self.cf_us(self.t) // 1000)
         self._ekf_warned_at = -math.inf  # estimator_kalman.c holds the reset warning back 2 s
         self._models, self._models_for = {}, None
         self._boot_console = (
@@ -309,12 +312,19 @@ class SimCrazyflie:
 
     def _tick(self, t: float) -> None:
         """The tick's parts, each on its own: a failing estimator stops neither the card nor the
-        log data."""
+        log data. The deck first: the frames its UART has carried by now reach the pulse
+        processor, and what the core enqueues from them waits for the Kalman task's passes at
+        their times, which the estimator runs next."""
         self._next_tick = t + TICK_S
         now_us = self.cf_us(t)
-        self._guarded(ESTIMATOR, self._ekf_tick, t)
         self._guarded(LH_DECK, self.lighthouse.update_status, t, self.cf_us)
+        if self.lighthouse.core is None:
+            self._guarded(ESTIMATOR, self._ekf_tick, t)
+        else:  # the card's sample due now reads the Kalman task's pass of its millisecond
+            self._guarded(ESTIMATOR, self._kalman_task, t, self.usd.next_sample_ms(now_us))
         self._guarded(USD_DECK, self.usd.advance, now_us, TICK_S)
+        if self.lighthouse.core is not None:
+            self._guarded(ESTIMATOR, self._kalman_task, t)
         self._guarded(LOG, self._log_tick, now_us)
 
     def _log_tick(self, now_us: int) -> None:
@@ -329,9 +339,10 @@ class SimCrazyflie:
                          **{field: v(name) for name, field in EKF_NOISE_PARAMS.items()})
 
     def _ekf_tick(self, t: float) -> None:
-        # 2026.08 feeds the Kalman filter in either method (method 0: the crossing beam's
-        # positions and yaw errors)
-        if self.lighthouse.method != 1 and self.lighthouse.core is None:
+        """The 2021 build's filter, for lighthouse.method 1: a prediction every other tick, each
+        sweep taken as the deck gives it. (2026.08 feeds its Kalman task in either method, method
+        0 the crossing beam's positions and yaw errors: :meth:`_kalman_task`.)"""
+        if self.lighthouse.method != 1:
             return
         ekf = self._ekf
         ekf.add_process_noise(int(round(TICK_S * 1000)))
@@ -341,13 +352,15 @@ class SimCrazyflie:
             gyro = np.radians(self._gyro_dps())
             ekf.predict(acc, gyro, self._since_predict, self.body.flying)
             self._since_predict = 0.0
-        queued, self._ekf_queue = self._ekf_queue, []
-        for m in queued:  # updateQueuedMeasurements
-            self._ekf_measurement(m)
-        if ekf.finalize_supervised() and t - self._ekf_warned_at >= EKF_WARNING_HOLD_BACK_S:
+        self._finalize_supervised(t)
+        self.estimate = ekf.position.astype(float)
+
+    def _finalize_supervised(self, t: float) -> None:
+        """The end of a pass: finalize, and the supervisor's reset with its console warning (held
+        back 2 s, estimator_kalman.c's WARNING_HOLD_BACK_TIME)."""
+        if self._ekf.finalize_supervised() and t - self._ekf_warned_at >= EKF_WARNING_HOLD_BACK_S:
             self._ekf_warned_at = t
             self.console("State out of bounds, resetting\n")
-        self.estimate = ekf.position.astype(float)
 
     def _ekf_sweep(self, t_ms: float, station: int, sensor: int, sweep: int, raw: float) -> None:
         """One sweep for the EKF, from the deck's frame (a failure is the estimator's, not the deck's)."""
@@ -364,13 +377,59 @@ class SimCrazyflie:
         self._ekf.update_sweep(SENSOR_BODY[sensor], origin, rot, model, tilt, raw, std, gate, t_ms)
 
     def _ekf_enqueue(self, t_us: int, m: Measurement) -> None:
-        """2026.08: a measurement the Lighthouse core enqueued, for the filter's next pass (the
-        firmware's Kalman task takes its queue every 1 ms, so its 20 slots never fill at the
-        Lighthouse's rates; here the queue waits for the next tick and holds what comes)."""
-        self._ekf_queue.append(m)
+        """2026.08: a measurement the Lighthouse core enqueued at ``t_us``, for the Kalman task's
+        next pass (it takes its queue every 1 ms, so its 20 slots never fill at the Lighthouse's
+        rates)."""
+        self._ekf_queue.append((t_us, m))
 
-    def _ekf_measurement(self, m: Measurement) -> None:
-        """One queued measurement into the filter (estimator_kalman.c's updateQueuedMeasurements)."""
+    def _start_kalman_task(self, now_ms: int) -> None:
+        """2026.08's Kalman task as it starts (kalmanTask, kalmanCoreInit): its predictions on a
+        10 ms grid of the Crazyflie's clock (``nextPredictionMs = nowMs + 10`` after each, the task
+        started with the clock, as the uSD task's fixed-frequency loop is: the card's 100 Hz
+        samples come at the predictions), the first due now or at the next grid point."""
+        interval = self._ekf.params.predict_interval_ms
+        self._next_prediction_ms = -(-now_ms // interval) * interval
+        self._last_prediction_ms = self._next_prediction_ms - interval  # kalmanCore's lastPredictionMs
+        self._pass_ms = self._noise_ms = now_ms
+
+    def _kalman_task(self, t: float, until_ms: int | None = None) -> None:
+        """2026.08's Kalman task (estimator_kalman.c ``kalmanTask``) up to the Crazyflie's clock
+        now: one pass per millisecond, run here where a pass does more than add process noise.
+        A pass at or after ``nextPredictionMs`` predicts, over the milliseconds since the last
+        prediction, with the IMU as it is now (the mock's IMU gives the filter one sample per
+        prediction: the sub-sampler's mean of one; with the IMU noise off, the sample the card
+        logs at that instant) and ``supervisorIsFlying()``; every pass takes the measurements
+        enqueued before it (``updateQueuedMeasurements``, each at the first pass at or after its
+        time), then finalizes, and the supervisor resets a state out of bounds. With
+        ``until_ms``, the passes up to that millisecond only."""
+        ekf, queue = self._ekf, self._ekf_queue
+        now_ms = self.cf_us(t) // 1000
+        if until_ms is not None:
+            now_ms = min(now_ms, until_ms)
+        while True:
+            n = self._next_prediction_ms
+            if queue:
+                n = min(n, max(-(-queue[0][0] // 1000), self._pass_ms + 1))
+            if n > now_ms:
+                break
+            prediction = None
+            if n >= self._next_prediction_ms:
+                acc = np.asarray(self._accelerometer_g()) * GRAVITY
+                prediction = (acc, np.radians(self._gyro_dps()),
+                              (n - self._last_prediction_ms) / 1000,
+                              self.stabilizer.supervisor.is_flying)
+                self._last_prediction_ms = n
+                self._next_prediction_ms = n + ekf.params.predict_interval_ms
+            self._noise_ms = pass_start(ekf, n, self._noise_ms, prediction)
+            while queue and queue[0][0] <= n * 1000:
+                self._ekf_measurement(queue.popleft()[1], n)
+            self._pass_ms = n
+            self._finalize_supervised(t)
+        self.estimate = ekf.position.astype(float)
+
+    def _ekf_measurement(self, m: Measurement, now_ms: int) -> None:
+        """One queued measurement into the filter (estimator_kalman.c's updateQueuedMeasurements)
+        in the Kalman task's pass at ``now_ms``."""
         if isinstance(m, SweepAngle):
             models = self._ekf_models()
             if (m.base_station, m.sweep) not in models:
@@ -378,7 +437,7 @@ class SimCrazyflie:
             origin, rot, model, tilt = models[m.base_station, m.sweep]
             gate = self._ekf_gates.setdefault(m.base_station, OutlierFilter())
             self._ekf.update_sweep(SENSOR_BODY[m.sensor], origin, rot, model, tilt, m.angle, m.std,
-                                   gate, self.cf_us(self.t) / 1000)
+                                   gate, float(now_ms))
         elif isinstance(m, YawError):
             self._ekf.update_yaw_error(m.yaw_error, m.std)
         elif isinstance(m, Position):
@@ -661,3 +720,5 @@ class SimCrazyflie:
             self.estimate = np.array([v("kalman.initialX"), v("kalman.initialY"), v("kalman.initialZ")])
             self._ekf = Ekf(self._ekf_params())
             self._ekf_gates = {}
+            now_ms = self.cf_us(self.t) // 1000  # kalmanCoreInit: lastPredictionMs = nowMs
+            self._last_prediction_ms = self._noise_ms = min(now_ms, self._next_prediction_ms - 1)

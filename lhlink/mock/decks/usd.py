@@ -152,7 +152,9 @@ class UsdDeck:
                     continue
                 event_id, payload = FIXED_FREQUENCY_ID, ()
                 self.period_us = int(1e6 / max(block.frequency_hz, 1))
-                self.next_sample_us = now_us
+                # the uSD task's loop wakes on its period from the Crazyflie's start
+                # (usddeck.c's vTaskDelayUntil), logging or not: the next wake-up
+                self.next_sample_us = -(-now_us // self.period_us) * self.period_us
             else:
                 event_id, payload = self.event_ids[block.event], TRIGGERS[block.event]
             fields = tuple(Field(n, t) for n, t in payload)
@@ -208,6 +210,13 @@ class UsdDeck:
             self.dropped += 1  # ring buffer full: the firmware drops the event
             return
         self._ring += record
+
+    def next_sample_ms(self, now_us: int) -> int | None:
+        """The millisecond of the next ``fixedFrequency`` sample if it is due by ``now_us``."""
+        if self.logging and usdconfig.FIXED_FREQUENCY in self._types \
+                and self.next_sample_us <= now_us:
+            return self.next_sample_us // 1000
+        return None
 
     def advance(self, now_us: int, dt_s: float) -> None:
         if not self.logging:
