@@ -344,6 +344,54 @@ def test_lhlink_replay_of_a_method_0_log_finds_every_logged_position_again(tmp_p
     assert cb["replayed_count"] == cb["onboard_count"] == cb["identical"] == len(log["estPosition"])
 
 
+def _spy_pairs(pairs: list):
+    """A ``spy`` for :func:`_record` that lists the pair (station completed, the other) of each
+    position the 2026.08 core enqueues."""
+    def spy(cf):
+        core = cf.lighthouse.core
+        estimate, enqueue = core._estimate_crossing_beams, core.enqueue
+        current = []
+
+        def estimating(bs1, bs2):
+            current[:] = [(bs1, bs2)]
+            estimate(bs1, bs2)
+
+        def enqueued(m):
+            if isinstance(m, Position):
+                pairs.append(current[0])
+            enqueue(m)
+        core._estimate_crossing_beams, core.enqueue = estimating, enqueued
+    return spy
+
+
+def test_a_four_station_method_0_flight_is_computed_again_where_stations_0_and_1_made_it(
+        tmp_path, capsys):
+    """findOtherBaseStation pairs each station with the next valid one, so in four stations most
+    estimates come from pairs whose angles the log does not hold: each of stations 0 and 1's is
+    computed again bit for bit, every other one is counted as not computable, none refused."""
+    pairs: list = []
+    _, log, _ = _record(tmp_path, FIRMWARE_RELEASE, 0, scene_name=FOUR_STATIONS, seconds=4.0,
+                        fly=True, spy=_spy_pairs(pairs))
+    e = log["estPosition"]
+    assert len(pairs) == len(e) > 40  # every estimate the core made is logged
+    ours = np.array([set(p) == {0, 1} for p in pairs])  # (0, 1), and (1, 0) when 2 and 3 had none
+    assert 5 < ours.sum() < len(e) // 2 and {2, 3} <= set().union(*pairs)
+    system = LighthouseSystem.from_config(load(FOUR_STATIONS).system)
+    replayed = replay_v2.crossing_beam(log, system)
+    logged = np.stack([e["lighthouse.x"], e["lighthouse.y"], e["lighthouse.z"]], -1)
+    assert np.array_equal(replayed.position[ours].astype(np.float32), logged[ours])
+    assert np.array_equal(replayed.delta[ours].astype(np.float32), e["lighthouse.delta"][ours])
+    check = replay_v2.crossing_beam_check(log, system, replayed)
+    assert (check.identical, check.differ + check.uncomputed) == (ours.sum(), (~ours).sum())
+    assert check.other_stations == (2, 3)
+    (tmp_path / "log00").write_bytes(usdlog.dumps(log))
+    code, out, err = run(capsys, "replay", tmp_path / "log00", "--config",
+                         SCENES / "four-stations-system-config.yaml")
+    assert code == 0 and not err and out.count("\n") == 1
+    assert f": {len(e)} logged, {ours.sum()} computed again bit for bit; {(~ours).sum()} not " \
+           "computable again: the log holds no angles of stations 2, 3" in out
+
+
 @pytest.mark.parametrize("processor", LEVELS)
 def test_method_0_logs_positions_the_replay_computes_again_exactly(tmp_path, processor):
     cf, log, values = _record(tmp_path, FIRMWARE_RELEASE, 0, processor)
@@ -464,7 +512,7 @@ def test_the_crossing_beam_replay_refuses_what_the_log_cannot_tell(tmp_path):
     fields = (Field("source", "B"),) + tuple(Field(n, "f") for n in replay_v2.CROSSING_BEAM_ANGLES)
     writer = LogWriter(2, (EventType(0, "estPosition", fields),))
     writer.add("estPosition", 1000, [1] + [0.1] * 16)
-    three = LighthouseSystem(system.system_type, system.origins, system.rotations,
-                             system.calibrations, system.valid | (np.arange(16) == 2))
-    with pytest.raises(EstimatorInputError, match="which pair made an estimate"):
-        replay_v2.crossing_beam(usdlog.loads(writer.finish()), three)
+    without_1 = LighthouseSystem(system.system_type, system.origins, system.rotations,
+                                 system.calibrations, system.valid & (np.arange(16) != 1))
+    with pytest.raises(EstimatorInputError, match="the config has no station 1"):
+        replay_v2.crossing_beam(usdlog.loads(writer.finish()), without_1)

@@ -124,24 +124,34 @@ def _run_v2(args, log, system) -> int:
     positions logged with them."""
     check_system_type(log, system)
     est = replay_v2.crossing_beam(log, system)  # one per estPosition, beside what it logged
-    e = log[replay_v2.POSITION]
-    logged = np.stack([e[f"lighthouse.{a}"] for a in "xyz"], -1)
-    diff = np.linalg.norm(est.position.astype(np.float32) - logged, axis=1)
-    n = len(diff)
+    c = replay_v2.crossing_beam_check(log, system, est)
     report = {"firmware": log_build(log), "crossing_beam": {
-        "replayed_count": int(np.isfinite(est.position).all(axis=1).sum()), "onboard_count": n,
-        "identical": int((diff == 0).sum()), "max_err_m": float(np.nanmax(diff)) if n else None}}
+        "replayed_count": c.identical + c.differ, "onboard_count": c.logged,
+        "identical": c.identical, "differ": c.differ, "uncomputed": c.uncomputed,
+        "other_stations": list(c.other_stations), "max_err_m": c.max_err_m}}
     if args.json:
         print_json(report)
     else:
-        r = report["crossing_beam"]
         print(f"{args.log}{_built(report)}: replay of the onboard crossing beam from the angles "
-              f"logged with each estPosition: {r['replayed_count']} replayed estimates, "
-              f"{r['onboard_count']} logged, {r['identical']} identical"
-              + (f", max difference {r['max_err_m']:.2e} m" if n else ""))
+              f"of stations 0 and 1 logged with each estPosition: {_v2_summary(c)}")
     if args.out:
         output.write(args.out, est.dumps(args.out.suffix), args.force)
     return 0
+
+
+def _v2_summary(c: replay_v2.CrossingBeamCheck) -> str:
+    """What became of the logged estimates, and why the others could not be computed again."""
+    line = f"{c.logged} logged, {c.identical} computed again bit for bit"
+    rest = c.differ + c.uncomputed
+    if not rest:
+        return line
+    if c.other_stations:
+        stations = ", ".join(map(str, c.other_stations))
+        return (f"{line}; {rest} not computable again: the log holds no angles of stations "
+                f"{stations}, with which the firmware pairs stations too (findOtherBaseStation), "
+                "and which pair made an estimate is not logged")
+    largest = f", largest difference {c.max_err_m:.2e} m" if c.differ else ""
+    return f"{line}; {c.differ} differ, {c.uncomputed} give no position{largest}"
 
 
 def _run_ekf(args, log, system, dtype) -> int:

@@ -13,7 +13,19 @@ triggers (estimator.c's ``estimatorEnqueue``), with log variables read when they
 - method 0 (the crossing beam): ``estPosition`` per enqueued position; with the
   ``lighthouse.angle*`` variables (:data:`CROSSING_BEAM_ANGLES`: the four sensors' corrected
   V1 angles of stations 0 and 1, still in place when the position is enqueued) the estimate is
-  computed again from them, exactly (:func:`crossing_beam`).
+  computed again from them (:func:`crossing_beam`), exactly where stations 0 and 1 made it.
+
+Which pair made a crossing-beam estimate is in no log variable. ``usePulseResultCrossingBeams``
+pairs the station whose second sweep just completed with the next one up, wrapping, whose
+sensor 0 holds two valid angles (``findOtherBaseStation``), and that validity (``validCount``) is
+not logged: the angles stay in the struct after they are used or go stale (only ``validCount``
+is cleared), and a station result the LH2 throttle discards refreshes a station's angles without
+an event. So in a room of more than two stations the log cannot tell the estimates of stations
+0 and 1 from the others. :func:`crossing_beam` computes every estimate again from the logged
+angles of stations 0 and 1, and :func:`crossing_beam_check` compares them with the logged
+positions bit for bit: a check, not a selection. With stations 0 and 1 alone every estimate is
+theirs and each must come out the same; with more, an estimate that does not came from a pair
+with another station, whose angles the log does not hold.
 """
 from __future__ import annotations
 
@@ -158,8 +170,13 @@ def _frames(sensor, station, sweep, angle, system: LighthouseSystem):
 
 
 def crossing_beam(log: UsdLog, system: LighthouseSystem) -> EstimateSeries:
-    """The crossing beam's estimates, computed again from the V1 angles each ``estPosition``
-    event logged, as the firmware computed them (estimatePositionCrossingBeams)."""
+    """The crossing beam's estimates, computed again from the V1 angles of stations 0 and 1 each
+    ``estPosition`` event logged, as the firmware computes a pair's (estimatePositionCrossingBeams;
+    the result does not depend on which of the two completed: the rays' closest points are
+    computed symmetrically). One per event; NaN where a station's angles are not yet logged (the
+    struct starts zeroed) or their rays give no position. In a room of more stations the ones
+    another pair made come out otherwise (see the module's docstring and
+    :func:`crossing_beam_check`)."""
     if POSITION not in log:
         raise EstimatorInputError("the log has no estPosition events (the positions 2026.08's "
                                   "crossing beam enqueues): record with them in config.txt")
@@ -169,17 +186,52 @@ def crossing_beam(log: UsdLog, system: LighthouseSystem) -> EstimateSeries:
         raise EstimatorInputError(f"estPosition lacks {len(missing)} of the crossing beam's "
                                   f"angles ({', '.join(missing[:2])}...): log "
                                   f"lighthouse.angle0x ... angle1y_3 with it to replay it")
-    stations = set(system.stations)
-    if stations != set(CROSSING_BEAM_PAIR):
-        raise EstimatorInputError(
-            f"the log's lighthouse.angle* hold stations 0 and 1 only; with stations "
-            f"{sorted(stations)} configured, which pair made an estimate is not in the log")
+    absent = [bs for bs in CROSSING_BEAM_PAIR if not system.valid[bs]]
+    if absent:
+        raise EstimatorInputError(f"the log's lighthouse.angle* are stations 0 and 1's; the "
+                                  f"config has no station {absent[0]} to compute them with")
     angles = np.stack([e[name] for name in CROSSING_BEAM_ANGLES], -1).astype(np.float32)
     angles = angles.reshape(len(e), 2, N_SENSORS, 2)
     position = np.full((len(e), 3), np.nan)
     delta = np.full(len(e), np.nan)
-    for k in range(len(e)):  # one at a time, as the firmware (and the mock) computes them
+    for k in np.flatnonzero((angles != 0).any(axis=3).all(axis=(1, 2))):
+        # one at a time, as the firmware (and the mock) computes them
         found = crossing_beam_mean(*crossing_beam_v1(angles[k], system, *CROSSING_BEAM_PAIR))
         if found is not None:
             position[k], delta[k] = found
     return EstimateSeries(CROSSING_BEAM, e.timestamp_ms, position, delta, e.timestamp_ms)
+
+
+@dataclass(frozen=True)
+class CrossingBeamCheck:
+    """How the crossing beam computed again (:func:`crossing_beam`) compares with the positions
+    logged beside its angles: ``identical`` bit for bit (float32, as logged), ``differ`` not,
+    ``uncomputed`` with no position from stations 0 and 1's angles; ``other_stations`` the
+    configured stations a pair may have had instead of 0 and 1 (none: every estimate is theirs,
+    and one that differs is a fault)."""
+
+    logged: int
+    identical: int
+    differ: int
+    uncomputed: int
+    other_stations: tuple[int, ...]
+    max_err_m: float | None  # the largest difference of those computed, None without one
+
+    @property
+    def cannot_recompute(self) -> int:
+        """The estimates the log's angles cannot give again: another pair's, where there may be one."""
+        return self.differ + self.uncomputed if self.other_stations else 0
+
+
+def crossing_beam_check(log: UsdLog, system: LighthouseSystem,
+                        replayed: EstimateSeries) -> CrossingBeamCheck:
+    """``replayed`` (:func:`crossing_beam` of ``log``) against the positions logged with it."""
+    e = log[POSITION]
+    logged = np.stack([e[f"lighthouse.{a}"] for a in "xyz"], -1).astype(np.float32)
+    computed = np.isfinite(replayed.position).all(axis=1)
+    diff = np.linalg.norm(replayed.position[computed].astype(np.float32) - logged[computed], axis=1)
+    identical = int((diff == 0).sum())
+    others = tuple(int(s) for s in system.stations if s not in CROSSING_BEAM_PAIR)
+    return CrossingBeamCheck(len(e), identical, int(computed.sum()) - identical,
+                             int((~computed).sum()), others,
+                             float(diff.max()) if len(diff) else None)
