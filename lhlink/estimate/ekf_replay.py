@@ -157,7 +157,9 @@ class _Inputs:
 
 def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None) -> EstimateSeries:
     system = inp.system
-    gates = {s: OutlierFilter() for s in system.stations}
+    # the sweeps' outlier filter, one for every station (estimator_kalman.c's
+    # sweepOutlierFilterState); the configured stations' sweeps are the ones used
+    gate, stations = OutlierFilter(), set(system.stations)
     std = params.sweep_std_lh1 if system.system_type == LH1 else params.sweep_std_lh2
     imu_ms, angle_ms, models = inp.imu_ms, inp.angle_ms, inp.models
     start = int(min(imu_ms[0], angle_ms[0]))
@@ -192,10 +194,10 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
             i = k_ang
             k_ang += 1
             if inp.v2 is not None:
-                pose = _v2_measurement(inp, ekf, gates, std, i, pose, float(tick))
+                pose = _v2_measurement(inp, ekf, gate, stations, std, i, pose, float(tick))
                 continue
             sid = int(inp.station[i])
-            if sid not in gates or inp.raw[i] == 0:
+            if sid not in stations or inp.raw[i] == 0:
                 continue
             if inp.cycle[i] != current_cycle:
                 for seen in frame:
@@ -206,7 +208,7 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
             frame.add(sid)
             origin, rot, model, tilt = models[sid, int(inp.sweep[i])]
             ekf.update_sweep(SENSOR_BODY[inp.sensor[i]], origin, rot, model, tilt, inp.raw[i], std,
-                             gates[sid], float(tick))
+                             gate, float(tick))
         ekf.finalize_supervised()
         if prediction is not None:  # the state the pass leaves, as the log reads it
             out_t.append(tick)
@@ -216,8 +218,8 @@ def _run(inp: _Inputs, params: EkfParams, ekf: Ekf, until_s: float | None = None
                           inp.angle_t_ms, np.asarray(out_q, np.float64).reshape(-1, 4))
 
 
-def _v2_measurement(inp: _Inputs, ekf: Ekf, gates: dict, std: float, i: int, pose,
-                    now_ms: float):
+def _v2_measurement(inp: _Inputs, ekf: Ekf, gate: OutlierFilter, stations: set, std: float,
+                    i: int, pose, now_ms: float):
     """One measurement of a 2026.08 log: a logged yaw error, or a sweep (and, at a station
     frame's end when no yaw error was logged, the yaw error 2026.08 derives from the pose the
     filter had before the frame, its sweeps still queued); the pose to keep."""
@@ -230,13 +232,13 @@ def _v2_measurement(inp: _Inputs, ekf: Ekf, gates: dict, std: float, i: int, pos
     sid = int(m.station[i])
     if pose is None:
         pose = (ekf.S[:3].copy(), ekf.R.copy())
-    if sid in gates and m.angle[i] != 0:
+    if sid in stations and m.angle[i] != 0:
         origin, rot, model, tilt = inp.models[sid, int(m.sweep[i])]
         ekf.update_sweep(SENSOR_BODY[m.sensor[i]], origin, rot, model, tilt, m.angle[i], std,
-                         gates[sid], now_ms)
+                         gate, now_ms)
     if not m.frame_end[i]:
         return pose
-    if inp.yaw_updates and not m.yaw_logged and sid in gates:
+    if inp.yaw_updates and not m.yaw_logged and sid in stations:
         error = yaw_error(m.v1[i], inp.system.origins[sid], inp.system.rotations[sid], *pose)
         if error is not None:
             ekf.update_yaw_error(float(error), YAW_ERROR_STD)

@@ -181,7 +181,9 @@ class SimCrazyflie:
         self._next_tick = self._next_step = self.t
         self._stalled: set[str] = set()  # parts stopped until this boot ends (Health.stopped)
         self._step_count = 0
-        self._ekf, self._ekf_gates, self._since_predict = Ekf(self._ekf_params()), {}, 0.0
+        # the sweeps' outlier filter: one for every station (estimator_kalman.c's
+        # sweepOutlierFilterState, both builds), reset with the filter
+        self._ekf, self._ekf_gate, self._since_predict = Ekf(self._ekf_params()), OutlierFilter(), 0.0
         # 2026.08: estimatorEnqueue's (t_us, measurement), for the Kalman task's next pass
         self._ekf_queue: deque[tuple[int, Measurement]] = deque()
         self._start_kalman_task(self.cf_us(self.t) // 1000)
@@ -373,8 +375,8 @@ class SimCrazyflie:
         origin, rot, model, tilt = models[station, sweep]
         std = self._ekf.params.sweep_std_lh1 if self.lighthouse.system_type == 1 \
             else self._ekf.params.sweep_std_lh2
-        gate = self._ekf_gates.setdefault(station, OutlierFilter())
-        self._ekf.update_sweep(SENSOR_BODY[sensor], origin, rot, model, tilt, raw, std, gate, t_ms)
+        self._ekf.update_sweep(SENSOR_BODY[sensor], origin, rot, model, tilt, raw, std,
+                               self._ekf_gate, t_ms)
 
     def _ekf_enqueue(self, t_us: int, m: Measurement) -> None:
         """2026.08: a measurement the Lighthouse core enqueued at ``t_us``, for the Kalman task's
@@ -435,9 +437,8 @@ class SimCrazyflie:
             if (m.base_station, m.sweep) not in models:
                 return
             origin, rot, model, tilt = models[m.base_station, m.sweep]
-            gate = self._ekf_gates.setdefault(m.base_station, OutlierFilter())
             self._ekf.update_sweep(SENSOR_BODY[m.sensor], origin, rot, model, tilt, m.angle, m.std,
-                                   gate, float(now_ms))
+                                   self._ekf_gate, float(now_ms))
         elif isinstance(m, YawError):
             self._ekf.update_yaw_error(m.yaw_error, m.std)
         elif isinstance(m, Position):
@@ -719,6 +720,6 @@ class SimCrazyflie:
             v = self._param_value
             self.estimate = np.array([v("kalman.initialX"), v("kalman.initialY"), v("kalman.initialZ")])
             self._ekf = Ekf(self._ekf_params())
-            self._ekf_gates = {}
+            self._ekf_gate = OutlierFilter()
             now_ms = self.cf_us(self.t) // 1000  # kalmanCoreInit: lastPredictionMs = nowMs
             self._last_prediction_ms = self._noise_ms = min(now_ms, self._next_prediction_ms - 1)
