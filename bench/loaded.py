@@ -36,7 +36,7 @@ def spin() -> None:
 
 def timed(argv: list[str], limit_s: float) -> tuple[bool, float, str]:
     """(passed, wall seconds, the output's last line and, for a failed suite, the tests that
-    failed) of one run in a fresh folder."""
+    failed and their first assertion lines) of one run in a fresh folder."""
     with tempfile.TemporaryDirectory(prefix="lhlink-loaded-") as tmp:
         argv = [a.format(tmp=tmp) for a in argv]
         start = time.monotonic()
@@ -48,6 +48,7 @@ def timed(argv: list[str], limit_s: float) -> tuple[bool, float, str]:
         lines = (result.stdout if ok else result.stderr or result.stdout).strip().splitlines()
         failed = [line.split(" - ")[0] for line in result.stdout.splitlines()
                   if line.startswith(("FAILED ", "ERROR "))]
+        failed += [line[:160] for line in result.stdout.splitlines() if line.startswith("E ")][:4]
         last = (lines or [""])[-1].strip()[:120]
         return ok, time.monotonic() - start, "; ".join([last] + failed)
 
