@@ -128,6 +128,23 @@ def _session(swarm, out, *extra, link="udp"):
 
 
 
+VELOCITY = 1.0  # m/s, the swarm flight's mean speed between set points
+
+
+def _go_to_times(servers) -> list[list[float]]:
+    """Per member, the simulated times its high-level planner takes each go-to, from now on."""
+    times = []
+    for server in servers:
+        planner, seen = server.cf.stabilizer.planner, []
+
+        def go_to(t, *args, take=planner.go_to, seen=seen):
+            seen.append(t)
+            return take(t, *args)
+        planner.go_to = go_to
+        times.append(seen)
+    return times
+
+
 @pytest.mark.parametrize("link", ["udp", pytest.param("radio", marks=pytest.mark.slow)])
 def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm, tmp_path, capsys,
                                                                            link):
@@ -135,15 +152,20 @@ def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm
         assert [s.cf.body.position(0)[0] for s in swarm.servers] == \
             pytest.approx([0.1 + dx for dx, _, _ in swarm_file.row(4, 0.5)])  # scene's start
     kinds = (("stationary", ["--duration", "1"]),
-             ("flight", ["--fly", "sweep", "--velocity", "1.0", "--duration", "4"]))
-    for kind, extra in kinds:
-        run = _session(swarm, tmp_path / kind, *extra, link=link)
-        out, err = run.communicate(timeout=600)
-        assert run.returncode == 0, err[-3000:]
-        assert all(not s.cf.usd.logging and s.cf.led_mode == 0 for s in swarm.servers)
-        # landed for the supervisor before the link closed: a link closed while it still
-        # counts a flight starves the commander's watchdog, and the Crazyflie locks
-        assert not any(s.cf.stabilizer.supervisor.is_flying for s in swarm.servers)
+             ("flight", ["--fly", "sweep", "--velocity", str(VELOCITY), "--duration", "4"]))
+    go_tos = _go_to_times(swarm.servers)
+    try:
+        for kind, extra in kinds:
+            run = _session(swarm, tmp_path / kind, *extra, link=link)
+            out, err = run.communicate(timeout=600)
+            assert run.returncode == 0, err[-3000:]
+            assert all(not s.cf.usd.logging and s.cf.led_mode == 0 for s in swarm.servers)
+            # landed for the supervisor before the link closed: a link closed while it still
+            # counts a flight starves the commander's watchdog, and the Crazyflie locks
+            assert not any(s.cf.stabilizer.supervisor.is_flying for s in swarm.servers)
+    finally:
+        for server in swarm.servers:
+            del server.cf.stabilizer.planner.go_to  # the planner's own again
     # the flight's commands went to the swarm's group, which every member joined
     assert [s.cf.stabilizer.planner.group_mask for s in swarm.servers] == [SWARM_GROUP] * 4
     for kind, _ in kinds:
@@ -164,16 +186,19 @@ def test_a_swarm_of_four_records_stationary_and_flying_and_each_is_aligned(swarm
     pairs = result["swarms"][str(tmp_path / "flight")]
     assert len(pairs) == 6 and "Swarm" in text
     worst = {name: folder["files"]["log00"]["max_m"] for name, folder in result["folders"].items()}
+    # the members take each set point when their links bring it: a busy machine delays one
+    # member's by tenths of a second, which the set points' peak speed (a go-to's polynomial
+    # peaks at under twice its mean) turns into that member's lag behind the others
+    skew = max(max(t) - min(t) for t in zip(*go_tos))
     for pair in pairs:
         if int(pair["b"][-1]) == int(pair["a"][-1]) + 1:  # neighbours, 0.5 m apart in step
-            # in step up to each link's delay (a loaded machine delays a go_to by 0.1-0.2 s):
-            # never near a collision (two 6 cm bodies)
-            assert 0.2 < pair["true_min_m"] <= 0.55
+            # in step up to that lag (and 0.1 m the controllers follow their set points within)
+            assert 0.5 - 2 * VELOCITY * skew - 0.1 < pair["true_min_m"] <= 0.55, skew
         # the separations differ by at most the two errors (triangle inequality), plus what
         # interpolating each member's estimates (the deck's ~20 irregular ones a second) across
-        # the longest gap the resampling bridges (0.1 s) can cut off a turn flown at 1 m/s: a
+        # the longest gap the resampling bridges (0.1 s) can cut off a turn flown at VELOCITY: a
         # quarter of the 0.1 m flown, each
-        bound = worst[pair["a"]] + worst[pair["b"]] + 2 * 1.0 * MAX_GAP_S / 4
+        bound = worst[pair["a"]] + worst[pair["b"]] + 2 * VELOCITY * MAX_GAP_S / 4
         assert abs(pair["estimated_min_m"] - pair["true_min_m"]) <= bound
         assert pair["worst_underestimate_m"] <= bound
 
