@@ -10,9 +10,10 @@ same files in the same run (best of a few runs each). Target: at least 15x on tw
 
 Each run is timed by the clock on the wall and by the CPU time it took (lhlink's processes
 included). On a machine that other work keeps busy the wall clock says little, so the
-figure for two idle cores is also reckoned from CPU times alone: the parent process's, plus
-the files' own CPU times shared out over the processes as the pool hands them out (largest
-file first, each to the first process free).
+figure for two idle cores is also reckoned from CPU times alone: what one process spends
+beside its files (the folders' plans and figures), plus the files' own CPU times shared out
+over the processes as ``analyze`` hands them out (largest file first, each to the first
+process free, the calling process one of them).
 """
 import os
 import resource
@@ -136,8 +137,8 @@ def main() -> None:
     w_all, c_all, parallel = timed(lambda: analysis.analyze_folders(folders, jobs=jobs), repeat=3)
     same = analysis.to_json(parallel) == analysis.to_json(analysed)
     per_file = file_cpu_s(folders)
-    parent = min(_parent_cpu_s(folders, jobs) for _ in range(3))
-    idle = parent + two_idle_cores_s(per_file, jobs)
+    serial = max(0.0, c_one - sum(per_file.values()))  # the folders' plans and figures
+    idle = serial + two_idle_cores_s(per_file, jobs)
     ours = {f"{r.name}/{f.name}": f.alignment for r in analysed for f in r.files if f.alignment}
     worse = [n for n in base if ours[n].mean_error_m > base[n][0] + 1e-12]
     print(f"{len(folders)} folders, {sum(len(r.files) for r in analysed)} logs, "
@@ -150,18 +151,10 @@ def main() -> None:
         print(f"{name:44}{w:9.2f}{c:9.2f}   {w_base / w:5.1f}x wall, {c_base / c:5.1f}x CPU")
     print(f"lhlink analyze --json on {jobs} idle cores, from CPU times: {idle:.2f} s "
           f"({c_base / idle:.1f}x the published CPU time, target {TARGET:g}x on two cores)")
-    print(f"  the parent's share {parent:.2f} s; the largest file {max(per_file.values()):.2f} s "
+    print(f"  the share no file has {serial:.2f} s; the largest file {max(per_file.values()):.2f} s "
           f"({max(per_file, key=per_file.get).parent.name})")
     print(f"{jobs} processes give what one does: {'yes' if same else 'NO'}")
     print(f"files where lhlink's optimum is worse than the grid's: {len(worse)} {worse}")
-
-
-def _parent_cpu_s(folders, jobs: int) -> float:
-    """The parent's own CPU time for a run over ``jobs`` processes: handing the files out,
-    taking their results back, the folders' figures."""
-    cpu = time.process_time()
-    analysis.analyze_folders(folders, jobs=jobs)
-    return time.process_time() - cpu
 
 
 if __name__ == "__main__":

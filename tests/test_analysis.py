@@ -397,3 +397,24 @@ def test_files_spread_over_processes_from_a_process_with_threads_give_the_same(s
         stop.set()
         other.join()
     assert spread == alone and set(alone["folders"]["a"]["files"]) == {"log00", "log02"}
+
+
+def test_a_process_killed_while_analysing_is_one_error_not_a_hang(swept_folder, tmp_path,
+                                                                  monkeypatch):
+    """A forked process that dies mid-file (out of memory, a signal) loses its file: the run
+    says so in one error instead of waiting for it."""
+    import multiprocessing
+    import os
+    from lhlink.analysis import folders as analysis
+    from lhlink.errors import LhlinkError
+    _two_folders(swept_folder[1], tmp_path)
+    parent, outcome = os.getpid(), analysis._outcome
+
+    def dies_in_the_child(*task):
+        if os.getpid() != parent:
+            os._exit(3)
+        return outcome(*task)
+    monkeypatch.setattr(analysis, "_outcome", dies_in_the_child)
+    monkeypatch.setattr(analysis, "_context", lambda: multiprocessing.get_context("fork"))
+    with pytest.raises(LhlinkError, match="a process analysing the files stopped"):
+        analysis.analyze_folders([tmp_path / "data" / "a", tmp_path / "data" / "b"], jobs=2)

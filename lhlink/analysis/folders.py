@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing
 import sys
+from queue import Empty
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -261,7 +262,8 @@ def _outcome(path: Path, estimator: Estimator, system: LighthouseSystem | None,
 
 def _run(tasks: list[tuple], jobs: int, on_file: Callable[[], None] | None) -> dict:
     """Each task's :func:`_outcome`, by its path: here one after the other, or in ``jobs``
-    processes."""
+    processes (this one among them where it can fork: the others take the next file as this one
+    does, from one counter, and send their outcomes back)."""
     done = on_file or (lambda: None)
     outcomes = {}
     if jobs <= 1 or len(tasks) <= 1:
@@ -270,8 +272,11 @@ def _run(tasks: list[tuple], jobs: int, on_file: Callable[[], None] | None) -> d
             done()
         return outcomes
     largest_first = sorted(tasks, key=lambda task: -_size(task[0]))
+    context = _context()
+    if context.get_start_method() == "fork":
+        return _run_forked(largest_first, min(jobs, len(tasks)), context, done)
     try:
-        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=_context()) as pool:
+        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=context) as pool:
             futures = {pool.submit(_outcome, *task): task[0] for task in largest_first}
             for future in as_completed(futures):
                 outcomes[futures[future]] = future.result()
@@ -280,6 +285,61 @@ def _run(tasks: list[tuple], jobs: int, on_file: Callable[[], None] | None) -> d
         raise LhlinkError(f"a process analysing the files stopped ({e}); "
                           "try --jobs 1") from None
     return outcomes
+
+
+def _run_forked(tasks: list[tuple], jobs: int, context, done: Callable[[], None]) -> dict:
+    """:func:`_run` over ``jobs`` processes, this one and ``jobs - 1`` forked: each takes the
+    next task of ``tasks`` from a shared counter until none is left; the forked ones put
+    ``(index, outcome)`` on a queue, then None."""
+    counter, queue = context.Value("i", 0), context.Queue()
+    workers = [context.Process(target=_take_tasks, args=(tasks, counter, queue), daemon=True)
+               for _ in range(jobs - 1)]
+    for worker in workers:
+        worker.start()
+    outcomes: dict = {}
+    try:
+        for k, outcome in _taken(tasks, counter):
+            outcomes[tasks[k][0]] = outcome
+            done()
+        running = len(workers)
+        while running:
+            try:
+                item = queue.get(timeout=1.0)
+            except Empty:
+                if any(w.exitcode not in (None, 0) for w in workers):
+                    raise LhlinkError("a process analysing the files stopped; try --jobs 1") from None
+                continue
+            if item is None:
+                running -= 1
+                continue
+            outcomes[tasks[item[0]][0]] = item[1]
+            done()
+    finally:
+        for worker in workers:
+            if worker.is_alive():
+                worker.terminate()
+            worker.join()
+    return outcomes
+
+
+def _taken(tasks: list[tuple], counter):
+    """``(index, outcome)`` of each task this process takes from ``counter``."""
+    while True:
+        with counter.get_lock():
+            k = counter.value
+            counter.value = k + 1
+        if k >= len(tasks):
+            return
+        yield k, _outcome(*tasks[k])
+
+
+def _take_tasks(tasks: list[tuple], counter, queue) -> None:
+    """A forked process's part of :func:`_run_forked`."""
+    for item in _taken(tasks, counter):
+        queue.put(item)
+    queue.put(None)
+    queue.close()
+    queue.join_thread()
 
 
 def _size(path: Path) -> int:
