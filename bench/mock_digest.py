@@ -28,7 +28,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from lhlink.estimate import registry  # noqa: E402
-from lhlink.protocol.firmware import BUILDS  # noqa: E402
 from lhlink.mock.crazyflie import SimCrazyflie  # noqa: E402
 from lhlink.mock.scene import DEFAULT_SCENE, SCENES, hand_held, load, standing  # noqa: E402
 from lhlink.protocol.crtp import HighLevel, Log, Packet, Port  # noqa: E402
@@ -114,6 +113,7 @@ BUILD: str | None = None  # the firmware build every scenario runs (None: its sc
 
 
 def main(argv=None) -> int:
+    from lhlink.protocol.firmware import BUILDS  # (here: bench/swarm_scale.py drives older checkouts)
     global BUILD
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", help="run the scenarios whose name contains this")
