@@ -201,11 +201,16 @@ def correct_pair(a0: float, a1: float, calib: np.ndarray) -> np.ndarray:
     return calibration.correct(np.array([[a0, a1]], np.float32), calib, LH1)[0]
 
 
+def build_scene(build: str, path: Path = DEFAULT_SCENE) -> Scene:
+    """A scene (the packaged one by default, loaded afresh) on firmware build ``build``."""
+    return replace(load(path), firmware=build)
+
+
 def dataset_scene(path: Path = DEFAULT_SCENE) -> Scene:
     """A scene (the packaged one by default, loaded afresh) on the dataset's firmware build,
     2021: its card links lhAngle, lhUartFrame and lhCrossingBeam, which the tests of that
     build's Lighthouse pipeline read (the mock's default build, 2026.08, has none of them)."""
-    return replace(load(path), firmware=DATASET_BUILD)
+    return build_scene(DATASET_BUILD, path)
 
 
 LED_MARGIN_S = 0.5

@@ -6,7 +6,8 @@ these tests are skipped. Each runs in its own process with ``CFLIB_URI``
 pointing at a mock served here, so the scripts' real-time sleeps are theirs:
 once on ``udp://``, once on ``radio://`` through a virtual Crazyradio that
 the script's Python gets from the environment, as ``lhlink mock -- COMMAND``
-gives it.
+gives it; and each against every firmware build the mock runs
+(``protocol.firmware.BUILDS``).
 """
 from __future__ import annotations
 
@@ -14,15 +15,17 @@ import os
 import subprocess
 import sys
 import threading
+from dataclasses import replace
 
 import pytest
 
-from support import CFLIB_REPO
+from support import CFLIB_REPO, build_scene
 from lhlink.mock.scene import DEFAULT_SCENE, load
 from lhlink.radio.air import AIR_ENV, RadioAddress
 from lhlink.radio.install import environment
 from lhlink.mock.server import MockServer
 from lhlink.mock.swarm import Swarm
+from lhlink.protocol.firmware import BUILDS
 
 pytestmark = pytest.mark.cflib
 
@@ -53,14 +56,18 @@ class Flight:
 RADIO = RadioAddress.parse("80/2M/E7E7E7E7E7")
 
 
-@pytest.fixture(params=["udp", "radio"])
+@pytest.fixture(params=[(b, link) for b in BUILDS for link in ("udp", "radio")],
+                ids=lambda param: "-".join(param))
 def example(request, tmp_path, monkeypatch):
-    """Run one example script against a mock, on ``udp://`` or through a virtual Crazyradio."""
-    on_radio = request.param == "radio"
+    """Run one example script against a mock of a build, on ``udp://`` or through a virtual
+    Crazyradio."""
+    build, link = request.param
+    on_radio = link == "radio"
     if on_radio:
         monkeypatch.setenv(AIR_ENV, str(tmp_path / "air"))  # this test's own air
 
     def run(script: str, *args, scene=None, timeout=240):
+        scene = build_scene(build) if scene is None else replace(scene, firmware=build)
         with MockServer(scene=scene, port=0, card=tmp_path / "card",
                         radio=RADIO if on_radio else None) as mock:
             flight = Flight(mock)
@@ -135,10 +142,13 @@ def test_sbs_motion_commander_flies_with_a_flow_deck(example):
     assert 0.4 < flight.max_z < 0.6 and flight.max_xy < 0.1 and final_z < 0.05
 
 
-def test_sbs_swarm_flies_four_mocks_at_its_hard_coded_radio_addresses(tmp_path, monkeypatch):
+@pytest.mark.parametrize("build", BUILDS)
+def test_sbs_swarm_flies_four_mocks_at_its_hard_coded_radio_addresses(build, tmp_path,
+                                                                     monkeypatch):
     """``sbs_swarm.py`` names radio://0/20/2M/E7E7E7E701..04: a swarm of four listens there."""
     monkeypatch.setenv(AIR_ENV, str(tmp_path / "air"))
-    with Swarm(4, port=0, card=tmp_path / "cards", radio=RadioAddress.parse("20/2M/E7E7E7E701"),
+    with Swarm(4, scene=build_scene(build), port=0, card=tmp_path / "cards",
+               radio=RadioAddress.parse("20/2M/E7E7E7E701"),
                spacing_m=0.4) as swarm:  # one room, one thread: four radio chips answering
         mocks = swarm.servers
         flights = [Flight(mock) for mock in mocks]

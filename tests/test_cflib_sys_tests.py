@@ -7,6 +7,7 @@ own process.
 ``single_cf_grounded`` reads ``CFLIB_URI``; its tests that hard-code
 ``usb://`` are left out, and ``test_bootloader``, which reopens the link on a
 ``radio://`` address, runs once the virtual Crazyradio exists. The tests' own timing checks are cflib's.
+Both suites run against every firmware build the mock runs (``protocol.firmware.BUILDS``).
 """
 from __future__ import annotations
 
@@ -19,8 +20,9 @@ from contextlib import contextmanager
 
 import pytest
 
-from support import CFLIB_REPO
+from support import CFLIB_REPO, build_scene
 from lhlink.mock.server import MockServer
+from lhlink.protocol.firmware import BUILDS
 
 pytestmark = pytest.mark.cflib
 
@@ -39,15 +41,17 @@ unittest.main(module=None, argv=["rig", "discover", "-s", "sys_test/swarm_test_r
 
 
 @contextmanager
-def mock_processes(tmp_path, count: int):
-    """``count`` bare mocks, each its own ``lhlink mock`` process (as many Crazyflies are many
-    computers: the rig's timing checks then measure the mocks, not one interpreter's lock)."""
+def mock_processes(tmp_path, count: int, build: str):
+    """``count`` bare mocks of ``build``, each its own ``lhlink mock`` process (as many
+    Crazyflies are many computers: the rig's timing checks then measure the mocks, not one
+    interpreter's lock)."""
     procs = []
     try:
         for k in range(count):
             procs.append(subprocess.Popen(
                 [sys.executable, "-m", "lhlink.cli.main", "mock", "--port", "0", "--decks", "none",
-                 "--card", str(tmp_path / f"card{k}")], stdout=subprocess.PIPE, text=True))
+                 "--firmware", build, "--card", str(tmp_path / f"card{k}")],
+                stdout=subprocess.PIPE, text=True))
         uris = [re.search(r"udp://\S+", p.stdout.readline()).group(0) for p in procs]
         yield uris
     finally:
@@ -62,8 +66,9 @@ def run(args, cwd, env, timeout):
                           text=True, timeout=timeout)
 
 
-def test_swarm_test_rig_passes_against_ten_mocks(tmp_path):
-    with mock_processes(tmp_path, RIG_SIZE) as uris:
+@pytest.mark.parametrize("build", BUILDS)
+def test_swarm_test_rig_passes_against_ten_mocks(tmp_path, build):
+    with mock_processes(tmp_path, RIG_SIZE, build) as uris:
         env = dict(os.environ, LHLINK_RIG_URIS=" ".join(uris))
         result = run(["-c", POINT_THE_RIG], CFLIB_REPO, env, timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -71,8 +76,9 @@ def test_swarm_test_rig_passes_against_ten_mocks(tmp_path):
 
 
 @pytest.mark.parametrize("module", ["test_power_switch"])  # test_bootloader opens radio://: issue 12
-def test_single_cf_grounded_passes_against_a_mock(tmp_path, module):
-    with MockServer(port=0, card=tmp_path / "card") as mock:
+@pytest.mark.parametrize("build", BUILDS)
+def test_single_cf_grounded_passes_against_a_mock(tmp_path, build, module):
+    with MockServer(scene=build_scene(build), port=0, card=tmp_path / "card") as mock:
         env = dict(os.environ, CFLIB_URI=mock.uri)
         result = run(["-m", "unittest", "-v", module], CFLIB_REPO / "sys_test" / "single_cf_grounded",
                      env, timeout=120)
