@@ -2,9 +2,10 @@
 
 Two parts:
 
-- CPU per Crazyflie per simulated second, idle (no client, the card not logging) and flying
-  (a high-level take-off, then go-tos round a square, with a 10 Hz log block of the estimate
-  and the attitude, as a cflib client logging it makes one), for this checkout and for a
+- CPU per Crazyflie per simulated second, idle (no client, the card not logging: after a few
+  seconds standing it rests), grounded (standing, with a 10 Hz log block of the estimate and
+  the attitude, as a cflib client logging it makes one) and flying (a high-level take-off,
+  then go-tos round a square, the same log block), for this checkout and for a
   ``--before`` one (by default a temporary ``git worktree`` of ``main``), both measured in
   this run, alternately, the least of ``--repeat`` runs each. The simulation is stepped
   directly, in the service loop's slices (``bench/mock_digest.py``'s driver): CPU time of
@@ -45,7 +46,8 @@ from _common import WRITE_FLAG, results
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = Path(__file__).resolve().parent
 CPU_SIM_S = 4.0  # simulated seconds measured, each part
-SETTLE_S, SERVED_S = 4.0, 8.0  # a served mock: wall seconds before and while it is measured
+IDLE_SETTLE_S = 5.0  # simulated seconds before an idle one is measured (it rests after 3)
+SETTLE_S, SERVED_S = IDLE_SETTLE_S, 8.0  # a served mock: wall seconds before and while it is measured
 SIZES = (1, 2, 4, 6, 8, 10, 12, 14, 16)
 WINDOW_S = 12.0  # wall seconds measured per swarm, once its clients log (and fly)
 KEEPS_RATE = 0.97  # the Crazyflie clock's share of the wall clock that counts as real time
@@ -55,6 +57,8 @@ LOG_VARS = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stabilizer
             "stabilizer.pitch", "stabilizer.yaw")
 SQUARE = ((0.3, 0.0), (0.3, 0.3), (0.0, 0.3), (0.0, 0.0))  # go-to offsets, metres
 HOVER_M = 0.5
+PARTS = {"idle": "idle, stepped", "grounded": "grounded, logging, stepped",
+         "flying": "flying, logging, stepped", "served": "idle, served (per wall s)"}
 
 
 # --- CPU per simulated second -------------------------------------------------------------
@@ -97,8 +101,13 @@ def cpu_costs(scene_path: str | None) -> dict:
         return (time.process_time() - start) / CPU_SIM_S
 
     idle = crazyflie()
-    drive.run(idle, 1.0, [])
+    idle.watched = False  # no client (a checkout from before resting ignores it)
+    drive.run(idle, IDLE_SETTLE_S, [])
     result = {"idle": measure(idle)}
+    grounded = crazyflie()
+    drive.log_block(grounded, period_10ms=100 // LOG_HZ)
+    drive.run(grounded, 1.0, [])
+    result["grounded"] = measure(grounded)
     flying = crazyflie()
     drive.log_block(flying, period_10ms=100 // LOG_HZ)
     drive.high_level(flying, "<BBff?f", HighLevel.TAKEOFF_2, 0, HOVER_M, 0.0, False, 1.5)
@@ -186,8 +195,7 @@ def cpu_part(before: str, scene: str | None, repeat: int) -> dict:
         for _ in range(repeat):  # alternately: the same load on both
             runs["before"].append(_cpu_of(old, scene))
             runs["after"].append(_cpu_of(ROOT, scene))
-    best = {k: {part: min(r[part] for r in v) for part in ("idle", "flying", "served")}
-            for k, v in runs.items()}
+    best = {k: {part: min(r[part] for r in v) for part in PARTS} for k, v in runs.items()}
     return best
 
 
@@ -367,8 +375,7 @@ def measure(args) -> int:
     if not args.realtime_only:
         best = cpu_part(args.before, scene, args.repeat)
         print(f"CPU s per Crazyflie per simulated s (least of {args.repeat}; before: {args.before})")
-        for part, what in (("idle", "idle, stepped"), ("flying", "flying, stepped"),
-                           ("served", "idle, served (per wall s)")):
+        for part, what in PARTS.items():
             b, a = best["before"][part], best["after"][part]
             print(f"  {what:26s} before {b:.3f}  after {a:.3f}  ({a / b:.0%} of before)",
                   flush=True)

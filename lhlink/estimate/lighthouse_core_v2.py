@@ -302,6 +302,11 @@ class LighthouseCoreV2:
         self._previous_was_sync = True
         self.frame_done(now_ms)
 
+    def resume(self, now_ms: int) -> None:
+        """Frames again after a pause the deck did not have (its simulation skipped): no sync
+        frame for it."""
+        self._last_frame_ms = now_ms
+
     def update_system_type(self) -> None:
         """lighthouseUpdateSystemType: which stations are available (V1: two), and a cleared
         state when the type changed (the Crazyflie's memory of geometry and calibration is the

@@ -34,6 +34,7 @@ from ..estimate.lighthouse_core_v2 import Measurement, Position, SweepAngle, Yaw
 from .decks import CATALOG
 from .decks.lighthouse import LighthouseDeck
 from .decks.usd import UsdDeck
+from .flight.planner import DISABLED, IDLE
 from .flight.stabilizer import RATE_HZ, STOPPED, Stabilizer
 from .health import Health
 from .memories import (DeckMemory, EepromMemory, LighthouseMemory, MocapMemory, OneWireMemory,
@@ -55,6 +56,9 @@ BOOT_S = 1.0  # a reboot's silence: the STM32 starting again
 FLIGHT_DRAIN_V_PER_S = 0.004
 EKF_PREDICT_S = 0.010
 EKF_WARNING_HOLD_BACK_S = 2.0  # estimator_kalman.c: WARNING_HOLD_BACK_TIME
+REST_AFTER_S = 3.0
+"""How long a Crazyflie nobody reads stands still before it rests (:meth:`SimCrazyflie.
+_may_rest`): by then its estimator and supervisor are as they stay while it stands."""
 ATTITUDE_NOISE_DEG = 0.02  # the attitude estimate's jitter, as logged
 ATTITUDE_BIAS_DEG = (0.1, 0.6)
 """The range of the roll and pitch a Crazyflie's estimate reads when it is level (its
@@ -113,6 +117,9 @@ class SimCrazyflie:
         self.persisted: list[tuple[int, int]] = []
         self.flight_s = 0.0
         self.power = ON
+        # whether anybody may read what the Crazyflie computes now: a client on its link (the
+        # server says), or whoever drives it directly (a test, a bench), as by default
+        self.watched = True
         self._boot_at = -BOOT_CLOCK_S  # simulated time the Crazyflie's clock started
         self._powered_at = None
         self._boot()
@@ -180,6 +187,8 @@ class SimCrazyflie:
         self._logs_before_leds = 0
         self._next_tick = self._next_step = self.t
         self._stalled: set[str] = set()  # parts stopped until this boot ends (Health.stopped)
+        self.resting = False  # see _may_rest
+        self._still_since, self._still_pose = None, None
         self._step_count = 0
         # the sweeps' outlier filter: one for every station (estimator_kalman.c's
         # sweepOutlierFilterState, both builds), reset with the filter
@@ -251,6 +260,7 @@ class SimCrazyflie:
 
     # simulation
     def advance(self, t_end: float) -> None:
+        self._rest_or_wake()
         t_lh = t_mc = None  # when the deck and the motion capture are due: asked again only
         # after they fired (nothing else inside this call moves them) or the Crazyflie booted
         while True:
@@ -260,7 +270,7 @@ class SimCrazyflie:
             on = self.power == ON
             if t_lh is None:
                 t_lh = self.lighthouse.next_time() if on and "lighthouse" in self.scene.decks \
-                    and LH_DECK not in self._stalled else math.inf
+                    and LH_DECK not in self._stalled and not self.resting else math.inf
             if t_mc is None:
                 t_mc = self.mocap.next_time() if MOCAP not in self._stalled else math.inf
             t_tick = self._next_tick if on else math.inf
@@ -269,7 +279,9 @@ class SimCrazyflie:
             if t_next > t_end:
                 break
             self.t = t_next
-            if t_next == t_step:
+            if self.resting and t_next in (t_step, t_tick):
+                self._rest_step(t_next)
+            elif t_next == t_step:
                 self._guarded(FLIGHT, self._step, t_next, on)
             elif t_next == t_lh:
                 t_lh = None
@@ -282,6 +294,54 @@ class SimCrazyflie:
             else:
                 self._tick(t_next)
         self.t = max(self.t, t_end)
+
+    def _may_rest(self) -> bool:
+        """Whether nothing the Crazyflie computes now can be read: no client (``watched``), the
+        card not logging, the body still where it stood, its motors stopped and nothing
+        planned. After :data:`REST_AFTER_S` of that it rests: its clock, body, motion capture
+        and schedules go on, the deck, estimator and flight stack are skipped (what they would
+        compute at rest is what they computed last), until a client comes or anything
+        changes (:meth:`_wake`)."""
+        s = self.stabilizer
+        return not self.watched and self.power == ON and not self.usd.logging \
+            and self.body.still and s.motors == STOPPED and s.planner.state in (IDLE, DISABLED) \
+            and not self._param_value("motorPowerSet.enable")
+
+    def _rest_or_wake(self) -> None:
+        pose = (tuple(self.body.state.position), tuple(self.body.state.q))
+        if not self._may_rest() or pose != self._still_pose:
+            self._still_since, self._still_pose = None, pose
+            if self.resting:
+                self._wake()
+            return
+        if self._still_since is None:
+            self._still_since = self.t
+        self.resting = self.resting or self.t - self._still_since >= REST_AFTER_S
+
+    def _rest_step(self, t: float) -> None:
+        """A stabilizer step or tick at rest: only the clocks move (the body's with them)."""
+        if t == self._next_step:
+            self._next_step = t + 1.0 / RATE_HZ
+            self.stabilizer.steps += 1
+            if self.body.at_rest:
+                self.body.idle(1.0 / RATE_HZ)
+            else:  # a scripted body standing: its script's clock
+                self.body.step(1.0 / RATE_HZ, STOPPED)
+        else:
+            self._next_tick = t + TICK_S
+
+    def _wake(self) -> None:
+        """Out of rest: the deck's stations sweep on from now (it saw them throughout), and the
+        Kalman task's next pass is now, on its prediction grid, with the filter as it was."""
+        self.resting = False
+        now_us = self.cf_us(self.t)
+        self.lighthouse.resume(self.t, now_us)
+        now_ms, interval = now_us // 1000, self._ekf.params.predict_interval_ms
+        if self._next_prediction_ms < now_ms:
+            self._next_prediction_ms += -(-(now_ms - self._next_prediction_ms) // interval) * interval
+            self._last_prediction_ms = self._next_prediction_ms - interval
+        self._pass_ms = self._noise_ms = now_ms
+        self._ekf_queue.clear()
 
     def _guarded(self, part: str, step, *args) -> bool:
         """One step of a part; a failure skips that step only (told to ``health``). True if it ran."""

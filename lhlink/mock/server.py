@@ -358,6 +358,7 @@ class MockServer:
         that escapes them gives the slice up (told to ``health``), so time goes on."""
         with self.lock:
             self._handle_radio_packets()
+            self.cf.watched = self._served()
             try:
                 self.cf.advance(min(target, self.cf.t + SLICE_S))
             except Exception as e:  # noqa: BLE001 - the server outlives any simulation failure

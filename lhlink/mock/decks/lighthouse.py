@@ -28,6 +28,7 @@ side drops it, as the firmware's pulse processor does (``handleAngles``).
 from __future__ import annotations
 
 import heapq
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -195,6 +196,23 @@ class LighthouseDeck:
 
     def next_time(self) -> float:
         return min(self._next.values(), default=np.inf)
+
+    def resume(self, t_s: float, now_us: int) -> None:
+        """After the Crazyflie rested (not fired meanwhile): each station's next frame the first
+        one due from ``t_s`` on, on its own grid; what was in flight when it stopped is dropped.
+        The stations were there throughout: still receiving, no sync frame for the gap."""
+        for station, due in self._next.items():
+            if due < t_s:
+                period = self._period[station]  # (LH2: its rotor's; LH1: its turn's)
+                skipped = math.ceil((t_s - due) / period) * period
+                self._next[station] += skipped
+                self._zero[station] += skipped
+        self._frames.clear()
+        self._uart.clear()
+        self._lh1_waiting.clear()
+        self.last_frame_s = t_s
+        if self.core is not None:
+            self.core.resume(now_us // 1000)
 
     def fire(self, t_s: float, cf_us, body) -> None:
         """The next due station frame: raw angles at the body's true pose, then the onboard pipeline."""
