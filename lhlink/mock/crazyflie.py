@@ -261,6 +261,9 @@ class SimCrazyflie:
     # simulation
     def advance(self, t_end: float) -> None:
         self._rest_or_wake()
+        if self.resting:
+            self._rest_until(t_end)
+            return
         t_lh = t_mc = None  # when the deck and the motion capture are due: asked again only
         # after they fired (nothing else inside this call moves them) or the Crazyflie booted
         while True:
@@ -270,7 +273,7 @@ class SimCrazyflie:
             on = self.power == ON
             if t_lh is None:
                 t_lh = self.lighthouse.next_time() if on and "lighthouse" in self.scene.decks \
-                    and LH_DECK not in self._stalled and not self.resting else math.inf
+                    and LH_DECK not in self._stalled else math.inf
             if t_mc is None:
                 t_mc = self.mocap.next_time() if MOCAP not in self._stalled else math.inf
             t_tick = self._next_tick if on else math.inf
@@ -279,9 +282,7 @@ class SimCrazyflie:
             if t_next > t_end:
                 break
             self.t = t_next
-            if self.resting and t_next in (t_step, t_tick):
-                self._rest_step(t_next)
-            elif t_next == t_step:
+            if t_next == t_step:
                 self._guarded(FLIGHT, self._step, t_next, on)
             elif t_next == t_lh:
                 t_lh = None
@@ -318,17 +319,23 @@ class SimCrazyflie:
             self._still_since = self.t
         self.resting = self.resting or self.t - self._still_since >= REST_AFTER_S
 
-    def _rest_step(self, t: float) -> None:
-        """A stabilizer step or tick at rest: only the clocks move (the body's with them)."""
-        if t == self._next_step:
-            self._next_step = t + 1.0 / RATE_HZ
-            self.stabilizer.steps += 1
+    def _rest_until(self, t_end: float) -> None:
+        """At rest, up to ``t_end`` at once: the stabilizer's steps and the ticks only counted
+        (the body's clock moved on with them), the motion capture's frames of the still body."""
+        dt = 1.0 / RATE_HZ
+        if self._next_step <= t_end:
+            n = int((t_end - self._next_step) // dt) + 1
+            self._next_step += n * dt
+            self.stabilizer.steps += n
             if self.body.at_rest:
-                self.body.idle(1.0 / RATE_HZ)
+                self.body.idle(n * dt)
             else:  # a scripted body standing: its script's clock
-                self.body.step(1.0 / RATE_HZ, STOPPED)
-        else:
-            self._next_tick = t + TICK_S
+                self.body.step(n * dt, STOPPED)
+        if self._next_tick <= t_end:
+            self._next_tick += (int((t_end - self._next_tick) // TICK_S) + 1) * TICK_S
+        if self.mocap.next_time() <= t_end and MOCAP not in self._stalled:
+            self._guarded(MOCAP, self.mocap.fire_still, t_end, self.pose)
+        self.t = max(self.t, t_end)
 
     def _wake(self) -> None:
         """Out of rest: the deck's stations sweep on from now (it saw them throughout), and the

@@ -382,6 +382,9 @@ def _motion(spec: dict):
                      _number(spec, "yaw_rad", 0.0, *ANGLE, at))
 
 
+STILL_BATCH = 8  # frames of a still body computed at once, from this many on
+
+
 class MocapRecorder:
     """The motion-capture room: 300 Hz frames of the marker centroid while the LEDs are lit.
 
@@ -425,6 +428,28 @@ class MocapRecorder:
         t_ms = self.clock_offset_ms + t_s * 1000 * (1 + self.s.clock_drift_ppm * 1e-6)
         self.rows.append(t_ms)
         self.rows.extend(p)
+
+    def fire_still(self, t_end: float, pose) -> None:
+        """The frames due up to ``t_end`` of a body standing still throughout: at once (a few,
+        where numpy's cost per call would be more than theirs, one by one)."""
+        period = 1 / self.s.rate_hz
+        n = int((t_end - self._next) // period) + 1
+        if n < STILL_BATCH:
+            while self._next <= t_end:
+                self.fire(self._next, pose)
+            return
+        t_s = self._next + period * np.arange(n)
+        self._next = float(t_s[-1]) + period
+        truth = pose(float(t_s[0]) - self.s.latency_ms / 1000)
+        key = truth.tobytes()
+        if self._seen is None or key != self._seen[0]:
+            self._seen = (key, self._rotation @ truth + self._translation)
+        p = np.repeat(self._seen[1][None], n, axis=0)
+        if self.s.noise_std_m:
+            p = p + self.rng.normal(0, self.s.noise_std_m, (n, 3))
+        p[self.rng.random(n) < self.s.dropout_prob] = np.nan
+        t_ms = self.clock_offset_ms + t_s * 1000 * (1 + self.s.clock_drift_ppm * 1e-6)
+        self.rows.frombytes(np.column_stack([t_ms, p]).tobytes())
 
     def recording(self) -> Mocap | None:
         rows = np.frombuffer(self.rows, np.float64).reshape(-1, 4)

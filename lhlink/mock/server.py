@@ -360,7 +360,8 @@ class MockServer:
             self._handle_radio_packets()
             self.cf.watched = self._served()
             try:
-                self.cf.advance(min(target, self.cf.t + SLICE_S))
+                # a resting Crazyflie's slices are cheap: a round at once
+                self.cf.advance(min(target, self.cf.t + (ROUND_S if self.cf.resting else SLICE_S)))
             except Exception as e:  # noqa: BLE001 - the server outlives any simulation failure
                 self.health.failed("simulation", e, self.cf.t)
                 self.cf.t = min(target, self.cf.t + SLICE_S)
