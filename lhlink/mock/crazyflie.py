@@ -309,14 +309,13 @@ class SimCrazyflie:
             and not self._param_value("motorPowerSet.enable")
 
     def _rest_or_wake(self) -> None:
-        pose = (tuple(self.body.state.position), tuple(self.body.state.q))
-        if not self._may_rest() or pose != self._still_pose:
-            self._still_since, self._still_pose = None, pose
+        quiet = self._may_rest()
+        pose = (tuple(self.body.state.position), tuple(self.body.state.q)) if quiet else None
+        if not quiet or pose != self._still_pose:  # (from the first look at it still)
             if self.resting:
                 self._wake()
+            self._still_since, self._still_pose = (self.t if quiet else None), pose
             return
-        if self._still_since is None:
-            self._still_since = self.t
         self.resting = self.resting or self.t - self._still_since >= REST_AFTER_S
 
     def _rest_until(self, t_end: float) -> None:
