@@ -58,7 +58,9 @@ LOG_VARS = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stabilizer
 SQUARE = ((0.3, 0.0), (0.3, 0.3), (0.0, 0.3), (0.0, 0.0))  # go-to offsets, metres
 HOVER_M = 0.5
 PARTS = {"idle": "idle, stepped", "grounded": "grounded, logging, stepped",
-         "flying": "flying, logging, stepped", "served": "idle, served (per wall s)"}
+         "flying": "flying, logging, stepped", "served": "idle, served (per wall s)",
+         "swarm_served": "idle, a served swarm of 10 (per member per wall s)"}
+IDLE_SWARM = 10
 
 
 # --- CPU per simulated second -------------------------------------------------------------
@@ -134,11 +136,14 @@ def _cpu_child(root: str, scene: str | None) -> None:
     print(json.dumps(cpu_costs(scene)))
 
 
-def _serve_child(root: str, scene: str | None) -> None:
-    """``lhlink mock`` of the checkout at ``root``, on a free port, until interrupted."""
+def _serve_child(root: str, scene: str | None, members: int) -> None:
+    """``lhlink mock`` of the checkout at ``root`` (a swarm of ``members`` over the cores), on a
+    free port, until interrupted."""
     _use_checkout(root)
     from lhlink.cli.main import main as lhlink
-    sys.exit(lhlink(["mock", "--port", "0"] + (["--scene", scene] if scene else [])))
+    swarm = ["--swarm", str(members), "--processes", str(min(os.cpu_count() or 1, members))] \
+        if members > 1 else []
+    sys.exit(lhlink(["mock", "--port", "0"] + swarm + (["--scene", scene] if scene else [])))
 
 
 def _cpu_of(root: Path, scene: str | None) -> dict:
@@ -149,20 +154,24 @@ def _cpu_of(root: Path, scene: str | None) -> dict:
         sys.exit(f"swarm_scale: measuring {root} failed:\n{out.stderr[-2000:]}")
     result = json.loads(out.stdout.strip().splitlines()[-1])
     result["served"] = _served_cpu(root, scene)
+    result["swarm_served"] = _served_cpu(root, scene, IDLE_SWARM)
     return result
 
 
-def _served_cpu(root: Path, scene: str | None) -> float:
-    """CPU s per wall s of a served mock no client talks to (after it has settled)."""
+def _served_cpu(root: Path, scene: str | None, members: int = 1) -> float:
+    """CPU s per wall s of a served mock no client talks to (after it has settled), per member
+    of a swarm of ``members``."""
     mock = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve-child",
-                             str(root)] + (["--scene", scene] if scene else []),
+                             str(root), "--members", str(members)]
+                            + (["--scene", scene] if scene else []),
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
-        mock.stdout.readline()  # serving
+        for _ in range(members):
+            mock.stdout.readline()  # serving (a line per member)
         time.sleep(SETTLE_S)
         start, cpu0 = time.monotonic(), _tree_cpu_s(mock.pid)
         time.sleep(SERVED_S)
-        return (_tree_cpu_s(mock.pid) - cpu0) / (time.monotonic() - start)
+        return (_tree_cpu_s(mock.pid) - cpu0) / (time.monotonic() - start) / members
     finally:
         mock.send_signal(2)
         try:
@@ -330,7 +339,9 @@ def realtime_part(sizes, processes: int | None, scene: str | None) -> dict:
                   f"process(es): {'kept real time' if result['kept'] else 'fell behind'} "
                   f"(log data {result['rate_hz']:.1f} Hz, its clock {result['clock_share']:.0%} "
                   f"of the wall clock's, lag grown {result['lag_growth_s']:.2f} s; the mock "
-                  f"{result['cpu_per_cf_s']:.3f} CPU s per Crazyflie per s)", flush=True)
+                  f"{result['cpu_per_cf_s']:.3f} CPU s per Crazyflie per s"
+                  + (f"; it said it was behind {result['said_behind']} time(s)"
+                     if result["said_behind"] else "") + ")", flush=True)
             if not result["kept"]:
                 break
             best = n
@@ -356,12 +367,13 @@ def main(argv=None) -> int:
     parser.add_argument(WRITE_FLAG, action="store_true", help="also write the figures to docs/results.md")
     parser.add_argument("--cpu-child", help=argparse.SUPPRESS)
     parser.add_argument("--serve-child", help=argparse.SUPPRESS)
+    parser.add_argument("--members", type=int, default=1, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.cpu_child:
         _cpu_child(args.cpu_child, args.scene)
         return 0
     if args.serve_child:
-        _serve_child(args.serve_child, args.scene)
+        _serve_child(args.serve_child, args.scene, args.members)
         return 0
     with results("swarm-scale"):
         return measure(args)

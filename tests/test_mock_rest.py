@@ -18,11 +18,13 @@ from lhlink.mock.health import Health
 from lhlink.mock.scene import SCENES, load
 from lhlink.protocol.crtp import HighLevel, Packet, Port
 from lhlink.protocol.firmware import BUILDS
+from lhlink.radio.air import AirConditions, RadioAddress
 
 from support import mock_server, step
 
 FOUR = SCENES / "four-stations.yaml"
 ALL_FOUR = 0b1111
+RADIO = RadioAddress.parse("80/2M/E7E7E7E7E7")
 STANDING_MM = 2.0  # the standing estimate's error in this room is a few tenths of a mm
 
 
@@ -78,12 +80,18 @@ def test_a_crazyflie_that_logs_flies_or_was_moved_does_not_rest(tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_a_served_mock_rests_until_cflib_connects(tmp_path):
+@pytest.mark.parametrize("link", ["udp", "radio"])
+def test_a_served_mock_rests_until_cflib_connects(tmp_path, tmp_path_factory, request, link):
     """On the wall clock (moved on by the test so no one waits for it): no client, and the
-    Crazyflie rests; cflib connects and logs the estimate, which is where the body stands."""
+    Crazyflie rests; cflib connects (over UDP, or the virtual Crazyradio) and logs the
+    estimate, which is where the body stands."""
     jump = [0.0]
+    radio = {}
+    if link == "radio":
+        request.getfixturevalue("virtual_crazyradio")
+        radio = {"radio": RADIO, "conditions": AirConditions(rtt_ms=0.5)}
     with mock_server(tmp_path, clock=lambda: time.monotonic() + jump[0],
-                     health=Health(lambda line: None)) as mock:
+                     health=Health(lambda line: None), **radio) as mock:
         jump[0] += REST_AFTER_S + 1.0
         mock.wait(REST_AFTER_S + 0.5)
         assert mock.cf.resting
@@ -91,7 +99,9 @@ def test_a_served_mock_rests_until_cflib_connects(tmp_path):
         config = LogConfig("estimate", period_in_ms=100)
         for axis in "xyz":
             config.add_variable(f"stateEstimate.{axis}", "float")
-        with SyncCrazyflie(mock.uri, cf=Crazyflie(rw_cache=str(tmp_path / "cache"))) as scf, \
+        uri = RADIO.uri() if radio else mock.uri
+        cache = str(tmp_path_factory.getbasetemp() / "rest-toc-cache")  # one TOC fetch for both
+        with SyncCrazyflie(uri, cf=Crazyflie(rw_cache=cache)) as scf, \
                 SyncLogger(scf, config) as logger:
             for k, (_, values, _) in enumerate(logger):
                 position = np.array([values[f"stateEstimate.{a}"] for a in "xyz"])
