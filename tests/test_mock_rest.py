@@ -15,12 +15,13 @@ from cflib.crazyflie.syncLogger import SyncLogger
 
 from lhlink.mock.crazyflie import REST_AFTER_S, SimCrazyflie
 from lhlink.mock.health import Health
+from lhlink.mock.playback import attach_replay
 from lhlink.mock.scene import SCENES, load
 from lhlink.protocol.crtp import HighLevel, Packet, Port
 from lhlink.protocol.firmware import BUILDS
 from lhlink.radio.air import AirConditions, RadioAddress
 
-from support import mock_server, step
+from support import dataset_logs, mock_server, step
 
 FOUR = SCENES / "four-stations.yaml"
 ALL_FOUR = 0b1111
@@ -77,6 +78,19 @@ def test_a_crazyflie_that_logs_flies_or_was_moved_does_not_rest(tmp_path):
     assert not moved.resting  # moved: it tracks the body again (as one that never rested,
     step(moved, 3.0, every=0.01)  # within two seconds of a jump of this size)
     assert _error_mm(moved) < STANDING_MM
+
+
+@pytest.mark.dataset
+def test_a_mock_playing_a_recording_does_not_rest(tmp_path):
+    logs = dataset_logs("lh2_crossingBeam_jitter")
+    if not logs:
+        pytest.skip("no lh2_crossingBeam_jitter in this dataset")
+    path = min(logs, key=lambda p: p.stat().st_size)
+    cf = SimCrazyflie(load(SCENES / "default.yaml"), tmp_path / "card", build="2021")
+    deck = attach_replay(cf, path, path.parent / "system-config.yaml")
+    cf.watched = False
+    step(cf, REST_AFTER_S + 0.5, every=0.01)
+    assert not cf.resting and deck._k > 0 and not deck.finished
 
 
 @pytest.mark.timeout(120)

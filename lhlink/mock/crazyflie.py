@@ -298,14 +298,14 @@ class SimCrazyflie:
 
     def _may_rest(self) -> bool:
         """Whether nothing the Crazyflie computes now can be read: no client (``watched``), the
-        card not logging, the body still where it stood, its motors stopped and nothing
-        planned. After :data:`REST_AFTER_S` of that it rests: its clock, body, motion capture
+        card not logging, no recording playing, the body still where it stood, its motors
+        stopped and nothing planned. After :data:`REST_AFTER_S` of that it rests: its clock, body, motion capture
         and schedules go on, the deck, estimator and flight stack are skipped (what they would
         compute at rest is what they computed last), until a client comes or anything
         changes (:meth:`_wake`)."""
         s = self.stabilizer
         return not self.watched and self.power == ON and not self.usd.logging \
-            and self.body.still and s.motors == STOPPED and s.planner.state in (IDLE, DISABLED) \
+            and not self.lighthouse.replaying and self.body.still and s.motors == STOPPED and s.planner.state in (IDLE, DISABLED) \
             and not self._param_value("motorPowerSet.enable")
 
     def _rest_or_wake(self) -> None:

@@ -23,6 +23,8 @@ START_S = 0.5  # simulated time of the log's first angle
 
 
 class ReplayLighthouseDeck(LighthouseDeck):
+    replaying = True  # a client coming later finds the recording at its time: the mock never rests
+
     def __init__(self, base: LighthouseDeck, log: usdlog.UsdLog):
         self.__dict__.update(base.__dict__)
         t0 = angle_events(log).timestamp_ms[0]

@@ -106,6 +106,8 @@ MEASURED_SYNC_LOSS = {LH1: 0.0023, LH2: 0.0}  # LH2 stations send no sync pulse
 
 
 class LighthouseDeck:
+    replaying = False  # whether its frames play a recording (never skipped: see ..playback)
+
     def __init__(self, truth: SystemConfig, memory: LighthouseMemory, noise: Noise,
                  rng: np.random.Generator, emit, on_estimate, build: str = DATASET_BUILD,
                  max_n_bs: int = DEFAULT_MAX_N_BS):
