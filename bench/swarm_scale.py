@@ -161,10 +161,13 @@ def _cpu_of(root: Path, scene: str | None) -> dict:
 def _served_cpu(root: Path, scene: str | None, members: int = 1) -> float:
     """CPU s per wall s of a served mock no client talks to (after it has settled), per member
     of a swarm of ``members``."""
+    # a swarm's member processes start afresh: the checkout's lhlink first on their path too
+    path = os.pathsep.join(filter(None, (str(root), os.environ.get("PYTHONPATH"))))
     mock = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve-child",
                              str(root), "--members", str(members)]
                             + (["--scene", scene] if scene else []),
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            env=dict(os.environ, PYTHONPATH=path))
     try:
         for _ in range(members):
             mock.stdout.readline()  # serving (a line per member)
