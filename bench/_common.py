@@ -15,8 +15,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+for _path in (str(ROOT), str(ROOT / "tests")):
+    if _path not in sys.path:  # (a spawned process has its parent's path, in its order)
+        sys.path.insert(0, _path)
 
 RESULTS = ROOT / "docs" / "results.md"
 WRITE_FLAG = "--write-results"

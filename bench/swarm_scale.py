@@ -10,7 +10,9 @@ Two parts:
   this run, alternately, the least of ``--repeat`` runs each. The simulation is stepped
   directly, in the service loop's slices (``bench/mock_digest.py``'s driver): CPU time of
   simulated time, whatever else the machine runs. Beside them, what ``lhlink mock`` itself
-  costs idle, served on the wall clock (its process's CPU over wall seconds).
+  costs idle, served on the wall clock (its process's CPU over wall seconds), and an idle
+  served swarm of ten over the cores (CPU per member per simulated second, and its clock's
+  share of the wall clock).
 - The largest swarm that keeps real time, grounded and flying: ``lhlink mock --swarm N
   --processes K`` (K: the machine's cores, at most N) as a user runs it, each member with a
   cflib client connected and logging at 10 Hz, for each size of ``--sizes`` until one falls
@@ -59,7 +61,8 @@ SQUARE = ((0.3, 0.0), (0.3, 0.3), (0.0, 0.3), (0.0, 0.0))  # go-to offsets, metr
 HOVER_M = 0.5
 PARTS = {"idle": "idle, stepped", "grounded": "grounded, logging, stepped",
          "flying": "flying, logging, stepped", "served": "idle, served (per wall s)",
-         "swarm_served": "idle, a served swarm of 10 (per member per wall s)"}
+         "swarm_served": "idle, a served swarm of 10 (per member per simulated s)",
+         "swarm_pace": "  its simulated s per wall s"}
 IDLE_SWARM = 10
 
 
@@ -132,18 +135,32 @@ def _use_checkout(root: str) -> None:
 
 
 def _cpu_child(root: str, scene: str | None) -> None:
-    _use_checkout(root)
-    print(json.dumps(cpu_costs(scene)))
+    _use_checkout(root)  # (a swarm's processes are spawned with this path)
+    print(json.dumps({**cpu_costs(scene), **idle_swarm(scene)}))
 
 
-def _serve_child(root: str, scene: str | None, members: int) -> None:
-    """``lhlink mock`` of the checkout at ``root`` (a swarm of ``members`` over the cores), on a
-    free port, until interrupted."""
+def _serve_child(root: str, scene: str | None) -> None:
+    """``lhlink mock`` of the checkout at ``root``, on a free port, until interrupted."""
     _use_checkout(root)
     from lhlink.cli.main import main as lhlink
-    swarm = ["--swarm", str(members), "--processes", str(min(os.cpu_count() or 1, members))] \
-        if members > 1 else []
-    sys.exit(lhlink(["mock", "--port", "0"] + swarm + (["--scene", scene] if scene else [])))
+    sys.exit(lhlink(["mock", "--port", "0"] + (["--scene", scene] if scene else [])))
+
+
+def idle_swarm(scene_path: str | None) -> dict:
+    """A served swarm of :data:`IDLE_SWARM` no client talks to, over the cores: CPU s per member
+    per simulated s, and its simulated clock's share of the wall clock (a swarm that cannot keep
+    up shows it there, not in its CPU)."""
+    from lhlink.mock.scene import DEFAULT_SCENE, load
+    from lhlink.mock.swarm import Swarm
+    n = IDLE_SWARM
+    with Swarm(n, load(scene_path or DEFAULT_SCENE), port=0,
+               processes=min(os.cpu_count() or 1, n)) as swarm:
+        time.sleep(SETTLE_S)
+        start, cpu0, sim0 = time.monotonic(), _tree_cpu_s(os.getpid()), min(swarm.sim_times())
+        time.sleep(SERVED_S)
+        sim = min(swarm.sim_times()) - sim0
+        wall, cpu = time.monotonic() - start, _tree_cpu_s(os.getpid()) - cpu0
+    return {"swarm_served": cpu / max(sim, 1e-9) / n, "swarm_pace": sim / wall}
 
 
 def _cpu_of(root: Path, scene: str | None) -> dict:
@@ -154,27 +171,20 @@ def _cpu_of(root: Path, scene: str | None) -> dict:
         sys.exit(f"swarm_scale: measuring {root} failed:\n{out.stderr[-2000:]}")
     result = json.loads(out.stdout.strip().splitlines()[-1])
     result["served"] = _served_cpu(root, scene)
-    result["swarm_served"] = _served_cpu(root, scene, IDLE_SWARM)
     return result
 
 
-def _served_cpu(root: Path, scene: str | None, members: int = 1) -> float:
-    """CPU s per wall s of a served mock no client talks to (after it has settled), per member
-    of a swarm of ``members``."""
-    # a swarm's member processes start afresh: the checkout's lhlink first on their path too
-    path = os.pathsep.join(filter(None, (str(root), os.environ.get("PYTHONPATH"))))
+def _served_cpu(root: Path, scene: str | None) -> float:
+    """CPU s per wall s of a served mock no client talks to (after it has settled)."""
     mock = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve-child",
-                             str(root), "--members", str(members)]
-                            + (["--scene", scene] if scene else []),
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            env=dict(os.environ, PYTHONPATH=path))
+                             str(root)] + (["--scene", scene] if scene else []),
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
-        for _ in range(members):
-            mock.stdout.readline()  # serving (a line per member)
+        mock.stdout.readline()  # serving
         time.sleep(SETTLE_S)
         start, cpu0 = time.monotonic(), _tree_cpu_s(mock.pid)
         time.sleep(SERVED_S)
-        return (_tree_cpu_s(mock.pid) - cpu0) / (time.monotonic() - start) / members
+        return (_tree_cpu_s(mock.pid) - cpu0) / (time.monotonic() - start)
     finally:
         mock.send_signal(2)
         try:
@@ -370,13 +380,12 @@ def main(argv=None) -> int:
     parser.add_argument(WRITE_FLAG, action="store_true", help="also write the figures to docs/results.md")
     parser.add_argument("--cpu-child", help=argparse.SUPPRESS)
     parser.add_argument("--serve-child", help=argparse.SUPPRESS)
-    parser.add_argument("--members", type=int, default=1, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.cpu_child:
         _cpu_child(args.cpu_child, args.scene)
         return 0
     if args.serve_child:
-        _serve_child(args.serve_child, args.scene, args.members)
+        _serve_child(args.serve_child, args.scene)
         return 0
     with results("swarm-scale"):
         return measure(args)
