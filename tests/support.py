@@ -80,8 +80,8 @@ def present(keys) -> list[str]:
     return sorted(k for k in keys if DATASET and (DATASET / k).is_file())
 
 
-def smallest_log() -> Path | None:
-    logs = dataset_logs()
+def smallest_log(pattern: str = "*") -> Path | None:
+    logs = dataset_logs(pattern)
     return min(logs, key=lambda p: p.stat().st_size) if logs else None
 
 

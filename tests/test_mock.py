@@ -14,8 +14,8 @@ from cflib.crazyflie.mem import LighthouseBsCalibration, LighthouseBsGeometry, L
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 
-from support import (ManualClock, connected, dataset_logs, dataset_scene, read_memory,
-                     refresh_memories, set_param)
+from support import (ManualClock, connected, dataset_scene, read_memory,
+                     refresh_memories, set_param, smallest_log)
 from lhlink.estimate.registry import IDEAL, LH2_FIRMWARE
 from lhlink.mock.crazyflie import SimCrazyflie
 from lhlink.mock.flight.stabilizer import RATE_HZ
@@ -263,10 +263,9 @@ def test_analysis_recovers_the_scene(tmp_path):
 def test_replaying_a_shared_log_reproduces_its_estimates(tmp_path):
     import shutil
     from lhlink.mock.playback import attach_replay
-    logs = dataset_logs("lh2_crossingBeam_jitter")
-    if not logs:
+    path = smallest_log("lh2_crossingBeam_jitter")
+    if path is None:
         pytest.skip("no lh2_crossingBeam_jitter in this dataset")
-    path = min(logs, key=lambda p: p.stat().st_size)
     shutil.copy(DEFAULT_SCENE.parent / "config.txt", tmp_path)
     cf = SimCrazyflie(dataset_scene(), tmp_path)  # the recording's build
     cf.set_param("lighthouse.method", 0)

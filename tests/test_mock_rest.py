@@ -21,7 +21,7 @@ from lhlink.protocol.crtp import HighLevel, Packet, Port
 from lhlink.protocol.firmware import BUILDS
 from lhlink.radio.air import AirConditions, RadioAddress
 
-from support import dataset_logs, mock_server, step
+from support import mock_server, smallest_log, step
 
 FOUR = SCENES / "four-stations.yaml"
 ALL_FOUR = 0b1111
@@ -82,10 +82,9 @@ def test_a_crazyflie_that_logs_flies_or_was_moved_does_not_rest(tmp_path):
 
 @pytest.mark.dataset
 def test_a_mock_playing_a_recording_does_not_rest(tmp_path):
-    logs = dataset_logs("lh2_crossingBeam_jitter")
-    if not logs:
+    path = smallest_log("lh2_crossingBeam_jitter")
+    if path is None:
         pytest.skip("no lh2_crossingBeam_jitter in this dataset")
-    path = min(logs, key=lambda p: p.stat().st_size)
     cf = SimCrazyflie(load(SCENES / "default.yaml"), tmp_path / "card", build="2021")
     deck = attach_replay(cf, path, path.parent / "system-config.yaml")
     cf.watched = False

@@ -338,15 +338,11 @@ class SimCrazyflie:
 
     def _wake(self) -> None:
         """Out of rest: the deck's stations sweep on from now (it saw them throughout), and the
-        Kalman task's next pass is now, on its prediction grid, with the filter as it was."""
+        Kalman task passes on from now on its prediction grid, with the filter as it was."""
         self.resting = False
         now_us = self.cf_us(self.t)
         self.lighthouse.resume(self.t, now_us)
-        now_ms, interval = now_us // 1000, self._ekf.params.predict_interval_ms
-        if self._next_prediction_ms < now_ms:
-            self._next_prediction_ms += -(-(now_ms - self._next_prediction_ms) // interval) * interval
-            self._last_prediction_ms = self._next_prediction_ms - interval
-        self._pass_ms = self._noise_ms = now_ms
+        self._start_kalman_task(now_us // 1000)
         self._ekf_queue.clear()
 
     def _guarded(self, part: str, step, *args) -> bool:
